@@ -1,0 +1,29 @@
+# `make demo` and `make test` create (or reuse) the virtual environment in .venv themselves.
+VENV ?= .venv
+PYTHON := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench paper-table clean
+
+$(STAMP): pyproject.toml
+	test -x $(PYTHON) || python3 -m venv $(VENV)
+	$(PYTHON) -m pip install --quiet --upgrade pip
+	# The CPU build of torch first: an open torch requirement would pull a multi-GB CUDA build.
+	$(PYTHON) -c "import torch" 2>/dev/null || $(PYTHON) -m pip install --quiet torch==2.13.0
+	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PYTHON) -m sb3_adherence.demo
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint
+	$(PYTHON) -m pytest
+
+bench: $(STAMP)
+	$(PYTHON) benchmarks/train_overhead.py
+
+clean:
+	rm -rf $(VENV) logs .pytest_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""Environments of sb3-adherence (installed as ``sb3_adherence.envs``)."""

@@ -1,0 +1,304 @@
+"""Adherence-aware DQN: learn what to recommend to a human who follows a recommendation only part of the time.
+
+The human executes the recommendation with probability theta, otherwise its own (baseline) choice.
+Q is learnt on the EXECUTED action, and the value of the next state mixes the two things the human may do there
+(Faros et al. 2023; Sun, Bang, Malikopoulos 2025)::
+
+    y = r + gamma * (1 - done) * [theta_hat * max_a Q_target(x', a) + (1 - theta_hat) * B(x')]
+    B(x') = Q_target(x', next_baseline_action)                 (baseline_target="sampled", the paper's form)
+          = sum_a p_b(a | x') * Q_target(x', a)                (baseline_target="expected", lower variance)
+
+Acting greedily on this Q gives the best recommendation: recommending a gives theta * Q(x, a) + (1 - theta) * B(x),
+which is maximal at argmax_a Q(x, a).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, MultiInputPolicy
+from torch.nn import functional as F
+
+from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
+from sb3_adherence.contract import check_discrete_action_space, check_theta, parse_step_infos
+from sb3_adherence.estimator import ComplianceEstimator
+
+SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
+
+BASELINE_TARGETS = ("sampled", "expected")
+
+
+class AdherenceDQN(DQN):
+    """Adherence-aware Deep Q-Network.
+
+    A drop-in DQN for environments with a partially compliant human in the loop: the agent's action is a
+    recommendation, and each step's info tells what the human would have done and what was executed
+    (see :mod:`sb3_adherence.contract`; :class:`sb3_adherence.HumanComplianceWrapper` adds this to any env).
+
+    Paper: Sun, Bang, Malikopoulos, "AI Recommendation Systems for Lane-Changing Using Adherence-Aware
+    Reinforcement Learning" (2025); Faros et al., "Adherence-aware Q-learning", IEEE L-CSS 2023.
+
+    All of DQN's parameters are accepted with the same meaning; the adherence-specific ones are last.
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: The learning rate, it can be a function of the current progress remaining (from 1 to 0)
+    :param buffer_size: size of the replay buffer
+    :param learning_starts: how many steps of the model to collect transitions for before learning starts
+    :param batch_size: Minibatch size for each gradient update
+    :param tau: the soft update coefficient ("Polyak update", between 0 and 1) default 1 for hard update
+    :param gamma: the discount factor
+    :param train_freq: Update the model every ``train_freq`` steps. Alternatively pass a tuple of frequency and unit
+        like ``(5, "step")`` or ``(2, "episode")``.
+    :param gradient_steps: How many gradient steps to do after each rollout (see ``train_freq``);
+        ``-1`` does as many gradient steps as steps done in the environment during the rollout.
+    :param replay_buffer_class: Replay buffer class; ``None`` (default) uses :class:`AdherenceReplayBuffer`,
+        and any other class must subclass it.
+    :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
+    :param optimize_memory_usage: Not supported by the adherence buffer; must be False.
+    :param n_steps: Must be 1: the adherence-aware target is a one-step target.
+    :param target_update_interval: update the target network every ``target_update_interval`` environment steps.
+    :param exploration_fraction: fraction of entire training period over which the exploration rate is reduced
+        (linear schedule, used when ``exploration_decay`` is None)
+    :param exploration_initial_eps: initial value of random action probability
+    :param exploration_final_eps: final value of random action probability
+    :param max_grad_norm: The maximum value for the gradient clipping
+    :param stats_window_size: Window size for the rollout logging
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run.
+    :param theta: The compliance level used in the target. ``None`` (default) estimates it online;
+        a float in [0, 1] fixes it (an oracle; 1 gives a DQN that assumes full compliance).
+    :param theta_estimator: ``"informative"`` (default, unbiased: counts only steps where the recommendation
+        differs from the human's own choice) or ``"paper"`` (every step counts, ``executed == recommended``).
+        See :class:`sb3_adherence.ComplianceEstimator`.
+    :param theta_forgetting: forgetting factor of the estimator in (0, 1]; below 1 tracks a drifting
+        compliance level over about ``1 / (1 - theta_forgetting)`` counted steps.
+    :param initial_theta: the estimate used before any informative step was seen.
+    :param baseline_target: how the human's own choice at the next state enters the target:
+        ``"sampled"`` (the paper's ``Q(x', next_baseline_action)``), ``"expected"`` (the expectation under
+        ``next_baseline_probs``, which every step must then carry), or ``None`` (default): the expectation
+        where the env gives probabilities, the sampled action where it does not.
+    :param exploration_decay: if given, epsilon is multiplied by this factor at the end of every episode
+        (the paper: 0.995), from ``exploration_initial_eps`` down to ``exploration_final_eps``, instead of
+        SB3's linear schedule.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    replay_buffer: AdherenceReplayBuffer
+    compliance_estimator: ComplianceEstimator
+
+    def __init__(
+        self,
+        policy: str | type[DQNPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 32,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 4,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 10000,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        max_grad_norm: float = 10,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        theta: float | None = None,
+        theta_estimator: str = "informative",
+        theta_forgetting: float = 1.0,
+        initial_theta: float = 0.5,
+        baseline_target: str | None = None,
+        exploration_decay: float | None = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        if not isinstance(env, str) and env is not None:
+            check_discrete_action_space(env.action_space)
+        if replay_buffer_class is None:
+            replay_buffer_class = AdherenceReplayBuffer
+        elif not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, AdherenceReplayBuffer)):
+            raise ValueError(
+                f"AdherenceDQN needs a replay buffer that stores executed and baseline actions, got "
+                f"{replay_buffer_class!r}: leave replay_buffer_class unset or pass a subclass of AdherenceReplayBuffer."
+            )
+        if n_steps != 1:
+            raise ValueError(f"AdherenceDQN uses a one-step target: n_steps must be 1, got {n_steps}.")
+        if optimize_memory_usage:
+            raise ValueError("AdherenceDQN does not support optimize_memory_usage=True: set it to False.")
+        if baseline_target is not None and baseline_target not in BASELINE_TARGETS:
+            raise ValueError(f"baseline_target must be one of {BASELINE_TARGETS} or None, got {baseline_target!r}.")
+        if exploration_decay is not None and not 0.0 < exploration_decay <= 1.0:
+            raise ValueError(f"exploration_decay must be in (0, 1] (per-episode factor), got {exploration_decay!r}.")
+
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            target_update_interval=target_update_interval,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
+            max_grad_norm=max_grad_norm,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.theta = None if theta is None else check_theta(theta)
+        self.baseline_target = baseline_target
+        self.exploration_decay = exploration_decay
+        self.compliance_estimator = ComplianceEstimator(theta_estimator, theta_forgetting, initial_theta)
+        # Episodes ended so far, for the per-episode epsilon decay (SB3's _episode_num resets with each learn()).
+        self.n_finished_episodes = 0
+        if baseline_target == "expected":
+            self.replay_buffer_kwargs["require_baseline_probs"] = True
+
+        if _init_setup_model:
+            self._setup_model()
+
+    @property
+    def theta_hat(self) -> float:
+        """The compliance level used in the target: the fixed ``theta``, or the current online estimate."""
+        return self.theta if self.theta is not None else self.compliance_estimator.theta_hat
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        assert isinstance(self.action_space, spaces.Discrete)
+        steps = parse_step_infos(infos, int(self.action_space.n))
+        self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
+        self.n_finished_episodes += int(np.sum(dones))
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _on_step(self) -> None:
+        super()._on_step()
+        if self.exploration_decay is not None:
+            # Replaces the linear schedule that DQN._on_step has just applied.
+            decayed = self.exploration_initial_eps * self.exploration_decay**self.n_finished_episodes
+            self.exploration_rate = max(self.exploration_final_eps, decayed)
+            self.logger.record("rollout/exploration_rate", self.exploration_rate)
+
+    def _baseline_next_q_values(self, next_q_values: th.Tensor, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
+        """Value of the human's own choice at the next state, B(x'), shape (batch, 1)."""
+        if self.baseline_target == "sampled":
+            return th.gather(next_q_values, dim=1, index=replay_data.next_baseline_actions.long())
+        # Rows without probabilities hold the one-hot of the sampled action, so this is the sampled value there.
+        return (next_q_values * replay_data.next_baseline_probs).sum(dim=1, keepdim=True)
+
+    def target_q_values(self, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
+        """The adherence-aware TD target of a minibatch, shape (batch, 1).
+
+        :param replay_data: a minibatch from the adherence replay buffer
+        :return: ``r + gamma * (1 - done) * [theta_hat * max_a Q'(x', a) + (1 - theta_hat) * B(x')]``
+        """
+        theta_hat = self.theta_hat
+        with th.no_grad():
+            next_q_values = self.q_net_target(replay_data.next_observations)
+            greedy_next_q_values = next_q_values.max(dim=1).values.reshape(-1, 1)
+            next_values = theta_hat * greedy_next_q_values
+            if theta_hat < 1.0:
+                next_values = next_values + (1.0 - theta_hat) * self._baseline_next_q_values(next_q_values, replay_data)
+            return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """Do ``gradient_steps`` gradient steps on the adherence-aware target, Q indexed by the executed action.
+
+        :param gradient_steps: number of gradient steps
+        :param batch_size: minibatch size
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+
+        losses = []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            target_q_values = self.target_q_values(replay_data)
+            # The value of what the human actually did, not of what was recommended.
+            current_q_values = self.q_net(replay_data.observations)
+            current_q_values = th.gather(current_q_values, dim=1, index=replay_data.executed_actions)
+            loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            losses.append(loss.item())
+
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))
+        self.logger.record("train/theta_hat", self.theta_hat)
+
+    def dump_logs(self) -> None:
+        """Write the adherence scalars (``adherence/...``) along with SB3's rollout and train scalars."""
+        estimator = self.compliance_estimator
+        self.logger.record("adherence/theta_hat", self.theta_hat)
+        self.logger.record("adherence/theta_estimate", estimator.theta_hat)
+        self.logger.record("adherence/compliance_rate", estimator.observed_compliance_rate)
+        self.logger.record("adherence/disagreement_rate", estimator.disagreement_rate)
+        self.logger.record("adherence/informative_steps", estimator.n_informative)
+        super().dump_logs()
+
+    def learn(
+        self: SelfAdherenceDQN,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "AdherenceDQN",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAdherenceDQN:
+        """Train the model; tensorboard runs are named ``AdherenceDQN_N`` by default (see ``DQN.learn``)."""
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

@@ -1,0 +1,132 @@
+"""Replay buffer that keeps, per transition, what was recommended, what the human would do, and what was done."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_adherence.contract import check_discrete_action_space, parse_step_infos
+
+
+class AdherenceReplayBufferSamples(NamedTuple):
+    """A minibatch of adherence-aware transitions (tensors, first dimension = batch).
+
+    ``actions`` are the recommendations (what the agent chose); ``executed_actions`` what the human did.
+    """
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    executed_actions: th.Tensor
+    baseline_actions: th.Tensor
+    next_baseline_actions: th.Tensor
+    next_baseline_probs: th.Tensor
+    # Kept for the interface of SB3's ReplayBufferSamples (n-step returns are not used here).
+    discounts: th.Tensor | None = None
+
+
+class AdherenceReplayBuffer(ReplayBuffer):
+    """SB3's ReplayBuffer plus the adherence fields of each transition, read from the step infos.
+
+    Stored per transition (arrays of shape ``(buffer_size // n_envs, n_envs, ...)``, like SB3's): recommended
+    (SB3's ``actions``), baseline, executed and next-baseline actions, and the baseline distribution at the
+    next state (the one-hot of the next-baseline action when the env gives no probabilities).
+    Each ``add`` checks the infos against the contract of :mod:`sb3_adherence.contract` and raises on the
+    first step that breaks it.
+
+    :param buffer_size: Max number of element in the buffer
+    :param observation_space: Observation space
+    :param action_space: Action space (must be Discrete)
+    :param device: PyTorch device
+    :param n_envs: Number of parallel environments
+    :param optimize_memory_usage: Not supported (the adherence fields are per transition); must be False
+    :param handle_timeout_termination: Handle timeout termination (due to timelimit)
+        separately and treat the task as infinite horizon task.
+    :param require_baseline_probs: raise when a step's info lacks ``next_baseline_probs``
+        (set by AdherenceDQN when ``baseline_target="expected"``)
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        require_baseline_probs: bool = False,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError("AdherenceReplayBuffer does not support optimize_memory_usage=True: set it to False.")
+        self.n_actions = check_discrete_action_space(action_space)
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.require_baseline_probs = require_baseline_probs
+        shape = (self.buffer_size, self.n_envs)
+        self.executed_actions = np.zeros(shape, dtype=np.int64)
+        self.baseline_actions = np.zeros(shape, dtype=np.int64)
+        self.next_baseline_actions = np.zeros(shape, dtype=np.int64)
+        self.next_baseline_probs = np.zeros((*shape, self.n_actions), dtype=np.float32)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Add one vectorized transition; the adherence fields come from ``infos``."""
+        steps = parse_step_infos(infos, self.n_actions)
+        if self.require_baseline_probs and not steps.has_probs.all():
+            raise ValueError(
+                "baseline_target='expected' needs 'next_baseline_probs' in every step's info, and env(s) "
+                f"{np.flatnonzero(~steps.has_probs).tolist()} gave none: use baseline_target='sampled' "
+                "or add the probabilities."
+            )
+        recommended = np.asarray(action).reshape(self.n_envs)
+        if not np.array_equal(recommended, steps.recommended_actions):
+            raise ValueError(
+                f"info['recommended_action'] {steps.recommended_actions.tolist()} differs from the action given to "
+                f"the env {recommended.tolist()}: the compliance wrapper must be the outermost wrapper that "
+                "changes actions, and report the action it received."
+            )
+        self.executed_actions[self.pos] = steps.executed_actions
+        self.baseline_actions[self.pos] = steps.baseline_actions
+        self.next_baseline_actions[self.pos] = steps.next_baseline_actions
+        self.next_baseline_probs[self.pos] = steps.next_baseline_probs
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
+        # The parent draws its env indices internally; draw them here (the same way) so that every field
+        # of a sample comes from the same (step, env) pair.
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
+            dones.reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+            self.executed_actions[batch_inds, env_indices].reshape(-1, 1),
+            self.baseline_actions[batch_inds, env_indices].reshape(-1, 1),
+            self.next_baseline_actions[batch_inds, env_indices].reshape(-1, 1),
+            self.next_baseline_probs[batch_inds, env_indices, :],
+        )
+        return AdherenceReplayBufferSamples(*tuple(map(self.to_torch, data)))

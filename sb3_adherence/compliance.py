@@ -1,0 +1,154 @@
+"""A simulated human who follows recommendations only part of the time, and a wrapper that adds one to any env."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_adherence.contract import (
+    BASELINE_ACTION,
+    EXECUTED_ACTION,
+    NEXT_BASELINE_ACTION,
+    NEXT_BASELINE_PROBS,
+    RECOMMENDED_ACTION,
+    check_baseline_probs,
+    check_discrete_action_space,
+    check_theta,
+)
+
+#: A baseline policy maps an observation to the human's own action distribution (one probability per action).
+BaselinePolicy = Callable[[Any], np.ndarray]
+
+
+class SimulatedDriver:
+    """The partially compliant human: executes the recommendation with probability ``theta``, else its own choice.
+
+    The human's own (baseline) choice at a state is drawn once, when the state is observed, so that the
+    ``next_baseline_action`` reported for a state is the ``baseline_action`` of the step taken from it.
+
+    :param theta: probability of executing the recommendation
+    :param n_actions: number of actions
+    """
+
+    def __init__(self, theta: float, n_actions: int) -> None:
+        self.theta = check_theta(theta)
+        self.n_actions = n_actions
+        self.rng = np.random.default_rng()
+        self.baseline_probs: np.ndarray | None = None
+        self.baseline_action: int | None = None
+
+    def seed(self, seed: int | None) -> None:
+        """Seed the driver's random generator (its own stream, so the env's draws are not shifted).
+
+        :param seed: the env's seed; ``None`` draws fresh entropy
+        """
+        # A fixed spawn key separates this stream from any generator seeded with the same integer.
+        self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xADE,)))
+
+    def observe(self, baseline_probs: np.ndarray) -> int:
+        """Draw the human's own choice at a newly observed state.
+
+        :param baseline_probs: the baseline distribution at that state
+        :return: the baseline action
+        """
+        self.baseline_probs = check_baseline_probs(baseline_probs, self.n_actions, where="the baseline policy's output")
+        self.baseline_action = int(self.rng.choice(self.n_actions, p=self.baseline_probs))
+        return self.baseline_action
+
+    def respond(self, recommended_action: int) -> int:
+        """Decide what the human executes at the current state.
+
+        :param recommended_action: the recommendation
+        :return: the executed action
+        """
+        if self.baseline_action is None:
+            raise RuntimeError("SimulatedDriver.respond() called before observe(): reset the environment first.")
+        complies = self.rng.random() < self.theta
+        return int(recommended_action) if complies else self.baseline_action
+
+    def transition_info(
+        self, recommended_action: int, executed_action: int, next_baseline_probs: np.ndarray
+    ) -> dict[str, Any]:
+        """Observe the next state and return the step's info fields of the adherence contract.
+
+        :param recommended_action: the recommendation of this step
+        :param executed_action: what the environment executed (it may differ from what the human chose, e.g.
+            when a lane change is impossible and is executed as keep)
+        :param next_baseline_probs: the baseline distribution at the returned observation
+        :return: the contract's info fields
+        """
+        baseline_action = self.baseline_action
+        next_baseline_action = self.observe(next_baseline_probs)
+        return {
+            RECOMMENDED_ACTION: int(recommended_action),
+            BASELINE_ACTION: baseline_action,
+            EXECUTED_ACTION: int(executed_action),
+            NEXT_BASELINE_ACTION: next_baseline_action,
+            NEXT_BASELINE_PROBS: self.baseline_probs.copy(),
+        }
+
+
+class HumanComplianceWrapper(gym.Wrapper):
+    """Turn an env with a Discrete action space into one with a partially compliant human in the loop.
+
+    The action given to ``step`` is a recommendation. With probability ``theta`` the human executes it,
+    otherwise a draw from ``baseline_policy``; the wrapped env receives the executed action.
+    Every step's info then meets the adherence contract (see :mod:`sb3_adherence.contract`).
+    The human's draws are seeded from the seed given to ``reset``, so seeded runs repeat exactly.
+
+    :param env: the environment, with a Discrete action space
+    :param baseline_policy: maps an observation to the human's own action distribution
+        (an array of ``n`` probabilities), or to a single action (a deterministic human)
+    :param theta: probability that the human executes the recommendation, in [0, 1]
+    """
+
+    def __init__(self, env: gym.Env, baseline_policy: BaselinePolicy, theta: float = 0.5) -> None:
+        super().__init__(env)
+        self.n_actions = check_discrete_action_space(env.action_space)
+        if not callable(baseline_policy):
+            raise TypeError(f"baseline_policy must be callable (observation -> probabilities), got {baseline_policy!r}")
+        self.baseline_policy = baseline_policy
+        self.driver = SimulatedDriver(theta, self.n_actions)
+
+    @property
+    def theta(self) -> float:
+        """The true compliance level of the simulated human."""
+        return self.driver.theta
+
+    def _baseline_probs(self, observation: Any) -> np.ndarray:
+        output = self.baseline_policy(observation)
+        if np.ndim(output) == 0:
+            probs = np.zeros(self.n_actions)
+            action = int(output)
+            if not 0 <= action < self.n_actions:
+                raise ValueError(f"baseline_policy returned action {action}, outside Discrete({self.n_actions}).")
+            probs[action] = 1.0
+            return probs
+        return np.asarray(output, dtype=np.float64)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and the human; seeding the env seeds the human too."""
+        observation, info = self.env.reset(seed=seed, options=options)
+        if seed is not None or self.driver.baseline_action is None:
+            self.driver.seed(seed)
+        self.driver.observe(self._baseline_probs(observation))
+        return observation, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Let the human respond to the recommended ``action`` and step the env with what it executes."""
+        if np.size(action) != 1 or not self.action_space.contains(int(np.asarray(action).item())):
+            raise ValueError(
+                f"Recommended action {action!r} is outside the action space {self.action_space}: "
+                f"recommend one integer in [0, {self.n_actions - 1}]."
+            )
+        recommended_action = int(np.asarray(action).item())
+        executed_action = self.driver.respond(recommended_action)
+        observation, reward, terminated, truncated, info = self.env.step(executed_action)
+        info = dict(info)
+        info.update(
+            self.driver.transition_info(recommended_action, executed_action, self._baseline_probs(observation))
+        )
+        return observation, reward, terminated, truncated, info

@@ -1,0 +1,158 @@
+"""The info contract between an environment with a partially compliant human and AdherenceDQN.
+
+Every ``step`` of such an environment returns, in its ``info`` dict:
+
+- ``recommended_action``: the action the agent recommended (the action passed to ``step``);
+- ``baseline_action``: the human's own choice at this step's state;
+- ``executed_action``: the action the human actually executed;
+- ``next_baseline_action``: the human's own choice at the returned observation
+  (also on the last step of an episode, where it refers to the terminal observation);
+- ``next_baseline_probs`` (optional): the human's baseline distribution over the actions
+  at the returned observation.
+
+This module is the one place that names these keys and checks them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from gymnasium import spaces
+
+RECOMMENDED_ACTION = "recommended_action"
+BASELINE_ACTION = "baseline_action"
+EXECUTED_ACTION = "executed_action"
+NEXT_BASELINE_ACTION = "next_baseline_action"
+NEXT_BASELINE_PROBS = "next_baseline_probs"
+
+REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
+
+#: Tolerance on the sum of ``next_baseline_probs``.
+PROBS_SUM_ATOL = 1e-5
+
+
+class AdherenceInfoError(ValueError):
+    """An environment's ``info`` does not meet the adherence info contract."""
+
+
+class AdherenceSteps(NamedTuple):
+    """The adherence fields of one vectorized step, one entry per environment.
+
+    :param recommended_actions: shape (n_envs,)
+    :param baseline_actions: shape (n_envs,)
+    :param executed_actions: shape (n_envs,)
+    :param next_baseline_actions: shape (n_envs,)
+    :param next_baseline_probs: shape (n_envs, n_actions); rows of environments that gave no
+        probabilities hold the one-hot vector of ``next_baseline_action``
+    :param has_probs: shape (n_envs,), whether the environment gave ``next_baseline_probs``
+    """
+
+    recommended_actions: np.ndarray
+    baseline_actions: np.ndarray
+    executed_actions: np.ndarray
+    next_baseline_actions: np.ndarray
+    next_baseline_probs: np.ndarray
+    has_probs: np.ndarray
+
+
+def check_theta(theta: float, name: str = "theta") -> float:
+    """Return ``theta`` as a float, or raise if it is not a probability.
+
+    :param theta: a compliance level
+    :param name: how to call it in the error message
+    :return: ``float(theta)``
+    """
+    try:
+        value = float(theta)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number in [0, 1], got {theta!r}.") from None
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must be in [0, 1] (a probability of compliance), got {value}.")
+    return value
+
+
+def check_discrete_action_space(action_space: spaces.Space) -> int:
+    """Return the number of actions, or raise if the action space is not ``Discrete``.
+
+    :param action_space: the environment's action space
+    :return: ``action_space.n``
+    """
+    if not isinstance(action_space, spaces.Discrete):
+        raise ValueError(
+            f"Adherence-aware learning needs a Discrete action space (recommend one of n actions), "
+            f"got {action_space}. Discretize the actions, e.g. with a gymnasium ActionWrapper."
+        )
+    return int(action_space.n)
+
+
+def _check_action(info: dict[str, Any], key: str, n_actions: int, env_index: int) -> int:
+    value = info[key]
+    try:
+        action = int(np.asarray(value).item())
+    except (TypeError, ValueError):
+        raise AdherenceInfoError(
+            f"info[{key!r}] of env {env_index} must be a single integer action, got {value!r}."
+        ) from None
+    if not 0 <= action < n_actions or action != np.asarray(value).item():
+        raise AdherenceInfoError(
+            f"info[{key!r}] of env {env_index} is {value!r}, outside the action space Discrete({n_actions}): "
+            f"use an integer in [0, {n_actions - 1}]."
+        )
+    return action
+
+
+def check_baseline_probs(probs: Any, n_actions: int, where: str = "baseline probabilities") -> np.ndarray:
+    """Return a baseline distribution as a float array, or raise if it is not one over ``n_actions`` actions.
+
+    :param probs: the probabilities, one per action
+    :param n_actions: the number of actions
+    :param where: how to call them in the error message
+    :return: the probabilities as a float64 array of shape (n_actions,)
+    """
+    array = np.asarray(probs, dtype=np.float64)
+    if array.shape != (n_actions,):
+        raise AdherenceInfoError(
+            f"{where} must hold one probability per action ({n_actions} values), got shape {array.shape}."
+        )
+    if not np.all(np.isfinite(array)) or np.any(array < 0.0):
+        raise AdherenceInfoError(f"{where} must be finite and non-negative, got {array.tolist()}.")
+    if abs(array.sum() - 1.0) > PROBS_SUM_ATOL:
+        raise AdherenceInfoError(
+            f"{where} must sum to 1, got {array.tolist()} (sum {array.sum():.6g}). Normalize them."
+        )
+    return array
+
+
+def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> AdherenceSteps:
+    """Check the adherence fields of one vectorized step and gather them into arrays.
+
+    :param infos: one info dict per environment, as returned by ``VecEnv.step``
+    :param n_actions: the size of the Discrete action space
+    :return: the adherence fields
+    :raises AdherenceInfoError: naming the first field that breaks the contract and what to do
+    """
+    n_envs = len(infos)
+    actions = np.zeros((4, n_envs), dtype=np.int64)
+    probs = np.zeros((n_envs, n_actions), dtype=np.float32)
+    has_probs = np.zeros(n_envs, dtype=bool)
+    for env_index, info in enumerate(infos):
+        missing = [key for key in REQUIRED_KEYS if key not in info]
+        if missing:
+            raise AdherenceInfoError(
+                f"The step info of env {env_index} lacks {missing}: AdherenceDQN needs "
+                f"{list(REQUIRED_KEYS)} (and optionally {NEXT_BASELINE_PROBS!r}) in every step's info. "
+                "Wrap the environment in sb3_adherence.HumanComplianceWrapper(env, baseline_policy, theta) "
+                "or add these keys in its step()."
+            )
+        for row, key in enumerate(REQUIRED_KEYS):
+            actions[row, env_index] = _check_action(info, key, n_actions, env_index)
+        if info.get(NEXT_BASELINE_PROBS) is not None:
+            probs[env_index] = check_baseline_probs(
+                info[NEXT_BASELINE_PROBS], n_actions, where=f"info[{NEXT_BASELINE_PROBS!r}] of env {env_index}"
+            )
+            has_probs[env_index] = True
+        else:
+            probs[env_index, actions[3, env_index]] = 1.0
+    return AdherenceSteps(*actions, next_baseline_probs=probs, has_probs=has_probs)

@@ -1,0 +1,81 @@
+"""Online estimate of the compliance level theta: how often the human executes the recommendation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sb3_adherence.contract import check_theta
+
+THETA_ESTIMATORS = ("informative", "paper")
+
+
+class ComplianceEstimator:
+    """Running estimate of theta from (recommended, baseline, executed) actions.
+
+    ``"informative"`` (default) counts only the steps where the recommendation differs from the human's
+    own choice: there ``executed == recommended`` happens exactly when the human complied, so the running
+    mean is unbiased. When the two coincide the step says nothing about compliance and is not counted.
+
+    ``"paper"`` is the estimator of Sun et al. (2025): every step counts with ``Y = [executed == recommended]``.
+    It is biased upward by ``(1 - theta) * P(recommended == baseline)``.
+
+    With ``forgetting < 1`` older counted steps are down-weighted geometrically (weight ``forgetting**age``),
+    so the estimate tracks a compliance level that drifts; its effective window is ``1 / (1 - forgetting)``
+    counted steps.
+
+    :param mode: ``"informative"`` or ``"paper"``
+    :param forgetting: weight kept by the past at each counted step, in (0, 1]; 1 is the plain running mean
+    :param initial_theta: the estimate before any step was counted
+    """
+
+    def __init__(self, mode: str = "informative", forgetting: float = 1.0, initial_theta: float = 0.5) -> None:
+        if mode not in THETA_ESTIMATORS:
+            raise ValueError(f"theta_estimator must be one of {THETA_ESTIMATORS}, got {mode!r}.")
+        if not 0.0 < float(forgetting) <= 1.0:
+            raise ValueError(f"theta_forgetting must be in (0, 1] (1 = no forgetting), got {forgetting!r}.")
+        self.mode = mode
+        self.forgetting = float(forgetting)
+        self.initial_theta = check_theta(initial_theta, "initial_theta")
+        # Weighted counts of complied and counted steps (weights decay with ``forgetting``).
+        self.complied_weight = 0.0
+        self.counted_weight = 0.0
+        # Plain totals over all steps, for monitoring.
+        self.n_steps = 0
+        self.n_informative = 0
+        self.n_executed_recommended = 0
+
+    @property
+    def theta_hat(self) -> float:
+        """The current estimate of theta."""
+        if self.counted_weight == 0.0:
+            return self.initial_theta
+        return self.complied_weight / self.counted_weight
+
+    @property
+    def observed_compliance_rate(self) -> float:
+        """Fraction of all steps where the executed action was the recommended one (NaN before any step)."""
+        return self.n_executed_recommended / self.n_steps if self.n_steps else float("nan")
+
+    @property
+    def disagreement_rate(self) -> float:
+        """Fraction of all steps where the recommendation differed from the human's own choice."""
+        return self.n_informative / self.n_steps if self.n_steps else float("nan")
+
+    def update(self, recommended: np.ndarray, baseline: np.ndarray, executed: np.ndarray) -> None:
+        """Count a batch of steps (one per environment, in order).
+
+        :param recommended: recommended actions
+        :param baseline: the human's own choices at the same states
+        :param executed: the executed actions
+        """
+        recommended, baseline, executed = (np.asarray(a).reshape(-1) for a in (recommended, baseline, executed))
+        followed = executed == recommended
+        informative = recommended != baseline
+        counted = informative if self.mode == "informative" else np.ones_like(informative)
+        for is_counted, is_followed in zip(counted, followed, strict=True):
+            if is_counted:
+                self.complied_weight = self.forgetting * self.complied_weight + float(is_followed)
+                self.counted_weight = self.forgetting * self.counted_weight + 1.0
+        self.n_steps += len(recommended)
+        self.n_informative += int(informative.sum())
+        self.n_executed_recommended += int(followed.sum())
