@@ -148,7 +148,5 @@ class HumanComplianceWrapper(gym.Wrapper):
         executed_action = self.driver.respond(recommended_action)
         observation, reward, terminated, truncated, info = self.env.step(executed_action)
         info = dict(info)
-        info.update(
-            self.driver.transition_info(recommended_action, executed_action, self._baseline_probs(observation))
-        )
+        info.update(self.driver.transition_info(recommended_action, executed_action, self._baseline_probs(observation)))
         return observation, reward, terminated, truncated, info

@@ -8,7 +8,10 @@ Every ``step`` of such an environment returns, in its ``info`` dict:
 - ``next_baseline_action``: the human's own choice at the returned observation
   (also on the last step of an episode, where it refers to the terminal observation);
 - ``next_baseline_probs`` (optional): the human's baseline distribution over the actions
-  at the returned observation.
+  at the returned observation;
+- ``recommendation_feasible`` (optional, default True): False when the env could not have executed the
+  recommendation as such (e.g. a lane change where there is no lane); such a step says nothing about
+  compliance and is not counted by the theta estimator.
 
 This module is the one place that names these keys and checks them.
 """
@@ -26,6 +29,7 @@ BASELINE_ACTION = "baseline_action"
 EXECUTED_ACTION = "executed_action"
 NEXT_BASELINE_ACTION = "next_baseline_action"
 NEXT_BASELINE_PROBS = "next_baseline_probs"
+RECOMMENDATION_FEASIBLE = "recommendation_feasible"
 
 REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
 
@@ -47,6 +51,7 @@ class AdherenceSteps(NamedTuple):
     :param next_baseline_probs: shape (n_envs, n_actions); rows of environments that gave no
         probabilities hold the one-hot vector of ``next_baseline_action``
     :param has_probs: shape (n_envs,), whether the environment gave ``next_baseline_probs``
+    :param recommendation_feasible: shape (n_envs,), whether the recommendation could have been executed
     """
 
     recommended_actions: np.ndarray
@@ -55,6 +60,7 @@ class AdherenceSteps(NamedTuple):
     next_baseline_actions: np.ndarray
     next_baseline_probs: np.ndarray
     has_probs: np.ndarray
+    recommendation_feasible: np.ndarray
 
 
 def check_theta(theta: float, name: str = "theta") -> float:
@@ -137,6 +143,7 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
     actions = np.zeros((4, n_envs), dtype=np.int64)
     probs = np.zeros((n_envs, n_actions), dtype=np.float32)
     has_probs = np.zeros(n_envs, dtype=bool)
+    feasible = np.ones(n_envs, dtype=bool)
     for env_index, info in enumerate(infos):
         missing = [key for key in REQUIRED_KEYS if key not in info]
         if missing:
@@ -155,4 +162,5 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
             has_probs[env_index] = True
         else:
             probs[env_index, actions[3, env_index]] = 1.0
-    return AdherenceSteps(*actions, next_baseline_probs=probs, has_probs=has_probs)
+        feasible[env_index] = bool(info.get(RECOMMENDATION_FEASIBLE, True))
+    return AdherenceSteps(*actions, next_baseline_probs=probs, has_probs=has_probs, recommendation_feasible=feasible)

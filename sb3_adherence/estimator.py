@@ -13,8 +13,9 @@ class ComplianceEstimator:
     """Running estimate of theta from (recommended, baseline, executed) actions.
 
     ``"informative"`` (default) counts only the steps where the recommendation differs from the human's
-    own choice: there ``executed == recommended`` happens exactly when the human complied, so the running
-    mean is unbiased. When the two coincide the step says nothing about compliance and is not counted.
+    own choice (and could be executed): there ``executed == recommended`` happens exactly when the human
+    complied, so the running mean is unbiased. When the two coincide the step says nothing about compliance
+    and is not counted.
 
     ``"paper"`` is the estimator of Sun et al. (2025): every step counts with ``Y = [executed == recommended]``.
     It is biased upward by ``(1 - theta) * P(recommended == baseline)``.
@@ -42,6 +43,7 @@ class ComplianceEstimator:
         # Plain totals over all steps, for monitoring.
         self.n_steps = 0
         self.n_informative = 0
+        self.n_disagreements = 0
         self.n_executed_recommended = 0
 
     @property
@@ -59,18 +61,29 @@ class ComplianceEstimator:
     @property
     def disagreement_rate(self) -> float:
         """Fraction of all steps where the recommendation differed from the human's own choice."""
-        return self.n_informative / self.n_steps if self.n_steps else float("nan")
+        return self.n_disagreements / self.n_steps if self.n_steps else float("nan")
 
-    def update(self, recommended: np.ndarray, baseline: np.ndarray, executed: np.ndarray) -> None:
+    def update(
+        self,
+        recommended: np.ndarray,
+        baseline: np.ndarray,
+        executed: np.ndarray,
+        feasible: np.ndarray | None = None,
+    ) -> None:
         """Count a batch of steps (one per environment, in order).
 
         :param recommended: recommended actions
         :param baseline: the human's own choices at the same states
         :param executed: the executed actions
+        :param feasible: whether each recommendation could have been executed as such (default: all);
+            an infeasible one is not informative
         """
         recommended, baseline, executed = (np.asarray(a).reshape(-1) for a in (recommended, baseline, executed))
         followed = executed == recommended
-        informative = recommended != baseline
+        disagrees = recommended != baseline
+        informative = disagrees.copy()
+        if feasible is not None:
+            informative &= np.asarray(feasible, dtype=bool).reshape(-1)
         counted = informative if self.mode == "informative" else np.ones_like(informative)
         for is_counted, is_followed in zip(counted, followed, strict=True):
             if is_counted:
@@ -78,4 +91,5 @@ class ComplianceEstimator:
                 self.counted_weight = self.forgetting * self.counted_weight + 1.0
         self.n_steps += len(recommended)
         self.n_informative += int(informative.sum())
+        self.n_disagreements += int(disagrees.sum())
         self.n_executed_recommended += int(followed.sum())

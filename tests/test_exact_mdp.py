@@ -95,9 +95,9 @@ def test_theta_estimate_is_unbiased_where_recommendation_and_baseline_coincide()
     paper = ComplianceEstimator("paper")
     original_update = model.compliance_estimator.update
 
-    def update_both(recommended, baseline, executed):
-        original_update(recommended, baseline, executed)
-        paper.update(recommended, baseline, executed)
+    def update_both(*steps):
+        original_update(*steps)
+        paper.update(*steps)
 
     model.compliance_estimator.update = update_both
     model.learn(5000)
