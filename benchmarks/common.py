@@ -1,0 +1,42 @@
+"""What every benchmark result records: the commit, the command, the machine and the date."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import subprocess
+import sys
+
+
+def provenance() -> dict[str, str]:
+    """Describe the run: commit (with '+dirty' when the tree has changes), command, machine, date."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def git(*args: str) -> str:
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return ""
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    if git("status", "--porcelain", "--untracked-files=no"):
+        commit += "+dirty"
+    processor = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            processor = next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {
+        "commit": commit,
+        "command": " ".join(["python", *sys.argv]),
+        "machine": f"{platform.system()} {platform.machine()}, {processor}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}",
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+
+
+def provenance_markdown() -> str:
+    """The provenance as markdown lines."""
+    return "\n".join(f"- {key}: `{value}`" for key, value in provenance().items()) + "\n"

@@ -1,0 +1,86 @@
+"""The main job: a short AdherenceDQN training run on LaneChange-v0 that says what it learnt.
+
+    python -m sb3_adherence.demo [--timesteps 20000] [--theta 0.5] [--tensorboard-log logs/tb]
+
+Trains with the ``zoo_configs/tuned`` hyperparameters (fewer steps), leaves tensorboard logs
+(``tensorboard --logdir logs/tb``), then compares on seeded test episodes the driver alone with the driver
+receiving the learnt recommendations, and prints theta_hat against the true compliance level.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_adherence import AdherenceDQN
+from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes
+
+ENV_ID = "LaneChange-v0"
+ACTION_NAMES = ("left", "keep", "right")
+
+
+def summarize(episodes: list[dict[str, float]]) -> str:
+    """One line of mean episode metrics."""
+
+    def mean(key: str) -> float:
+        return float(np.mean([episode[key] for episode in episodes]))
+
+    return (
+        f"travel time {mean('travel_time'):6.2f} s | average speed {mean('average_speed_kmh'):5.2f} km/h | "
+        f"return {mean('return'):7.2f} | lane changes {mean('lane_changes'):4.2f} | crashes {mean('crashed'):.0%}"
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Train, evaluate and report."""
+    parser = argparse.ArgumentParser(description="Short AdherenceDQN training run on LaneChange-v0.")
+    parser.add_argument("--timesteps", type=int, default=20_000)
+    parser.add_argument("--theta", type=float, default=0.5, help="the simulated driver's true compliance level")
+    parser.add_argument("--config", default="zoo_configs/tuned/adherence_dqn.yml")
+    parser.add_argument("--tensorboard-log", default="logs/tb")
+    parser.add_argument("--save", default="logs/demo_adherence_dqn.zip")
+    parser.add_argument("--test-episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    kwargs, env_kwargs, _ = read_zoo_hyperparameters(args.config, ENV_ID)
+    env_kwargs["theta"] = args.theta
+    print(f"Training AdherenceDQN on {ENV_ID} (true theta {args.theta}) for {args.timesteps} steps ...")
+    started = time.perf_counter()
+    model = AdherenceDQN(
+        "MlpPolicy", gym.make(ENV_ID, **env_kwargs), tensorboard_log=args.tensorboard_log, seed=args.seed, **kwargs
+    )
+    model.learn(args.timesteps, tb_log_name="AdherenceDQN")
+    model.save(args.save)
+    print(f"... done in {time.perf_counter() - started:.0f} s; model saved to {args.save}")
+
+    estimator = model.compliance_estimator
+    print(
+        f"\ntheta_hat = {model.theta_hat:.3f} (true {args.theta}) from {estimator.n_informative} informative steps; "
+        f"the paper's estimator (every step counts) would say {estimator.observed_compliance_rate:.3f}"
+    )
+    seeds = range(10_000, 10_000 + args.test_episodes)
+    recommendations = []
+
+    def recommend(observation: np.ndarray) -> int:
+        action = int(model.predict(observation, deterministic=True)[0])
+        recommendations.append(action)
+        return action
+
+    alone = run_episodes(lambda observation: 1, gym.make(ENV_ID, **{**env_kwargs, "theta": 0.0}), seeds)
+    assisted = run_episodes(recommend, gym.make(ENV_ID, **env_kwargs), seeds)
+    print(f"\nOn {args.test_episodes} seeded test episodes:")
+    print(f"  driver alone        : {summarize(alone)}")
+    print(f"  with recommendations: {summarize(assisted)}")
+    gain = 1 - np.mean([e["travel_time"] for e in assisted]) / np.mean([e["travel_time"] for e in alone])
+    counts = np.bincount(recommendations, minlength=3) / len(recommendations)
+    shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(ACTION_NAMES, counts, strict=True))
+    print(f"  travel time {gain:+.1%} shorter with recommendations; recommended: {shares}")
+    print(f"\nTensorboard logs: tensorboard --logdir {args.tensorboard_log}")
+
+
+if __name__ == "__main__":
+    main()
