@@ -74,6 +74,8 @@ class TrafficSnapshot:
     :param ego_lateral_offset: ego's lateral offset from its lane's centre, in lane widths (positive is right)
     :param ego_changing_lane: whether the ego is in the middle of a lane change
     :param ego_index: index of the ego in the arrays
+    :param target_lanes: lanes the vehicles are moving into (None: their current lanes); a vehicle changing
+        lanes occupies both for the safety check of a gap
     """
 
     positions: np.ndarray
@@ -83,6 +85,7 @@ class TrafficSnapshot:
     ego_lateral_offset: float = 0.0
     ego_changing_lane: bool = False
     ego_index: int = 0
+    target_lanes: np.ndarray | None = None
 
     @property
     def ego_position(self) -> float:
@@ -296,6 +299,8 @@ def gap_is_safe(
     """
     offsets = snapshot.positions - snapshot.positions[subject]
     in_lane = snapshot.lanes == target_lane
+    if snapshot.target_lanes is not None:
+        in_lane |= snapshot.target_lanes == target_lane
     in_lane[subject] = False
     gaps = np.abs(offsets[in_lane]) - VEHICLE_LENGTH
     if gaps.size and gaps.min() < minimum_gap:
@@ -305,9 +310,7 @@ def gap_is_safe(
         return True
     follower = np.flatnonzero(behind)[np.argmax(offsets[behind])]
     follower_gap = -offsets[follower] - VEHICLE_LENGTH
-    deceleration = idm_acceleration(
-        snapshot.speeds[follower], desired_speed, follower_gap, snapshot.speeds[subject]
-    )
+    deceleration = idm_acceleration(snapshot.speeds[follower], desired_speed, follower_gap, snapshot.speeds[subject])
     return bool(deceleration >= -max_follower_deceleration)
 
 

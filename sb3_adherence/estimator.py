@@ -13,7 +13,7 @@ class ComplianceEstimator:
     """Running estimate of theta from (recommended, baseline, executed) actions.
 
     ``"informative"`` (default) counts only the steps where the recommendation differs from the human's
-    own choice (and could be executed): there ``executed == recommended`` happens exactly when the human
+    own choice (and both could be executed as such): there ``executed == recommended`` happens exactly when the human
     complied, so the running mean is unbiased. When the two coincide the step says nothing about compliance
     and is not counted.
 
@@ -68,22 +68,22 @@ class ComplianceEstimator:
         recommended: np.ndarray,
         baseline: np.ndarray,
         executed: np.ndarray,
-        feasible: np.ndarray | None = None,
+        observable: np.ndarray | None = None,
     ) -> None:
         """Count a batch of steps (one per environment, in order).
 
         :param recommended: recommended actions
         :param baseline: the human's own choices at the same states
         :param executed: the executed actions
-        :param feasible: whether each recommendation could have been executed as such (default: all);
-            an infeasible one is not informative
+        :param observable: whether each step's executed action tells if the human complied (default: all);
+            see ``compliance_observable`` in :mod:`sb3_adherence.contract`
         """
         recommended, baseline, executed = (np.asarray(a).reshape(-1) for a in (recommended, baseline, executed))
         followed = executed == recommended
         disagrees = recommended != baseline
         informative = disagrees.copy()
-        if feasible is not None:
-            informative &= np.asarray(feasible, dtype=bool).reshape(-1)
+        if observable is not None:
+            informative &= np.asarray(observable, dtype=bool).reshape(-1)
         counted = informative if self.mode == "informative" else np.ones_like(informative)
         for is_counted, is_followed in zip(counted, followed, strict=True):
             if is_counted:

@@ -13,8 +13,8 @@ forgetting = st.floats(min_value=0.5, max_value=1.0)
 
 
 def feed(estimator, sequence):
-    for recommended, baseline, executed, feasible in sequence:
-        estimator.update([recommended], [baseline], [executed], [feasible])
+    for recommended, baseline, executed, observable in sequence:
+        estimator.update([recommended], [baseline], [executed], [observable])
 
 
 @given(steps, forgetting, st.sampled_from(["informative", "paper"]))

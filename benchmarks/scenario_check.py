@@ -1,0 +1,182 @@
+"""Check that LaneChange-v0 leaves room for a recommender: the baseline human is slow, good advice helps.
+
+Runs seeded episodes with recommendations ignored (theta = 0, the baseline alone) and with a few scripted
+recommenders at theta = 0.5, prints the paper's table columns and queueing figures, and writes
+benchmarks/results/scenario_check.md.
+
+Usage: ``python benchmarks/scenario_check.py [--episodes 50] [--baseline paper]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from sb3_adherence.envs.lane_change import LaneChangeEnv
+from sb3_adherence.envs.lane_change_logic import (
+    KEEP,
+    LEFT,
+    RIGHT,
+    RoadLayout,
+    TrafficSnapshot,
+    lane_change_allowed,
+    lane_speeds,
+)
+
+Recommender = Callable[[TrafficSnapshot, RoadLayout], int]
+SLOW_SPEED = 10.0 / 3.6  # a vehicle slower than this counts as queued [m/s]
+
+
+def leave_merge_lane_early(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Move from the leftmost lane (where the entrance merges) to the second lane, stay in the straight lanes."""
+    if snapshot.ego_lane == 0:
+        return RIGHT
+    if snapshot.ego_lane >= layout.n_lanes - layout.right_turn_lanes:
+        return LEFT
+    return KEEP
+
+
+def fastest_straight_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Go to the faster of the adjacent lanes that lead straight on; back left out of the right-turn lanes."""
+    straight_lanes = layout.destination_lanes(0)
+    if snapshot.ego_lane not in straight_lanes:
+        return LEFT
+    speeds = lane_speeds(snapshot, layout)
+    allowed = lane_change_allowed(snapshot, layout)
+    best, best_speed = KEEP, speeds[0] + 0.5
+    for action, direction, ok in ((LEFT, -1, allowed[0]), (RIGHT, 1, allowed[1])):
+        if ok and snapshot.ego_lane + direction in straight_lanes and speeds.get(direction, -1.0) > best_speed:
+            best, best_speed = action, speeds[direction]
+    return best
+
+
+def stay_in_straight_lanes(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Keep, except back left out of the right-turn lanes."""
+    return LEFT if snapshot.ego_lane >= layout.n_lanes - layout.right_turn_lanes else KEEP
+
+
+RECOMMENDERS: dict[str, Recommender] = {
+    "leave_merge_lane_early": leave_merge_lane_early,
+    "fastest_straight_lane": fastest_straight_lane,
+    "stay_in_straight_lanes": stay_in_straight_lanes,
+}
+
+
+def run_episodes(recommender: Recommender, theta: float, episodes: int, baseline: str) -> dict[str, float]:
+    """Mean episode figures of one recommender.
+
+    :param recommender: snapshot, layout -> recommended action
+    :param theta: the human's compliance
+    :param episodes: number of episodes, seeds 0..episodes-1
+    :param baseline: the human's baseline name
+    :return: averaged figures
+    """
+    env = LaneChangeEnv(theta=theta, baseline=baseline)
+    rows = []
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        done, queued, steps, reward = False, 0, 0, 0.0
+        while not done:
+            _, step_reward, terminated, truncated, info = env.step(recommender(env.snapshot(), env.layout))
+            reward += step_reward
+            queued += int(np.count_nonzero(env.snapshot().speeds[1:] < SLOW_SPEED))
+            steps += 1
+            done = terminated or truncated
+        components = info["episode_reward_components"]
+        rows.append(
+            [
+                info["average_speed_kmh"],
+                info["travel_time"],
+                reward,
+                components["speed"],
+                components["lane_change"],
+                components["safety"],
+                components["missed_lane_change"],
+                info["lane_changes"],
+                float(info["crashed"]),
+                float(info["missed_route"]),
+                float(truncated),
+                queued / steps,
+            ]
+        )
+    keys = (
+        "average_speed_kmh",
+        "travel_time_s",
+        "reward",
+        "speed",
+        "lane_change",
+        "safety",
+        "missed_lane_change",
+        "lane_changes",
+        "crash_rate",
+        "missed_route_rate",
+        "timeout_rate",
+        "queued_vehicles",
+    )
+    return dict(zip(keys, np.mean(rows, axis=0).tolist(), strict=True))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--baseline", default="paper")
+    parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "scenario_check.md")
+    args = parser.parse_args()
+
+    start = time.perf_counter()
+    ignored = run_episodes(lambda snapshot, layout: KEEP, 0.0, args.episodes, args.baseline)
+    results = {"baseline only (theta=0)": ignored}
+    for name, recommender in RECOMMENDERS.items():
+        results[f"{name} (theta=0.5)"] = run_episodes(recommender, 0.5, args.episodes, args.baseline)
+    elapsed = time.perf_counter() - start
+
+    base_time = results["baseline only (theta=0)"]["travel_time_s"]
+    columns = list(next(iter(results.values())))
+    lines = ["| run | " + " | ".join(columns) + " | travel-time gain |", "|---" * (len(columns) + 2) + "|"]
+    for name, row in results.items():
+        gain = 100.0 * (base_time - row["travel_time_s"]) / base_time
+        lines.append(f"| {name} | " + " | ".join(f"{row[c]:.2f}" for c in columns) + f" | {gain:.1f}% |")
+    best = min((n for n in results if "theta=0.5" in n), key=lambda n: results[n]["travel_time_s"])
+    best_gain = 100.0 * (base_time - results[best]["travel_time_s"]) / base_time
+    base = results["baseline only (theta=0)"]
+    verdict = (
+        f"Baseline average speed {base['average_speed_kmh']:.1f} km/h (limit 55); best recommender '{best}' "
+        f"cuts the travel time by {best_gain:.1f}% (needs >= 10%): {'PASS' if best_gain >= 10.0 else 'FAIL'}."
+    )
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        commit_id = commit.stdout.strip()
+    except (subprocess.CalledProcessError, FileNotFoundError):
+        commit_id = "uncommitted"
+    report = "\n".join(
+        [
+            "# LaneChange-v0 scenario check",
+            "",
+            f"- command: `python {' '.join(sys.argv)}`",
+            f"- commit: {commit_id} (working tree may differ)",
+            f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
+            f"- date: {datetime.date.today().isoformat()}, {args.episodes} episodes per row "
+            f"(seeds 0..{args.episodes - 1}), baseline '{args.baseline}', {elapsed:.0f} s",
+            "- queued_vehicles: mean number of other vehicles slower than 10 km/h, per step",
+            "",
+            *lines,
+            "",
+            verdict,
+            "",
+        ]
+    )
+    print(report)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(report)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,159 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from sb3_adherence import ComplianceEstimator
+from sb3_adherence.contract import parse_step_infos
+from sb3_adherence.envs.lane_change import (
+    EXECUTED_ARROW_COLOR,
+    RECOMMENDED_ARROW_COLOR,
+    LaneChangeEnv,
+)
+from sb3_adherence.envs.lane_change_logic import KEEP
+
+END_KEYS = ("travel_time", "average_speed_kmh", "lane_changes", "crashed", "episode_reward_components")
+COMPONENTS = {"speed", "lane_change", "safety", "missed_lane_change"}
+
+
+def run(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    trajectory = [obs]
+    for action in actions:
+        obs, reward, terminated, truncated, info = env.step(action)
+        trajectory.append((obs, reward, terminated, truncated, info))
+        if terminated or truncated:
+            break
+    return trajectory
+
+
+def test_env_checkers():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gym_check_env(LaneChangeEnv(), skip_render_check=True)
+        sb3_check_env(LaneChangeEnv())
+
+
+def test_same_seed_same_trajectory_and_different_seed_different_traffic():
+    actions = np.random.default_rng(0).integers(0, 3, size=40)
+    first, second = run(LaneChangeEnv(), 3, actions), run(LaneChangeEnv(), 3, actions)
+    assert len(first) == len(second)
+    np.testing.assert_array_equal(first[0], second[0])
+    for a, b in zip(first[1:], second[1:], strict=True):
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:4] == b[1:4]
+        assert a[4].keys() == b[4].keys()
+        for key in a[4]:
+            np.testing.assert_equal(a[4][key], b[4][key])
+    env = LaneChangeEnv()
+    env.reset(seed=3)
+    positions_3 = env.snapshot().positions
+    env.reset(seed=4)
+    assert positions_3.shape != env.snapshot().positions.shape or not np.allclose(positions_3, env.snapshot().positions)
+
+
+def test_info_contract_and_episode_end_keys():
+    env = LaneChangeEnv(theta=0.5)
+    trajectory = run(env, 0, np.random.default_rng(1).integers(0, 3, size=200))
+    for _, reward, _terminated, _truncated, info in trajectory[1:]:
+        parse_step_infos([info], 3)
+        assert set(info["reward_components"]) == COMPONENTS
+        assert reward == pytest.approx(sum(info["reward_components"].values()))
+        assert abs(reward) < 20.0
+        if info["action_masked"] or info["safety_refused"]:
+            assert info["executed_action"] == KEEP
+    *_, terminated, truncated, info = trajectory[-1]
+    assert terminated or truncated
+    for key in END_KEYS:
+        assert key in info
+    assert 0.0 < info["average_speed_kmh"] < 60.0
+
+
+def test_masking_in_env_at_left_edge():
+    env = LaneChangeEnv(theta=1.0)
+    env.reset(seed=0)
+    assert env.snapshot().ego_lane == 0  # the ego starts in the leftmost freeway lane
+    _, _, _, _, info = env.step(0)
+    assert info["action_masked"] and info["executed_action"] == KEEP and info["recommended_action"] == 0
+
+
+def test_compliance_rate_within_binomial_error():
+    theta = 0.5
+    env = LaneChangeEnv(theta=theta, config={"time_limit_s": 60.0, "safety_check": False})
+    complied = counted = 0
+    rng = np.random.default_rng(0)
+    for seed in range(40):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(int(rng.integers(0, 3)))
+            done = terminated or truncated
+            allowed = info["allowed_actions"]
+            # Only where the two differ and neither would be masked does the execution reveal compliance.
+            if info["recommended_action"] == info["baseline_action"]:
+                continue
+            if not (allowed[info["recommended_action"]] and allowed[info["baseline_action"]]):
+                continue
+            counted += 1
+            complied += info["executed_action"] == info["recommended_action"]
+    assert counted > 100
+    rate = complied / counted
+    assert abs(rate - theta) < 4 * np.sqrt(theta * (1 - theta) / counted)
+
+
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ({"no_such_key": 1}, "Unknown LaneChangeEnv config keys"),
+        ({"theta": 1.5}, "probability"),
+        ({"road_length": -1.0}, "positive"),
+        ({"lanes_count": 2, "right_turn_lanes": 2}, "right_turn_lanes"),
+        ({"baseline": "nobody"}, "baseline"),
+        ({"simulation_frequency": 7, "policy_frequency": 2}, "multiple"),
+        ({"fixed_vehicles": [[10.0, 9, 0]]}, "fixed_vehicles"),
+    ],
+)
+def test_config_validation(config, message):
+    with pytest.raises(ValueError, match=message):
+        LaneChangeEnv(config=config)
+
+
+def test_mobil_and_callable_baselines():
+    env = LaneChangeEnv(baseline="mobil", theta=0.0)
+    run(env, 0, [1] * 5)
+    env = LaneChangeEnv(baseline=lambda snapshot, layout: np.array([0.0, 1.0, 0.0]), theta=0.0)
+    for _, _, _, _, info in run(env, 0, [2] * 5)[1:]:
+        assert info["executed_action"] == KEEP
+
+
+def test_render_has_road_and_arrows():
+    env = LaneChangeEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(2)
+    frame = env.render()
+    env.close()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.mean() > 10
+    pixels = frame.reshape(-1, 3)
+    for color in (RECOMMENDED_ARROW_COLOR, EXECUTED_ARROW_COLOR):
+        assert np.any(np.all(pixels == color, axis=1)), f"no pixel of arrow colour {color}"
+
+
+def test_theta_estimate_from_the_env_is_unbiased_where_masking_would_bias_it():
+    """Masked or refused choices are flagged, so the informative estimate stays within binomial error."""
+    theta = 0.3
+    env = gym.make("LaneChange-v0", theta=theta)
+    informative = ComplianceEstimator()
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    for _ in range(4000):
+        _, _, terminated, truncated, info = env.step(int(rng.integers(3)))
+        steps = parse_step_infos([info], 3)
+        informative.update(*steps[:3], steps.compliance_observable)
+        if terminated or truncated:
+            env.reset()
+    standard_error = np.sqrt(theta * (1 - theta) / informative.n_informative)
+    assert informative.n_informative > 500
+    assert abs(informative.theta_hat - theta) < 4 * standard_error
