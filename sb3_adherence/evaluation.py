@@ -10,8 +10,10 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-#: The episode-end info keys of LaneChange-v0 that evaluations report (besides the return).
+#: Scalars LaneChange-v0 puts in the info of an episode's final step, reported by evaluations and callbacks.
 EPISODE_METRICS = ("travel_time", "average_speed_kmh", "lane_changes", "crashed")
+#: Key of the final step's dict of summed reward components (speed, lane_change, safety, missed_lane_change).
+REWARD_COMPONENTS_KEY = "episode_reward_components"
 
 
 def run_episodes(
@@ -22,8 +24,8 @@ def run_episodes(
     :param recommend: observation -> recommended action
     :param env: the environment (its true compliance level is its own)
     :param seeds: one episode per seed, reset with that seed
-    :return: per episode: ``return``, the :data:`EPISODE_METRICS` and each entry of
-        ``episode_reward_components`` found in the final step's info
+    :return: per episode: ``return``, the :data:`EPISODE_METRICS` and each entry of the
+        :data:`REWARD_COMPONENTS_KEY` dict found in the final step's info
     """
     episodes = []
     for seed in seeds:
@@ -35,7 +37,7 @@ def run_episodes(
             done = terminated or truncated
         episode = {"return": episode_return}
         episode.update({key: float(info[key]) for key in EPISODE_METRICS if key in info})
-        episode.update({key: float(value) for key, value in info.get("episode_reward_components", {}).items()})
+        episode.update({key: float(value) for key, value in info.get(REWARD_COMPONENTS_KEY, {}).items()})
         episodes.append(episode)
     return episodes
 

@@ -1,0 +1,24 @@
+# PROVISIONAL: a faster-learning set for adherence_dqn, chosen by hand (standard DQN practice), not yet tuned on
+# LaneChange-v0. Replace with the result of `-optimize` (see zoo_configs/README.md).
+LaneChange-v0:
+  # ~1500 episodes of ~40 decisions.
+  n_timesteps: !!float 6e4
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[128, 128], activation_fn=nn.ReLU)"
+  learning_rate: !!float 5e-4
+  gamma: 0.95
+  batch_size: 64
+  buffer_size: 60000
+  learning_starts: 1000
+  train_freq: 1
+  gradient_steps: 1
+  target_update_interval: 500
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.05
+  exploration_fraction: 0.3
+  # Online unbiased compliance estimate (theta_estimator: informative, the default); the baseline term is the
+  # expectation over the driver's own choice where the env reports its probabilities (baseline_target default).
+  env_kwargs:
+    theta: 0.5
+    baseline: paper
+  callback: sb3_adherence.callbacks.EpisodeMetricsCallback
