@@ -24,7 +24,6 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle
 
 from sb3_adherence.compliance import SimulatedDriver
-from sb3_adherence.contract import COMPLIANCE_OBSERVABLE
 from sb3_adherence.envs.lane_change_logic import (
     ENTRANCE_LANE,
     KEEP,
@@ -485,18 +484,15 @@ class LaneChangeEnv(AbstractEnv):
         if not self.action_space.contains(recommended):
             raise ValueError(f"Action {action!r} is outside Discrete(3): use 0 (left), 1 (keep) or 2 (right).")
         cfg = self.config
-        chosen = self.driver.respond(recommended)
+        # The human's action is ``executed``; the road or the safety module may turn a change into keep, which
+        # makes that override part of the dynamics of the executed action (so Q is learnt for every action).
+        executed = self.driver.respond(recommended)
         decision = self.snapshot()
         allowed = lane_change_allowed(decision, self._layout, cfg["lane_change_duration"])
-        executed, masked, refused = self._outcome(chosen, decision, allowed)
-        if executed != KEEP:
-            self._target_lane[0] = decision.ego_lane + (1 if executed == RIGHT else -1)
+        applied, masked, refused = self._outcome(executed, decision, allowed)
+        if applied != KEEP:
+            self._target_lane[0] = decision.ego_lane + (1 if applied == RIGHT else -1)
             self._lane_changes += 1
-        # The executed action tells whether the human complied only if both choices would be executed as such.
-        compliance_observable = all(
-            self._outcome(choice, decision, allowed)[0] == choice
-            for choice in (recommended, self.driver.baseline_action)
-        )
 
         self._traffic_decisions()
         self._simulate()
@@ -505,7 +501,7 @@ class LaneChangeEnv(AbstractEnv):
         result = self.snapshot()
         crashed = bool(self._crashed[0])
         components = reward_components(
-            decision, executed, result, self._layout, self._weights, cfg["lane_change_duration"], crashed
+            decision, applied, result, self._layout, self._weights, cfg["lane_change_duration"], crashed
         )
         for key, value in components.items():
             self._episode_components[key] += value
@@ -514,11 +510,10 @@ class LaneChangeEnv(AbstractEnv):
         truncated = not terminated and self.time >= cfg["time_limit_s"] - 1e-9
 
         info: dict[str, Any] = {
-            "chosen_action": chosen,
+            "applied_action": applied,
             "action_masked": masked,
             "allowed_actions": np.array([allowed[0], True, allowed[1]]),
             "safety_refused": refused,
-            COMPLIANCE_OBSERVABLE: compliance_observable,
             "reward_components": components,
             "speed_kmh": result.ego_speed * 3.6,
             "lane": result.ego_lane,

@@ -211,9 +211,7 @@ class AdherenceDQN(DQN):
     ) -> None:
         assert isinstance(self.action_space, spaces.Discrete)
         steps = parse_step_infos(infos, int(self.action_space.n))
-        self.compliance_estimator.update(
-            steps.recommended_actions, steps.baseline_actions, steps.executed_actions, steps.compliance_observable
-        )
+        self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
         self.n_finished_episodes += int(np.sum(dones))
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 

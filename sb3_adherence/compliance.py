@@ -75,8 +75,7 @@ class SimulatedDriver:
         """Observe the next state and return the step's info fields of the adherence contract.
 
         :param recommended_action: the recommendation of this step
-        :param executed_action: what the environment executed (it may differ from what the human chose, e.g.
-            when a lane change is impossible and is executed as keep)
+        :param executed_action: what the human did (see ``executed_action`` in :mod:`sb3_adherence.contract`)
         :param next_baseline_probs: the baseline distribution at the returned observation
         :return: the contract's info fields
         """

@@ -4,15 +4,13 @@ Every ``step`` of such an environment returns, in its ``info`` dict:
 
 - ``recommended_action``: the action the agent recommended (the action passed to ``step``);
 - ``baseline_action``: the human's own choice at this step's state;
-- ``executed_action``: the action the human actually executed;
+- ``executed_action``: the action the human actually took (the recommendation if it complied, else its own
+  choice). An env that may still override it (no lane there, a safety system) treats the override as part of
+  the dynamics of that action and reports it under a key of its own;
 - ``next_baseline_action``: the human's own choice at the returned observation
   (also on the last step of an episode, where it refers to the terminal observation);
 - ``next_baseline_probs`` (optional): the human's baseline distribution over the actions
-  at the returned observation;
-- ``compliance_observable`` (optional, default True): False when the executed action cannot tell whether the
-  human complied, because the env would not have executed the recommendation or the human's own choice as
-  such (e.g. a lane change where there is no lane, or one refused by a safety check); the theta estimator
-  does not count such a step.
+  at the returned observation.
 
 This module is the one place that names these keys and checks them.
 """
@@ -30,7 +28,6 @@ BASELINE_ACTION = "baseline_action"
 EXECUTED_ACTION = "executed_action"
 NEXT_BASELINE_ACTION = "next_baseline_action"
 NEXT_BASELINE_PROBS = "next_baseline_probs"
-COMPLIANCE_OBSERVABLE = "compliance_observable"
 
 REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
 
@@ -52,7 +49,6 @@ class AdherenceSteps(NamedTuple):
     :param next_baseline_probs: shape (n_envs, n_actions); rows of environments that gave no
         probabilities hold the one-hot vector of ``next_baseline_action``
     :param has_probs: shape (n_envs,), whether the environment gave ``next_baseline_probs``
-    :param compliance_observable: shape (n_envs,), whether the executed action tells if the human complied
     """
 
     recommended_actions: np.ndarray
@@ -61,7 +57,6 @@ class AdherenceSteps(NamedTuple):
     next_baseline_actions: np.ndarray
     next_baseline_probs: np.ndarray
     has_probs: np.ndarray
-    compliance_observable: np.ndarray
 
 
 def check_theta(theta: float, name: str = "theta") -> float:
@@ -144,7 +139,6 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
     actions = np.zeros((4, n_envs), dtype=np.int64)
     probs = np.zeros((n_envs, n_actions), dtype=np.float32)
     has_probs = np.zeros(n_envs, dtype=bool)
-    observable = np.ones(n_envs, dtype=bool)
     for env_index, info in enumerate(infos):
         missing = [key for key in REQUIRED_KEYS if key not in info]
         if missing:
@@ -163,5 +157,4 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
             has_probs[env_index] = True
         else:
             probs[env_index, actions[3, env_index]] = 1.0
-        observable[env_index] = bool(info.get(COMPLIANCE_OBSERVABLE, True))
-    return AdherenceSteps(*actions, next_baseline_probs=probs, has_probs=has_probs, compliance_observable=observable)
+    return AdherenceSteps(*actions, next_baseline_probs=probs, has_probs=has_probs)

@@ -13,7 +13,7 @@ class ComplianceEstimator:
     """Running estimate of theta from (recommended, baseline, executed) actions.
 
     ``"informative"`` (default) counts only the steps where the recommendation differs from the human's
-    own choice (and both could be executed as such): there ``executed == recommended`` happens exactly when the human
+    own choice: there ``executed == recommended`` happens exactly when the human
     complied, so the running mean is unbiased. When the two coincide the step says nothing about compliance
     and is not counted.
 
@@ -43,7 +43,6 @@ class ComplianceEstimator:
         # Plain totals over all steps, for monitoring.
         self.n_steps = 0
         self.n_informative = 0
-        self.n_disagreements = 0
         self.n_executed_recommended = 0
 
     @property
@@ -61,29 +60,18 @@ class ComplianceEstimator:
     @property
     def disagreement_rate(self) -> float:
         """Fraction of all steps where the recommendation differed from the human's own choice."""
-        return self.n_disagreements / self.n_steps if self.n_steps else float("nan")
+        return self.n_informative / self.n_steps if self.n_steps else float("nan")
 
-    def update(
-        self,
-        recommended: np.ndarray,
-        baseline: np.ndarray,
-        executed: np.ndarray,
-        observable: np.ndarray | None = None,
-    ) -> None:
+    def update(self, recommended: np.ndarray, baseline: np.ndarray, executed: np.ndarray) -> None:
         """Count a batch of steps (one per environment, in order).
 
         :param recommended: recommended actions
         :param baseline: the human's own choices at the same states
         :param executed: the executed actions
-        :param observable: whether each step's executed action tells if the human complied (default: all);
-            see ``compliance_observable`` in :mod:`sb3_adherence.contract`
         """
         recommended, baseline, executed = (np.asarray(a).reshape(-1) for a in (recommended, baseline, executed))
         followed = executed == recommended
-        disagrees = recommended != baseline
-        informative = disagrees.copy()
-        if observable is not None:
-            informative &= np.asarray(observable, dtype=bool).reshape(-1)
+        informative = recommended != baseline
         counted = informative if self.mode == "informative" else np.ones_like(informative)
         for is_counted, is_followed in zip(counted, followed, strict=True):
             if is_counted:
@@ -91,5 +79,4 @@ class ComplianceEstimator:
                 self.counted_weight = self.forgetting * self.counted_weight + 1.0
         self.n_steps += len(recommended)
         self.n_informative += int(informative.sum())
-        self.n_disagreements += int(disagrees.sum())
         self.n_executed_recommended += int(followed.sum())

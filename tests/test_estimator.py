@@ -8,13 +8,13 @@ from hypothesis import strategies as st
 from sb3_adherence import ComplianceEstimator
 
 actions = st.integers(min_value=0, max_value=2)
-steps = st.lists(st.tuples(actions, actions, actions, st.booleans()), min_size=1, max_size=60)
+steps = st.lists(st.tuples(actions, actions, actions), min_size=1, max_size=60)
 forgetting = st.floats(min_value=0.5, max_value=1.0)
 
 
 def feed(estimator, sequence):
-    for recommended, baseline, executed, observable in sequence:
-        estimator.update([recommended], [baseline], [executed], [observable])
+    for recommended, baseline, executed in sequence:
+        estimator.update([recommended], [baseline], [executed])
 
 
 @given(steps, forgetting, st.sampled_from(["informative", "paper"]))
@@ -28,7 +28,7 @@ def test_estimate_is_a_probability(sequence, factor, mode):
 def test_informative_estimate_is_the_mean_over_informative_steps(sequence):
     estimator = ComplianceEstimator("informative")
     feed(estimator, sequence)
-    followed = [e == r for r, b, e, f in sequence if r != b and f]
+    followed = [e == r for r, b, e in sequence if r != b]
     expected = np.mean(followed) if followed else estimator.initial_theta
     assert estimator.theta_hat == pytest.approx(expected)
 
@@ -37,7 +37,7 @@ def test_informative_estimate_is_the_mean_over_informative_steps(sequence):
 def test_paper_estimate_is_the_mean_over_all_steps(sequence):
     estimator = ComplianceEstimator("paper")
     feed(estimator, sequence)
-    assert estimator.theta_hat == pytest.approx(np.mean([e == r for r, b, e, f in sequence]))
+    assert estimator.theta_hat == pytest.approx(np.mean([e == r for r, b, e in sequence]))
 
 
 @given(steps, actions, actions)
@@ -53,7 +53,7 @@ def test_steps_where_recommendation_equals_baseline_do_not_move_the_estimate(seq
 def test_forgetting_weights_counted_steps_geometrically(sequence, factor):
     estimator = ComplianceEstimator("informative", factor)
     feed(estimator, sequence)
-    followed = [e == r for r, b, e, f in sequence if r != b and f]
+    followed = [e == r for r, b, e in sequence if r != b]
     if followed:
         weights = factor ** np.arange(len(followed))[::-1]
         assert estimator.theta_hat == pytest.approx(np.dot(weights, followed) / weights.sum())

@@ -64,7 +64,9 @@ def test_info_contract_and_episode_end_keys():
         assert reward == pytest.approx(sum(info["reward_components"].values()))
         assert abs(reward) < 20.0
         if info["action_masked"] or info["safety_refused"]:
-            assert info["executed_action"] == KEEP
+            assert info["applied_action"] == KEEP
+        else:
+            assert info["applied_action"] == info["executed_action"]
     *_, terminated, truncated, info = trajectory[-1]
     assert terminated or truncated
     for key in END_KEYS:
@@ -77,7 +79,8 @@ def test_masking_in_env_at_left_edge():
     env.reset(seed=0)
     assert env.snapshot().ego_lane == 0  # the ego starts in the leftmost freeway lane
     _, _, _, _, info = env.step(0)
-    assert info["action_masked"] and info["executed_action"] == KEEP and info["recommended_action"] == 0
+    assert info["recommended_action"] == info["executed_action"] == 0
+    assert info["action_masked"] and info["applied_action"] == KEEP
 
 
 def test_compliance_rate_within_binomial_error():
@@ -91,11 +94,8 @@ def test_compliance_rate_within_binomial_error():
         while not done:
             _, _, terminated, truncated, info = env.step(int(rng.integers(0, 3)))
             done = terminated or truncated
-            allowed = info["allowed_actions"]
-            # Only where the two differ and neither would be masked does the execution reveal compliance.
+            # Only where the two differ does the executed action reveal compliance.
             if info["recommended_action"] == info["baseline_action"]:
-                continue
-            if not (allowed[info["recommended_action"]] and allowed[info["baseline_action"]]):
                 continue
             counted += 1
             complied += info["executed_action"] == info["recommended_action"]
@@ -126,7 +126,7 @@ def test_mobil_and_callable_baselines():
     run(env, 0, [1] * 5)
     env = LaneChangeEnv(baseline=lambda snapshot, layout: np.array([0.0, 1.0, 0.0]), theta=0.0)
     for _, _, _, _, info in run(env, 0, [2] * 5)[1:]:
-        assert info["executed_action"] == KEEP
+        assert info["executed_action"] == info["applied_action"] == KEEP
 
 
 def test_render_has_road_and_arrows():
@@ -142,7 +142,7 @@ def test_render_has_road_and_arrows():
 
 
 def test_theta_estimate_from_the_env_is_unbiased_where_masking_would_bias_it():
-    """Masked or refused choices are flagged, so the informative estimate stays within binomial error."""
+    """The human's action, not the road's override, is the executed one: the estimate has binomial error only."""
     theta = 0.3
     env = gym.make("LaneChange-v0", theta=theta)
     informative = ComplianceEstimator()
@@ -151,7 +151,7 @@ def test_theta_estimate_from_the_env_is_unbiased_where_masking_would_bias_it():
     for _ in range(4000):
         _, _, terminated, truncated, info = env.step(int(rng.integers(3)))
         steps = parse_step_infos([info], 3)
-        informative.update(*steps[:3], steps.compliance_observable)
+        informative.update(*steps[:3])
         if terminated or truncated:
             env.reset()
     standard_error = np.sqrt(theta * (1 - theta) / informative.n_informative)
