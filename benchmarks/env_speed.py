@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import datetime
 import os
-import platform
 import pstats
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers highway-fast-v0)
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import provenance_markdown  # noqa: E402
 
 import sb3_adherence.envs.lane_change  # noqa: F401  (the module under test)
 from sb3_adherence.envs.lane_change import LaneChangeEnv
@@ -66,19 +66,12 @@ def main() -> None:
         profiler.runcall(measure, lane_change, args.steps, lane_change_step_s)
         pstats.Stats(profiler).sort_stats("cumulative").print_stats(15)
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        commit_id = commit.stdout.strip()
-    except (subprocess.CalledProcessError, FileNotFoundError):
-        commit_id = "uncommitted"
     report = "\n".join(
         [
             "# Environment speed",
             "",
-            f"- command: `python {' '.join(sys.argv)}`",
-            f"- commit: {commit_id} (working tree may differ)",
-            f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}, one core",
-            f"- date: {datetime.date.today().isoformat()}",
+            provenance_markdown().rstrip(),
+            "- both envs measured one after the other in this one process, pinned to one core",
             "",
             "| env | steps/s | simulated s per s | simulated s per step |",
             "|---|---|---|---|",

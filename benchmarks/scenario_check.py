@@ -10,15 +10,16 @@ Usage: ``python benchmarks/scenario_check.py [--episodes 50] [--baseline paper]`
 from __future__ import annotations
 
 import argparse
-import datetime
-import platform
-import subprocess
+import os
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import provenance_markdown  # noqa: E402
 
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change_logic import (
@@ -70,18 +71,18 @@ RECOMMENDERS: dict[str, Recommender] = {
 }
 
 
-def run_episodes(recommender: Recommender, theta: float, episodes: int, baseline: str) -> dict[str, float]:
+def run_episodes(recommender: Recommender, theta: float, seeds: range, baseline: str) -> dict[str, float]:
     """Mean episode figures of one recommender.
 
     :param recommender: snapshot, layout -> recommended action
     :param theta: the human's compliance
-    :param episodes: number of episodes, seeds 0..episodes-1
+    :param seeds: one episode per seed
     :param baseline: the human's baseline name
     :return: averaged figures
     """
     env = LaneChangeEnv(theta=theta, baseline=baseline)
     rows = []
-    for seed in range(episodes):
+    for seed in seeds:
         env.reset(seed=seed)
         done, queued, steps, reward = False, 0, 0, 0.0
         while not done:
@@ -121,21 +122,26 @@ def run_episodes(recommender: Recommender, theta: float, episodes: int, baseline
         "timeout_rate",
         "queued_vehicles",
     )
-    return dict(zip(keys, np.mean(rows, axis=0).tolist(), strict=True))
+    figures = dict(zip(keys, np.mean(rows, axis=0).tolist(), strict=True))
+    # 95% normal-approximation half-width of the mean travel time (the episodes are independent seeds).
+    figures["travel_time_ci95"] = 1.96 * float(np.std([row[1] for row in rows], ddof=1)) / np.sqrt(len(rows))
+    return figures
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed-start", type=int, default=0, help="episodes use seeds seed_start, seed_start + 1, ...")
     parser.add_argument("--baseline", default="paper")
     parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "scenario_check.md")
     args = parser.parse_args()
 
     start = time.perf_counter()
-    ignored = run_episodes(lambda snapshot, layout: KEEP, 0.0, args.episodes, args.baseline)
+    seeds = range(args.seed_start, args.seed_start + args.episodes)
+    ignored = run_episodes(lambda snapshot, layout: KEEP, 0.0, seeds, args.baseline)
     results = {"baseline only (theta=0)": ignored}
     for name, recommender in RECOMMENDERS.items():
-        results[f"{name} (theta=0.5)"] = run_episodes(recommender, 0.5, args.episodes, args.baseline)
+        results[f"{name} (theta=0.5)"] = run_episodes(recommender, 0.5, seeds, args.baseline)
     elapsed = time.perf_counter() - start
 
     base_time = results["baseline only (theta=0)"]["travel_time_s"]
@@ -151,20 +157,13 @@ def main() -> None:
         f"Baseline average speed {base['average_speed_kmh']:.1f} km/h (limit 55); best recommender '{best}' "
         f"cuts the travel time by {best_gain:.1f}% (needs >= 10%): {'PASS' if best_gain >= 10.0 else 'FAIL'}."
     )
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
-        commit_id = commit.stdout.strip()
-    except (subprocess.CalledProcessError, FileNotFoundError):
-        commit_id = "uncommitted"
     report = "\n".join(
         [
             "# LaneChange-v0 scenario check",
             "",
-            f"- command: `python {' '.join(sys.argv)}`",
-            f"- commit: {commit_id} (working tree may differ)",
-            f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
-            f"- date: {datetime.date.today().isoformat()}, {args.episodes} episodes per row "
-            f"(seeds 0..{args.episodes - 1}), baseline '{args.baseline}', {elapsed:.0f} s",
+            provenance_markdown().rstrip(),
+            f"- {args.episodes} episodes per row (seeds {seeds.start}..{seeds.stop - 1}, the same for every row), "
+            f"baseline '{args.baseline}', {elapsed:.0f} s",
             "- queued_vehicles: mean number of other vehicles slower than 10 km/h, per step",
             "",
             *lines,

@@ -193,7 +193,9 @@ class LaneChangeEnv(AbstractEnv):
                 "time_limit_s": 120.0,
                 "theta": 0.5,
                 "baseline": "paper",
-                "baseline_congestion_speed_kmh": 25.0,
+                # The paper gives no value. An impatient driver (changes below ~2/3 of the limit) drifts into the
+                # queued right-turn lanes now and then, which is what a recommender can prevent.
+                "baseline_congestion_speed_kmh": 35.0,
                 "mobil_gain_threshold_kmh": 5.0,
                 "lane_change_duration": 2.0,
                 "safety_check": True,
@@ -678,13 +680,14 @@ class LaneChangeEnv(AbstractEnv):
             self._heading[slots] = heading + v * np.sin(beta) / (VEHICLE_LENGTH / 2) * dt
             self._speed[slots] = np.maximum(v + acceleration * dt, 0.0)
 
-            # Collisions: only overlapping bounding boxes of nearby vehicles can collide on a straight road.
+            # Collisions of the ego (slot 0) only: overlapping bounding boxes on a straight road. Contacts between
+            # traffic vehicles are not crashes here, or their wrecks would block a lane for the whole episode.
             x, y = self._x[slots], self._y[slots]
-            overlap = (np.abs(x[None, :] - x[:, None]) < VEHICLE_LENGTH) & (
-                np.abs(y[None, :] - y[:, None]) < VEHICLE_WIDTH
-            )
-            np.fill_diagonal(overlap, False)
-            self._crashed[slots] |= overlap.any(axis=1)
+            hit = (np.abs(x - x[0]) < VEHICLE_LENGTH) & (np.abs(y - y[0]) < VEHICLE_WIDTH)
+            hit[0] = False
+            if hit.any():
+                self._crashed[slots[hit]] = True
+                self._crashed[0] = True
             self.steps += 1
             if self.render_mode == "human" and self.viewer is not None:
                 self._sync_objects()
