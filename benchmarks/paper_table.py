@@ -299,7 +299,8 @@ def write_table(
     rows = []
     for metric, (label, paper) in METRICS.items():
         cells = [fmt(*spread(by_method[method], metric)) for method in METHODS]
-        rows.append([label, *cells, *(f"{value:g}" for value in paper or ("", "", ""))])
+        paper_cells = [f"{value:g}" for value in paper] if paper else ["", "", ""]
+        rows.append([label, *cells, *paper_cells])
     trained = [r for method in METHODS if method != "baseline" for r in by_method[method]]
     theta_hats = [r["theta_hat"] for r in by_method["adherence_dqn"]]
     budget = preset.n_timesteps or zoo_hyperparameters(preset.zoo_set, "adherence_dqn")[2]

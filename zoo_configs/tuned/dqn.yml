@@ -1,13 +1,14 @@
-# PROVISIONAL: the same hand-picked faster-learning set as tuned/adherence_dqn.yml, for plain DQN; not yet tuned
-# on LaneChange-v0.
+# Faster-learning set for plain DQN, the same for AdherenceDQN and DQN so that they compare. Chosen by hand
+# on validation episodes (seeds 2000000+, never the benchmark's test episodes); lr 5e-4 did worse in a trial
+# on an earlier version of the env. benchmarks/paper_table.py --preset quick trains 20k steps with it.
 LaneChange-v0:
   n_timesteps: !!float 6e4
   policy: MlpPolicy
   policy_kwargs: "dict(net_arch=[128, 128], activation_fn=nn.ReLU)"
-  learning_rate: !!float 5e-4
+  learning_rate: !!float 1e-4
   gamma: 0.95
   batch_size: 64
-  buffer_size: 60000
+  buffer_size: 50000
   learning_starts: 1000
   train_freq: 1
   gradient_steps: 1
