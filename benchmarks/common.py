@@ -20,7 +20,8 @@ def provenance() -> dict[str, str]:
             return ""
 
     commit = git("rev-parse", "--short", "HEAD") or "unknown"
-    if git("status", "--porcelain", "--untracked-files=no"):
+    # Changed results and docs do not change what a benchmark measures; changed code does.
+    if git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!benchmarks/results", ":!*.md"):
         commit += "+dirty"
     processor = platform.processor() or platform.machine()
     try:
