@@ -41,3 +41,11 @@ def provenance() -> dict[str, str]:
 def provenance_markdown() -> str:
     """The provenance as markdown lines."""
     return "\n".join(f"- {key}: `{value}`" for key, value in provenance().items()) + "\n"
+
+
+def write_report(path: str | os.PathLike, text: str) -> None:
+    """Print a benchmark's markdown report and write it to ``path``."""
+    print(text)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as file:
+        file.write(text)

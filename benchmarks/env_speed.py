@@ -20,7 +20,7 @@ import gymnasium as gym
 import highway_env  # noqa: F401  (registers highway-fast-v0)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance_markdown  # noqa: E402
+from common import provenance_markdown, write_report  # noqa: E402
 
 import sb3_adherence.envs.lane_change  # noqa: F401  (the module under test)
 from sb3_adherence.envs.lane_change import LaneChangeEnv
@@ -82,9 +82,7 @@ def main() -> None:
             "",
         ]
     )
-    print(report)
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(report)
+    write_report(args.output, report)
 
 
 if __name__ == "__main__":

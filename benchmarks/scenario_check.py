@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance_markdown  # noqa: E402
+from common import provenance_markdown, write_report  # noqa: E402
 
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change_logic import (
@@ -172,9 +172,7 @@ def main() -> None:
             "",
         ]
     )
-    print(report)
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(report)
+    write_report(args.output, report)
 
 
 if __name__ == "__main__":

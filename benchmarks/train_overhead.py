@@ -19,7 +19,7 @@ import torch as th
 from stable_baselines3 import DQN
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance_markdown  # noqa: E402
+from common import provenance_markdown, write_report  # noqa: E402
 
 from sb3_adherence import AdherenceDQN  # noqa: E402
 from sb3_adherence.tabular import FiniteMDPEnv  # noqa: E402
@@ -106,11 +106,7 @@ def main() -> None:
     ]
     for label, (medians, ratio) in results.items():
         lines.append(f"| {label} | {medians['AdherenceDQN'] * 1e3:.3f} | {medians['DQN'] * 1e3:.3f} | {ratio:.3f} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
-    with open(args.output, "w") as output:
-        output.write(text)
+    write_report(args.output, "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -110,9 +110,10 @@ class LaneChangeEnv(AbstractEnv):
     """A 4-lane city freeway with a left entrance and a right-turn intersection; the agent recommends lane changes.
 
     Actions: 0 = left, 1 = keep, 2 = right (a recommendation). The simulated human executes it with probability
-    ``theta``, otherwise its baseline choice; impossible changes are executed as keep (``action_masked``) and a
-    safety module refuses changes into unsafe gaps (``safety_refused``). See LANE_CHANGE.md for the scenario, the
-    observation, the reward and the info keys.
+    ``theta``, otherwise its baseline choice (``executed_action``); the vehicle keeps its lane instead of an
+    impossible change (``action_masked``) or one the safety module refuses (``safety_refused``), reported as
+    ``applied_action``. See the README (LaneChange-v0) for the scenario, the observation, the reward and the
+    info keys.
 
     :param config: overrides of :meth:`default_config`
     :param render_mode: None, "rgb_array" or "human"
@@ -139,7 +140,7 @@ class LaneChangeEnv(AbstractEnv):
 
     @classmethod
     def default_config(cls) -> dict:
-        """All tunables, with their defaults (documented in LANE_CHANGE.md)."""
+        """All tunables, with their defaults (documented in the README, section LaneChange-v0)."""
         config = super().default_config()
         for unused in ("observation", "action", "other_vehicles_type", "manual_control"):
             config.pop(unused)
@@ -227,7 +228,7 @@ class LaneChangeEnv(AbstractEnv):
         if unknown:
             raise ValueError(
                 f"Unknown LaneChangeEnv config keys {unknown}. Use only keys of LaneChangeEnv.default_config() "
-                f"(see envs/LANE_CHANGE.md): {sorted(self.default_config())}."
+                f"(see the README, section LaneChange-v0): {sorted(self.default_config())}."
             )
         merged = {**self.config, **config}
         _validate_config(merged)
@@ -480,7 +481,7 @@ class LaneChangeEnv(AbstractEnv):
         """Let the human respond to the recommended lane change and simulate one decision period.
 
         :param action: the recommendation, 0 = left, 1 = keep, 2 = right
-        :return: observation, reward, terminated, truncated, info (see LANE_CHANGE.md)
+        :return: observation, reward, terminated, truncated, info (see the README)
         """
         recommended = int(np.asarray(action).item())
         if not self.action_space.contains(recommended):

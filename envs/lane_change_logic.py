@@ -185,7 +185,7 @@ OBSERVATION_SIZE = 3 + 5 * 3 + 2
 
 
 def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance: float) -> np.ndarray:
-    """The paper's state, normalized (see LANE_CHANGE.md for the layout).
+    """The paper's state, normalized (see the README for the layout).
 
     Ego: [position / road_length, speed / speed_limit, lane / (n_lanes - 1)]; each key vehicle:
     [(position - ego position) / virtual_distance, speed / speed_limit, lane / (n_lanes - 1)]; then the ego's
@@ -336,7 +336,7 @@ def lane_speeds(snapshot: TrafficSnapshot, layout: RoadLayout) -> dict[int, floa
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights and thresholds of the paper's reward (all are env config keys, see LANE_CHANGE.md).
+    """Weights and thresholds of the paper's reward (all are env config keys, see the README).
 
     :param speed_weight: a1, per m/s of |v - v_des|
     :param lane_change_weight: a2, per unnecessary lane change
