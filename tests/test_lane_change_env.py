@@ -157,3 +157,17 @@ def test_theta_estimate_from_the_env_is_unbiased_where_masking_would_bias_it():
     standard_error = np.sqrt(theta * (1 - theta) / informative.n_informative)
     assert informative.n_informative > 500
     assert abs(informative.theta_hat - theta) < 4 * standard_error
+
+
+def test_import_is_light_and_registration_is_by_entry_point():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gymnasium as gym, sb3_adherence;"
+        "assert 'highway_env' not in sys.modules and 'rl_zoo3' not in sys.modules, 'heavy import';"
+        "env = gym.make('LaneChange-v0');"
+        "assert 'highway_env' in sys.modules; print(env.unwrapped.__class__.__name__)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "LaneChangeEnv"
