@@ -34,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance, provenance_markdown  # noqa: E402
+from common import provenance  # noqa: E402
 
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes  # noqa: E402
 
@@ -290,8 +290,16 @@ def comparisons(by_method: dict[str, list[dict[str, Any]]]) -> list[str]:
     return lines
 
 
+def provenance_lines(run_provenance: dict[str, str]) -> list[str]:
+    """Markdown lines of the provenance recorded when the benchmark started."""
+    return [f"- {key}: `{value}`" for key, value in run_provenance.items()]
+
+
 def write_table(
-    results_dir: str, preset_name: str, by_method: dict[str, list[dict[str, Any]]], wall_seconds: float
+    results_dir: str,
+    preset_name: str,
+    by_method: dict[str, list[dict[str, Any]]],
+    run_provenance: dict[str, str],
 ) -> str:
     """Write the markdown and CSV of the paper's table; return the markdown."""
     preset = PRESETS[preset_name]
@@ -307,9 +315,8 @@ def write_table(
     lines = [
         f"# Paper table on {ENV_ID} (preset `{preset_name}`)",
         "",
-        provenance_markdown().rstrip(),
-        f"- wall time: {wall_seconds / 60:.1f} min (training runs: {sum(r['seconds'] for r in trained) / 60:.1f} "
-        "CPU-min)",
+        *provenance_lines(run_provenance),
+        f"- training runs: {sum(r['seconds'] for r in trained) / 60:.1f} CPU-min in all",
         "",
         f"True theta {PAPER_THETA}; {budget} training steps per run with the `zoo_configs/{preset.zoo_set}/` "
         f"hyperparameters; {preset.n_seeds} training seeds per method; {preset.n_test_episodes} fixed test "
@@ -336,7 +343,7 @@ def write_table(
             for method in METHODS:
                 writer.writerow([metric, method, *spread(by_method[method], metric), len(by_method[method])])
         writer.writerow([])
-        for key, value in provenance().items():
+        for key, value in run_provenance.items():
             writer.writerow([f"# {key}", value])
     return markdown
 
@@ -372,7 +379,12 @@ def plot_curves(results_dir: str, preset_name: str, by_method: dict[str, list[di
     plt.close(figure)
 
 
-def write_sweep(results_dir: str, preset_name: str, sweep: dict[tuple[str, float], list[dict[str, Any]]]) -> str:
+def write_sweep(
+    results_dir: str,
+    preset_name: str,
+    sweep: dict[tuple[str, float], list[dict[str, Any]]],
+    run_provenance: dict[str, str],
+) -> str:
     """Markdown, CSV and plot of the theta sweep; return the markdown."""
     import matplotlib
 
@@ -383,7 +395,10 @@ def write_sweep(results_dir: str, preset_name: str, sweep: dict[tuple[str, float
     lines = [
         f"# Theta sweep on {ENV_ID} (preset `{preset_name}`)",
         "",
-        provenance_markdown().rstrip(),
+        *provenance_lines(run_provenance),
+        "",
+        f"{PRESETS[preset_name].n_sweep_seeds} training seed(s) per method and theta; mean ± 95% CI across training "
+        "seeds, or across the test episodes where there is one seed (and for the baseline).",
         "",
         "| theta | " + " | ".join(f"{LABELS[m]}: travel time (s) | {LABELS[m]}: return" for m in SWEEP_METHODS) + " |",
         "|" + "---|" * (1 + 2 * len(SWEEP_METHODS)),
@@ -429,6 +444,7 @@ def main(argv: list[str] | None = None) -> None:
     results_dir = os.path.abspath(args.results_dir)
     preset = PRESETS[args.preset]
     started = time.perf_counter()
+    run_provenance = provenance()  # the code that runs is the code at the start
 
     table_specs = [
         RunSpec(args.preset, method, PAPER_THETA, seed, results_dir)
@@ -443,17 +459,17 @@ def main(argv: list[str] | None = None) -> None:
     ]
     specs = list(dict.fromkeys(table_specs + sweep_specs))  # the sweep reuses the table's theta = 0.5 runs
     results = dict(zip(specs, run_all(specs, args.workers), strict=True))
-    wall_seconds = time.perf_counter() - started
+    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
 
     os.makedirs(results_dir, exist_ok=True)
     by_method = {method: [results[s] for s in table_specs if s.method == method] for method in METHODS}
-    print(write_table(results_dir, args.preset, by_method, wall_seconds))
+    print(write_table(results_dir, args.preset, by_method, run_provenance))
     plot_curves(results_dir, args.preset, by_method)
     if sweep_specs:
         sweep: dict[tuple[str, float], list[dict[str, Any]]] = {}
         for spec in sweep_specs:
             sweep.setdefault((spec.method, spec.theta), []).append(results[spec])
-        print(write_sweep(results_dir, args.preset, sweep))
+        print(write_sweep(results_dir, args.preset, sweep, run_provenance))
 
 
 if __name__ == "__main__":
