@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     gain = 1 - np.mean([e["travel_time"] for e in assisted]) / np.mean([e["travel_time"] for e in alone])
     counts = np.bincount(recommendations, minlength=3) / len(recommendations)
     shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(ACTION_NAMES, counts, strict=True))
-    print(f"  travel time {gain:+.1%} shorter with recommendations; recommended: {shares}")
+    print(f"  travel time {gain:.1%} shorter with recommendations; recommended: {shares}")
     print(f"\nTensorboard logs: tensorboard --logdir {args.tensorboard_log}")
 
 
