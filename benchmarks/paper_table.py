@@ -210,13 +210,19 @@ def run_all(specs: list[RunSpec], n_workers: int) -> list[dict[str, Any]]:
     """Run the specs in parallel worker processes, with a progress bar, in a stable order."""
     from tqdm import tqdm
 
-    results: dict[RunSpec, dict[str, Any]] = {}
+    results: dict[int, dict[str, Any]] = {}
     context = multiprocessing.get_context("spawn")  # no torch state shared with the workers
     with context.Pool(n_workers) as pool, tqdm(total=len(specs), desc="runs", unit="run") as progress:
-        for spec, result in zip(specs, pool.imap(cached_run, specs), strict=True):
-            results[spec] = result
+        for index, result in pool.imap_unordered(_indexed_run, list(enumerate(specs))):
+            results[index] = result
             progress.update()
-    return [results[spec] for spec in specs]
+    return [results[index] for index in range(len(specs))]
+
+
+def _indexed_run(indexed_spec: tuple[int, RunSpec]) -> tuple[int, dict[str, Any]]:
+    """:func:`cached_run` that returns the spec's index, so results can arrive in any order."""
+    index, spec = indexed_spec
+    return index, cached_run(spec)
 
 
 # ---------------------------------------------------------------------------------------------------- statistics

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_adherence import AdherenceDQN
+from sb3_adherence.callbacks import EpisodeMetricsCallback
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes
 
 ENV_ID = "LaneChange-v0"
@@ -53,7 +54,8 @@ def main(argv: list[str] | None = None) -> None:
     model = AdherenceDQN(
         "MlpPolicy", gym.make(ENV_ID, **env_kwargs), tensorboard_log=args.tensorboard_log, seed=args.seed, **kwargs
     )
-    model.learn(args.timesteps, tb_log_name="AdherenceDQN")
+    # Per-episode travel time, speed and reward components go to tensorboard next to theta_hat.
+    model.learn(args.timesteps, callback=EpisodeMetricsCallback(), tb_log_name="AdherenceDQN")
     model.save(args.save)
     print(f"... done in {time.perf_counter() - started:.0f} s; model saved to {args.save}")
 
@@ -75,10 +77,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"\nOn {args.test_episodes} seeded test episodes:")
     print(f"  driver alone        : {summarize(alone)}")
     print(f"  with recommendations: {summarize(assisted)}")
-    gain = 1 - np.mean([e["travel_time"] for e in assisted]) / np.mean([e["travel_time"] for e in alone])
+    change = np.mean([e["travel_time"] for e in assisted]) / np.mean([e["travel_time"] for e in alone]) - 1
     counts = np.bincount(recommendations, minlength=3) / len(recommendations)
     shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(ACTION_NAMES, counts, strict=True))
-    print(f"  travel time {gain:.1%} shorter with recommendations; recommended: {shares}")
+    print(f"  travel time {change:+.1%} with recommendations; recommended: {shares}")
     print(f"\nTensorboard logs: tensorboard --logdir {args.tensorboard_log}")
 
 
