@@ -38,9 +38,9 @@ def provenance() -> dict[str, str]:
     }
 
 
-def provenance_markdown() -> str:
-    """The provenance as markdown lines."""
-    return "\n".join(f"- {key}: `{value}`" for key, value in provenance().items()) + "\n"
+def provenance_markdown(recorded: dict[str, str] | None = None) -> str:
+    """Provenance as markdown lines: ``recorded`` (e.g. taken when a long run started), or the current one."""
+    return "\n".join(f"- {key}: `{value}`" for key, value in (recorded or provenance()).items()) + "\n"
 
 
 def write_report(path: str | os.PathLike, text: str) -> None:

@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import multiprocessing
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance  # noqa: E402
+from common import provenance, provenance_markdown  # noqa: E402
 
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes  # noqa: E402
 
@@ -192,13 +194,30 @@ def run(spec: RunSpec) -> dict[str, Any]:
     return result
 
 
+def inputs_fingerprint(spec: RunSpec) -> str:
+    """Hash of what decides a run's result besides the code: the preset and the hyperparameter files."""
+    digest = hashlib.sha256(repr(PRESETS[spec.preset]).encode())
+    for algo in ("adherence_dqn", "dqn"):
+        with open(os.path.join(ROOT, "zoo_configs", PRESETS[spec.preset].zoo_set, f"{algo}.yml"), "rb") as file:
+            digest.update(file.read())
+    return digest.hexdigest()[:16]
+
+
 def cached_run(spec: RunSpec) -> dict[str, Any]:
-    """Run ``spec`` unless its result is already on disk."""
+    """Run ``spec`` unless a result made with the same preset and hyperparameter files is already on disk.
+
+    Each result records the commit it was made with; the report lists them, so a table built from runs of
+    different code says so.
+    """
     path = os.path.join(spec.results_dir, "runs", spec.preset, f"{spec.name}.json")
+    fingerprint = inputs_fingerprint(spec)
     if os.path.exists(path):
         with open(path) as file:
-            return json.load(file)
+            cached = json.load(file)
+        if cached.get("inputs") == fingerprint:
+            return cached
     result = run(spec)
+    result.update(inputs=fingerprint, commit=provenance()["commit"])
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path + ".tmp", "w") as file:
         json.dump(result, file)
@@ -228,39 +247,54 @@ def _indexed_run(indexed_spec: tuple[int, RunSpec]) -> tuple[int, dict[str, Any]
 # ---------------------------------------------------------------------------------------------------- statistics
 
 
-def mean_ci(values: np.ndarray) -> tuple[float, float]:
-    """Mean and half-width of the 95% Student-t confidence interval (0 for one value)."""
+def mean_ci(values: np.ndarray) -> tuple[float, float, int]:
+    """Mean, half-width of the 95% Student-t confidence interval, and number of the finite values.
+
+    NaN values (travel times of drives that crashed or timed out) are left out; the half-width is NaN below
+    two values.
+    """
     from scipy import stats
 
     values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
     if len(values) < 2:
-        return float(values.mean()), float("nan")
+        return (float(values.mean()) if len(values) else float("nan")), float("nan"), len(values)
     half_width = stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
-    return float(values.mean()), float(half_width)
+    return float(values.mean()), float(half_width), len(values)
+
+
+def _nanmean(values: Any, axis: int | None = None) -> Any:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN slice stays NaN
+        return np.nanmean(np.asarray(values, dtype=float), axis=axis)
 
 
 def per_seed_means(results: list[dict[str, Any]], metric: str) -> np.ndarray:
-    """A method's metric averaged over the test episodes, one value per training seed."""
-    return np.array([np.mean([episode[metric] for episode in result["episodes"]]) for result in results])
+    """A method's metric averaged over the test episodes (NaNs left out), one value per training seed."""
+    return np.array([_nanmean([episode[metric] for episode in result["episodes"]]) for result in results])
 
 
 def per_episode_means(results: list[dict[str, Any]], metric: str) -> np.ndarray:
     """A method's metric per test episode, averaged over training seeds (episodes are paired across methods)."""
-    return np.mean([[episode[metric] for episode in result["episodes"]] for result in results], axis=0)
+    return _nanmean([[episode[metric] for episode in result["episodes"]] for result in results], axis=0)
 
 
-def spread(results: list[dict[str, Any]], metric: str) -> tuple[float, float]:
-    """Mean and 95% CI across training seeds; across test episodes for the (untrained) baseline."""
+def spread(results: list[dict[str, Any]], metric: str) -> tuple[float, float, int, str]:
+    """Mean, 95% CI half-width, sample size and what the CI is over.
+
+    Across training seeds when there are several; across test episodes for the untrained baseline or a single
+    training seed.
+    """
     if len(results) == 1:
-        return mean_ci(np.array([episode[metric] for episode in results[0]["episodes"]]))
-    return mean_ci(per_seed_means(results, metric))
+        return (*mean_ci(np.array([episode[metric] for episode in results[0]["episodes"]])), "test episodes")
+    return (*mean_ci(per_seed_means(results, metric)), "training seeds")
 
 
 # ---------------------------------------------------------------------------------------------------- reports
 
 
-def fmt(mean: float, half_width: float) -> str:
-    """``mean ± half_width``."""
+def fmt(mean: float, half_width: float, *_: Any) -> str:
+    """``mean ± half_width`` (extra fields of :func:`spread` are ignored)."""
     return f"{mean:.2f}" if np.isnan(half_width) else f"{mean:.2f} ± {half_width:.2f}"
 
 
@@ -274,9 +308,9 @@ def comparisons(by_method: dict[str, list[dict[str, Any]]]) -> list[str]:
         if method == "baseline":
             continue
         method_time = per_episode_means(by_method[method], "travel_time")
-        relative = per_seed_means(by_method[method], "travel_time") / baseline_time.mean() - 1
-        mean, half_width = mean_ci(100 * relative)
-        paired = stats.ttest_rel(method_time, baseline_time)
+        relative = per_seed_means(by_method[method], "travel_time") / _nanmean(baseline_time) - 1
+        mean, half_width, _ = mean_ci(100 * relative)
+        paired = stats.ttest_rel(method_time, baseline_time, nan_policy="omit")
         lines.append(
             f"- {LABELS[method]}: travel time {fmt(mean, half_width)} % against the baseline "
             f"(paired t-test over the test episodes: p = {paired.pvalue:.2g})"
@@ -288,17 +322,14 @@ def comparisons(by_method: dict[str, list[dict[str, Any]]]) -> list[str]:
         welch = stats.ttest_ind(
             per_seed_means(by_method[method], "return"), per_seed_means(regular, "return"), equal_var=False
         )
-        paired = stats.ttest_rel(per_episode_means(by_method[method], "return"), per_episode_means(regular, "return"))
+        paired = stats.ttest_rel(
+            per_episode_means(by_method[method], "return"), per_episode_means(regular, "return"), nan_policy="omit"
+        )
         lines.append(
             f"- {LABELS[method]}: return {difference:+.2f} ({relative:+.1f} %) against Regular DQN "
             f"(Welch t-test across seeds: p = {welch.pvalue:.2g}; paired over test episodes: p = {paired.pvalue:.2g})"
         )
     return lines
-
-
-def provenance_lines(run_provenance: dict[str, str]) -> list[str]:
-    """Markdown lines of the provenance recorded when the benchmark started."""
-    return [f"- {key}: `{value}`" for key, value in run_provenance.items()]
 
 
 def write_table(
@@ -321,12 +352,14 @@ def write_table(
     lines = [
         f"# Paper table on {ENV_ID} (preset `{preset_name}`)",
         "",
-        *provenance_lines(run_provenance),
-        f"- training runs: {sum(r['seconds'] for r in trained) / 60:.1f} CPU-min in all",
+        provenance_markdown(run_provenance).rstrip(),
+        f"- training runs: {sum(r['seconds'] for r in trained) / 60:.1f} CPU-min in all; made at commit(s) "
+        f"{', '.join(sorted({r.get('commit', 'unknown') for method in METHODS for r in by_method[method]}))}",
         "",
         f"True theta {PAPER_THETA}; {budget} training steps per run with the `zoo_configs/{preset.zoo_set}/` "
         f"hyperparameters; {preset.n_seeds} training seeds per method; {preset.n_test_episodes} fixed test "
-        "episodes. Mean ± 95% CI across training seeds (for the untrained baseline: across test episodes). "
+        "episodes. Mean ± 95% CI across training seeds (for the untrained baseline: across test episodes). Travel "
+        "times are those of the drives that reached the stop line (crashes are in the crash rate). "
         "The paper's cumulative and speed rewards are shifted by an unstated constant and its reward weights are "
         "not given, so only signs and orderings of the reward rows compare.",
         "",
@@ -344,10 +377,10 @@ def write_table(
         file.write(markdown)
     with open(os.path.join(results_dir, f"paper_table_{preset_name}.csv"), "w", newline="") as file:
         writer = csv.writer(file)
-        writer.writerow(["metric", "method", "mean", "ci95_half_width", "n"])
+        writer.writerow(["metric", "method", "mean", "ci95_half_width", "n", "ci_over"])
         for metric in METRICS:
             for method in METHODS:
-                writer.writerow([metric, method, *spread(by_method[method], metric), len(by_method[method])])
+                writer.writerow([metric, method, *spread(by_method[method], metric)])
         writer.writerow([])
         for key, value in run_provenance.items():
             writer.writerow([f"# {key}", value])
@@ -401,7 +434,7 @@ def write_sweep(
     lines = [
         f"# Theta sweep on {ENV_ID} (preset `{preset_name}`)",
         "",
-        *provenance_lines(run_provenance),
+        provenance_markdown(run_provenance).rstrip(),
         "",
         f"{PRESETS[preset_name].n_sweep_seeds} training seed(s) per method and theta; mean ± 95% CI across training "
         "seeds, or across the test episodes where there is one seed (and for the baseline).",
@@ -414,7 +447,7 @@ def write_sweep(
     for method in SWEEP_METHODS:
         for axis, metric in zip(axes, ("travel_time", "return"), strict=True):
             stats = [spread(sweep[(method, theta)], metric) for theta in thetas]
-            means, half_widths = np.array(stats).T
+            means, half_widths = [row[0] for row in stats], np.array([row[1] for row in stats])
             axis.errorbar(thetas, means, yerr=np.nan_to_num(half_widths), marker="o", capsize=3, label=LABELS[method])
     for theta in thetas:
         cells = []
@@ -457,13 +490,15 @@ def main(argv: list[str] | None = None) -> None:
         for method in METHODS
         for seed in range(1 if method == "baseline" else preset.n_seeds)
     ]
-    sweep_specs = [
-        RunSpec(args.preset, method, theta, seed, results_dir)
+    # The driver alone ignores recommendations whatever theta: one baseline run (the table's) serves every theta.
+    sweep_runs = [
+        (theta, RunSpec(args.preset, method, PAPER_THETA if method == "baseline" else theta, seed, results_dir))
         for theta in ([] if args.no_sweep else preset.sweep_thetas)
         for method in SWEEP_METHODS
         for seed in range(1 if method == "baseline" else preset.n_sweep_seeds)
     ]
-    specs = list(dict.fromkeys(table_specs + sweep_specs))  # the sweep reuses the table's theta = 0.5 runs
+    # The sweep reuses the table's theta = 0.5 runs.
+    specs = list(dict.fromkeys(table_specs + [spec for _, spec in sweep_runs]))
     results = dict(zip(specs, run_all(specs, args.workers), strict=True))
     run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
 
@@ -471,10 +506,10 @@ def main(argv: list[str] | None = None) -> None:
     by_method = {method: [results[s] for s in table_specs if s.method == method] for method in METHODS}
     print(write_table(results_dir, args.preset, by_method, run_provenance))
     plot_curves(results_dir, args.preset, by_method)
-    if sweep_specs:
+    if sweep_runs:
         sweep: dict[tuple[str, float], list[dict[str, Any]]] = {}
-        for spec in sweep_specs:
-            sweep.setdefault((spec.method, spec.theta), []).append(results[spec])
+        for theta, spec in sweep_runs:
+            sweep.setdefault((spec.method, theta), []).append(results[spec])
         print(write_sweep(results_dir, args.preset, sweep, run_provenance))
 
 

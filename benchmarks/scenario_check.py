@@ -122,9 +122,12 @@ def run_episodes(recommender: Recommender, theta: float, seeds: range, baseline:
         "timeout_rate",
         "queued_vehicles",
     )
-    figures = dict(zip(keys, np.mean(rows, axis=0).tolist(), strict=True))
+    # nanmean: a drive that crashed or timed out has no travel time.
+    figures = dict(zip(keys, np.nanmean(rows, axis=0).tolist(), strict=True))
     # 95% normal-approximation half-width of the mean travel time (the episodes are independent seeds).
-    figures["travel_time_ci95"] = 1.96 * float(np.std([row[1] for row in rows], ddof=1)) / np.sqrt(len(rows))
+    travel_times = np.array([row[1] for row in rows])
+    travel_times = travel_times[np.isfinite(travel_times)]
+    figures["travel_time_ci95"] = 1.96 * float(np.std(travel_times, ddof=1)) / np.sqrt(len(travel_times))
     return figures
 
 

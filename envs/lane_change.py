@@ -24,6 +24,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle
 
 from sb3_adherence.compliance import SimulatedDriver
+from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change_logic import (
     ENTRANCE_LANE,
     KEEP,
@@ -483,9 +484,7 @@ class LaneChangeEnv(AbstractEnv):
         :param action: the recommendation, 0 = left, 1 = keep, 2 = right
         :return: observation, reward, terminated, truncated, info (see the README)
         """
-        recommended = int(np.asarray(action).item())
-        if not self.action_space.contains(recommended):
-            raise ValueError(f"Action {action!r} is outside Discrete(3): use 0 (left), 1 (keep) or 2 (right).")
+        recommended = check_action(action, N_ACTIONS, "The recommended lane change (0 left, 1 keep, 2 right)")
         cfg = self.config
         # The human's action is ``executed``; the road or the safety module may turn a change into keep, which
         # makes that override part of the dynamics of the executed action (so Q is learnt for every action).
@@ -527,11 +526,13 @@ class LaneChangeEnv(AbstractEnv):
         info.update(self.driver.transition_info(recommended, executed, self.baseline_probs(result)))
         if terminated or truncated:
             travelled = result.ego_position - self._start_position
+            reached = bool(result.ego_position >= cfg["road_length"])
             info.update(
-                travel_time=self.time,
+                # A crashed or timed-out drive has no travel time: a short crash must not count as a fast trip.
+                travel_time=self.time if reached else float("nan"),
                 average_speed_kmh=3.6 * travelled / self.time,
                 lane_changes=self._lane_changes,
-                reached_stop_line=bool(result.ego_position >= cfg["road_length"]),
+                reached_stop_line=reached,
                 missed_route=result.ego_lane not in self._layout.destination_lanes(STRAIGHT),
                 episode_reward_components=dict(self._episode_components),
             )
@@ -786,7 +787,14 @@ def _validate_config(config: dict) -> None:
             raise ValueError(f"Config key {key!r} must be >= 0, got {value!r}.")
         if key in _PROBABILITY_KEYS and not 0 <= value <= 1:
             raise ValueError(f"Config key {key!r} must be a probability in [0, 1], got {value!r}.")
-    for key, minimum in (("lanes_count", 2), ("right_turn_lanes", 1), ("max_vehicles", 1), ("policy_frequency", 1)):
+    integer_minimums = (
+        ("lanes_count", 2),
+        ("right_turn_lanes", 1),
+        ("max_vehicles", 1),
+        ("policy_frequency", 1),
+        ("random_vehicles_count", 0),
+    )
+    for key, minimum in integer_minimums:
         if not isinstance(config[key], (int, np.integer)) or isinstance(config[key], bool) or config[key] < minimum:
             raise ValueError(f"Config key {key!r} must be an integer >= {minimum}, got {config[key]!r}.")
     if config["right_turn_lanes"] >= config["lanes_count"]:
@@ -817,6 +825,19 @@ def _validate_config(config: dict) -> None:
             f"Config key 'baseline' is {config['baseline']!r}: use one of {BASELINE_NAMES} or a callable "
             "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
         )
+    placed = len(config["fixed_vehicles"]) + config["random_vehicles_count"] + len(config["initial_entrance_positions"])
+    if placed > config["max_vehicles"]:
+        raise ValueError(
+            f"max_vehicles ({config['max_vehicles']}, the ego not counted) is below the {placed} vehicles placed at "
+            "reset (fixed_vehicles, random_vehicles_count, initial_entrance_positions): raise it or place fewer."
+        )
+    for position in config["initial_entrance_positions"]:
+        if not -config["entrance_upstream_length"] <= position < config["merge_zone_end"]:
+            raise ValueError(
+                f"initial_entrance_positions entry {position!r} must lie on the entrance, in "
+                f"[-entrance_upstream_length, merge_zone_end) = [{-config['entrance_upstream_length']}, "
+                f"{config['merge_zone_end']})."
+            )
     for entry in config["fixed_vehicles"]:
         if (
             len(entry) != 3

@@ -190,7 +190,8 @@ class AdherenceDQN(DQN):
         # Episodes ended so far, for the per-episode epsilon decay (SB3's _episode_num resets with each learn()).
         self.n_finished_episodes = 0
         if baseline_target == "expected":
-            self.replay_buffer_kwargs["require_baseline_probs"] = True
+            # A new dict: SB3 keeps the caller's, which may be reused for another model.
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_baseline_probs": True}
 
         if _init_setup_model:
             self._setup_model()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_adherence.evaluation import EPISODE_METRICS, REWARD_COMPONENTS_KEY
@@ -38,7 +39,8 @@ class EpisodeMetricsCallback(BaseCallback):
         :param info: the info dict of the episode's final step
         """
         for key in EPISODE_METRICS:
-            if key in info:
+            # A NaN (no travel time for a crashed drive) would turn the interval's mean into NaN.
+            if key in info and np.isfinite(float(info[key])):
                 self.logger.record_mean(f"{self.prefix}/{key}", float(info[key]))
         for name, value in info.get(REWARD_COMPONENTS_KEY, {}).items():
             self.logger.record_mean(f"{self.prefix}/reward_{name}", float(value))

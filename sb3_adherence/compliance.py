@@ -14,6 +14,7 @@ from sb3_adherence.contract import (
     NEXT_BASELINE_ACTION,
     NEXT_BASELINE_PROBS,
     RECOMMENDED_ACTION,
+    check_action,
     check_baseline_probs,
     check_discrete_action_space,
     check_theta,
@@ -121,10 +122,7 @@ class HumanComplianceWrapper(gym.Wrapper):
         output = self.baseline_policy(observation)
         if np.ndim(output) == 0:
             probs = np.zeros(self.n_actions)
-            action = int(output)
-            if not 0 <= action < self.n_actions:
-                raise ValueError(f"baseline_policy returned action {action}, outside Discrete({self.n_actions}).")
-            probs[action] = 1.0
+            probs[check_action(output, self.n_actions, "The action returned by baseline_policy")] = 1.0
             return probs
         return np.asarray(output, dtype=np.float64)
 
@@ -138,12 +136,7 @@ class HumanComplianceWrapper(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Let the human respond to the recommended ``action`` and step the env with what it executes."""
-        if np.size(action) != 1 or not self.action_space.contains(int(np.asarray(action).item())):
-            raise ValueError(
-                f"Recommended action {action!r} is outside the action space {self.action_space}: "
-                f"recommend one integer in [0, {self.n_actions - 1}]."
-            )
-        recommended_action = int(np.asarray(action).item())
+        recommended_action = check_action(action, self.n_actions, "The recommended action")
         executed_action = self.driver.respond(recommended_action)
         observation, reward, terminated, truncated, info = self.env.step(executed_action)
         info = dict(info)

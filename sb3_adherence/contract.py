@@ -89,17 +89,23 @@ def check_discrete_action_space(action_space: spaces.Space) -> int:
     return int(action_space.n)
 
 
-def _check_action(info: dict[str, Any], key: str, n_actions: int, env_index: int) -> int:
-    value = info[key]
+def check_action(value: Any, n_actions: int, what: str = "action") -> int:
+    """Return ``value`` as an action of ``Discrete(n_actions)``, or raise (a float such as 1.7 is not truncated).
+
+    :param value: an integer, a numpy integer or a one-element array
+    :param n_actions: the number of actions
+    :param what: how to call it in the error message
+    :return: the action as an int
+    :raises AdherenceInfoError: (a ValueError) when ``value`` is not one integer in ``[0, n_actions)``
+    """
     try:
-        action = int(np.asarray(value).item())
+        number = np.asarray(value).item()
+        action = int(number)
     except (TypeError, ValueError):
+        raise AdherenceInfoError(f"{what} must be a single integer action, got {value!r}.") from None
+    if not 0 <= action < n_actions or action != number:
         raise AdherenceInfoError(
-            f"info[{key!r}] of env {env_index} must be a single integer action, got {value!r}."
-        ) from None
-    if not 0 <= action < n_actions or action != np.asarray(value).item():
-        raise AdherenceInfoError(
-            f"info[{key!r}] of env {env_index} is {value!r}, outside the action space Discrete({n_actions}): "
+            f"{what} is {value!r}, outside the action space Discrete({n_actions}): "
             f"use an integer in [0, {n_actions - 1}]."
         )
     return action
@@ -149,7 +155,7 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
                 "or add these keys in its step()."
             )
         for row, key in enumerate(REQUIRED_KEYS):
-            actions[row, env_index] = _check_action(info, key, n_actions, env_index)
+            actions[row, env_index] = check_action(info[key], n_actions, f"info[{key!r}] of env {env_index}")
         if info.get(NEXT_BASELINE_PROBS) is not None:
             probs[env_index] = check_baseline_probs(
                 info[NEXT_BASELINE_PROBS], n_actions, where=f"info[{NEXT_BASELINE_PROBS!r}] of env {env_index}"

@@ -23,15 +23,18 @@ ENV_ID = "LaneChange-v0"
 ACTION_NAMES = ("left", "keep", "right")
 
 
+def summary_mean(episodes: list[dict[str, float]], key: str) -> float:
+    """Mean of an episode metric; a drive that crashed or timed out has no travel time (NaN), left out."""
+    return float(np.nanmean([episode[key] for episode in episodes]))
+
+
 def summarize(episodes: list[dict[str, float]]) -> str:
     """One line of mean episode metrics."""
-
-    def mean(key: str) -> float:
-        return float(np.mean([episode[key] for episode in episodes]))
-
+    travel_time, speed = summary_mean(episodes, "travel_time"), summary_mean(episodes, "average_speed_kmh")
+    episode_return, changes = summary_mean(episodes, "return"), summary_mean(episodes, "lane_changes")
     return (
-        f"travel time {mean('travel_time'):6.2f} s | average speed {mean('average_speed_kmh'):5.2f} km/h | "
-        f"return {mean('return'):7.2f} | lane changes {mean('lane_changes'):4.2f} | crashes {mean('crashed'):.0%}"
+        f"travel time {travel_time:6.2f} s | average speed {speed:5.2f} km/h | return {episode_return:7.2f} | "
+        f"lane changes {changes:4.2f} | crashes {summary_mean(episodes, 'crashed'):.0%}"
     )
 
 
@@ -77,7 +80,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"\nOn {args.test_episodes} seeded test episodes:")
     print(f"  driver alone        : {summarize(alone)}")
     print(f"  with recommendations: {summarize(assisted)}")
-    change = np.mean([e["travel_time"] for e in assisted]) / np.mean([e["travel_time"] for e in alone]) - 1
+    change = summary_mean(assisted, "travel_time") / summary_mean(alone, "travel_time") - 1
     counts = np.bincount(recommendations, minlength=3) / len(recommendations)
     shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(ACTION_NAMES, counts, strict=True))
     print(f"  travel time {change:+.1%} with recommendations; recommended: {shares}")

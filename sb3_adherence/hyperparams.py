@@ -55,10 +55,9 @@ def sample_adherence_dqn_params(
     trial.suggest_categorical("baseline_target", [None, "sampled"])
     # 1.0 is the plain running mean; below 1 the estimate tracks a drifting theta over ~1 / (1 - f) steps.
     trial.suggest_categorical("theta_forgetting", [1.0, 0.9999, 0.999, 0.99])
-    hyperparams = convert_adherence_dqn_params(trial.params)
-    # One gradient step per collected transition, whatever the number of envs.
-    hyperparams["gradient_steps"] *= n_envs
-    return hyperparams
+    # rl_zoo3 rebuilds a stored trial with the converter alone (--trial-id), so nothing may be added here:
+    # gradient_steps = train_freq is one gradient step per vectorized env step, whatever n_envs.
+    return convert_adherence_dqn_params(trial.params)
 
 
 def convert_adherence_dqn_params(sampled_params: dict[str, Any]) -> dict[str, Any]:

@@ -131,8 +131,12 @@ def test_foreign_replay_buffer_class_is_refused():
 def test_wrapper_refuses_bad_recommendations_and_bad_baselines():
     env = shortcut_env(0.5)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="outside the action space"):
-        env.step(3)
+    for bad in (3, 1.7, [0, 1]):
+        with pytest.raises(ValueError, match="recommended action"):
+            env.step(bad)
+    truncating = HumanComplianceWrapper(FiniteMDPEnv(SHORTCUT_TRANSITIONS, SHORTCUT_REWARDS), lambda o: 0.9)
+    with pytest.raises(ValueError, match="returned by baseline_policy"):
+        truncating.reset(seed=0)
     broken = HumanComplianceWrapper(FiniteMDPEnv(SHORTCUT_TRANSITIONS, SHORTCUT_REWARDS), lambda o: [0.5, 0.6, 0.0])
     with pytest.raises(AdherenceInfoError, match="must sum to 1"):
         broken.reset(seed=0)

@@ -114,6 +114,9 @@ def test_compliance_rate_within_binomial_error():
         ({"baseline": "nobody"}, "baseline"),
         ({"simulation_frequency": 7, "policy_frequency": 2}, "multiple"),
         ({"fixed_vehicles": [[10.0, 9, 0]]}, "fixed_vehicles"),
+        ({"random_vehicles_count": 2.5}, "random_vehicles_count"),
+        ({"max_vehicles": 5}, "max_vehicles"),
+        ({"initial_entrance_positions": [500.0]}, "initial_entrance_positions"),
     ],
 )
 def test_config_validation(config, message):
@@ -171,3 +174,17 @@ def test_import_is_light_and_registration_is_by_entry_point():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "LaneChangeEnv"
+
+
+def test_bad_recommendations_are_refused_not_truncated():
+    env = LaneChangeEnv()
+    env.reset(seed=0)
+    for bad in (2.9, 3, -1):
+        with pytest.raises(ValueError, match="recommended lane change"):
+            env.step(bad)
+
+
+def test_travel_time_only_for_drives_that_reach_the_stop_line():
+    env = LaneChangeEnv(config={"time_limit_s": 5.0})  # too short to reach the stop line
+    *_, info = run(env, 0, [1] * 10)[-1]
+    assert not info["reached_stop_line"] and np.isnan(info["travel_time"]) and info["average_speed_kmh"] > 0

@@ -186,10 +186,12 @@ def test_sampled_params_are_accepted_by_adherence_dqn() -> None:
     assert schedules_seen == {"linear", "episode_decay"}
 
 
-def test_sampler_scales_gradient_steps_with_the_number_of_envs() -> None:
+def test_sampler_and_converter_agree_whatever_the_number_of_envs() -> None:
+    """rl_zoo3 rebuilds a stored trial with the converter alone, so the sampler may add nothing to it."""
     trial = optuna.create_study().ask()
     kwargs = sample_adherence_dqn_params(trial, 0, 4, {})
-    assert kwargs["gradient_steps"] == 4 * kwargs["train_freq"]
+    assert kwargs == convert_adherence_dqn_params(trial.params)
+    assert kwargs["gradient_steps"] == kwargs["train_freq"]
 
 
 def callback_on_model() -> tuple[EpisodeMetricsCallback, Logger]:
