@@ -44,7 +44,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 ENV_ID = "LaneChange-v0"
 PAPER_THETA = 0.5
-TEST_SEED_START = 1_000_000  # test episodes: seeds TEST_SEED_START + i
+# Test episodes: seeds TEST_SEED_START + i. Never looked at while designing the scenario (whose checks used
+# seeds 0.. and 1_000_000..) or choosing hyperparameters (validation seeds).
+TEST_SEED_START = 3_000_000
 VALIDATION_SEED_START = 2_000_000  # learning-curve episodes, disjoint from the test episodes
 
 
