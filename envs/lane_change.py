@@ -615,14 +615,18 @@ class LaneChangeEnv(AbstractEnv):
         turning[0] = False
         desired[turning] = np.minimum(desired[turning], cfg["turn_speed_kmh"] * KMH)
         # Drivers who still have to reach their destination lanes slow down to look for a gap.
+        desired[self._searching_lanes()] *= cfg["gap_search_speed_factor"]
+        return desired
+
+    def _searching_lanes(self) -> np.ndarray:
+        """Traffic still before the solid-line zone whose target lane is not one of its destination lanes."""
         first_right = self._layout.n_lanes - self._layout.right_turn_lanes
         searching = np.where(
             self._destination == RIGHT_TURN, self._target_lane < first_right, self._target_lane >= first_right
         )
         searching &= self._x < self._layout.solid_zone_start
-        searching[0] = False
-        desired[searching] *= cfg["gap_search_speed_factor"]
-        return desired
+        searching[0] = False  # the ego changes lanes only on the human's command
+        return searching
 
     def _simulate(self, action: Any = None) -> None:
         """Advance all vehicles over one decision period (vectorized IDM, lateral control, bicycle model)."""
@@ -652,12 +656,7 @@ class LaneChangeEnv(AbstractEnv):
             # Standing obstacles: the end of the entrance lane; the solid zone for traffic not in its lanes.
             on_entrance = (lanes == ENTRANCE_LANE) & (targets == ENTRANCE_LANE)
             entrance_gap = np.where(on_entrance, cfg["merge_zone_end"] - x - VEHICLE_LENGTH / 2, np.inf)
-            right_lanes_from = self._layout.n_lanes - self._layout.right_turn_lanes
-            in_wrong = np.where(
-                self._destination[slots] == RIGHT_TURN, targets < right_lanes_from, targets >= right_lanes_from
-            )
-            in_wrong &= (slots != 0) & (x < solid_start)
-            zone_gap = np.where(in_wrong, solid_start - x - VEHICLE_LENGTH / 2, np.inf)
+            zone_gap = np.where(self._searching_lanes()[slots], solid_start - x - VEHICLE_LENGTH / 2, np.inf)
             obstacle_gap = np.minimum(entrance_gap, zone_gap)
             use_obstacle = obstacle_gap < gap
             gap = np.where(use_obstacle, obstacle_gap, gap)

@@ -18,7 +18,6 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
@@ -27,7 +26,7 @@ from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, Mult
 from torch.nn import functional as F
 
 from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
-from sb3_adherence.contract import check_discrete_action_space, check_theta, parse_step_infos
+from sb3_adherence.contract import check_discrete_action_space, check_theta
 from sb3_adherence.estimator import ComplianceEstimator
 
 SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
@@ -210,11 +209,11 @@ class AdherenceDQN(DQN):
         dones: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        assert isinstance(self.action_space, spaces.Discrete)
-        steps = parse_step_infos(infos, int(self.action_space.n))
+        # The buffer checks the infos against the contract and keeps the parsed fields of this step.
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        steps = replay_buffer.last_steps  # type: ignore[attr-defined]  (an AdherenceReplayBuffer, see __init__)
         self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
         self.n_finished_episodes += int(np.sum(dones))
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def _on_step(self) -> None:
         super()._on_step()

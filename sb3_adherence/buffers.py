@@ -10,7 +10,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_adherence.contract import check_discrete_action_space, parse_step_infos
+from sb3_adherence.contract import AdherenceSteps, check_discrete_action_space, parse_step_infos
 
 
 class AdherenceReplayBufferSamples(NamedTuple):
@@ -82,6 +82,8 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.baseline_actions = np.zeros(shape, dtype=np.int64)
         self.next_baseline_actions = np.zeros(shape, dtype=np.int64)
         self.next_baseline_probs = np.zeros((*shape, self.n_actions), dtype=np.float32)
+        #: The adherence fields of the last ``add`` (AdherenceDQN's estimator reads them instead of parsing again).
+        self.last_steps: AdherenceSteps | None = None
 
     def add(
         self,
@@ -111,6 +113,7 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.baseline_actions[self.pos] = steps.baseline_actions
         self.next_baseline_actions[self.pos] = steps.next_baseline_actions
         self.next_baseline_probs[self.pos] = steps.next_baseline_probs
+        self.last_steps = steps
         super().add(obs, next_obs, action, reward, done, infos)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
