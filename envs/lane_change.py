@@ -607,7 +607,7 @@ class LaneChangeEnv(AbstractEnv):
         gap = self._x[leader] - self._x[slot] - VEHICLE_LENGTH
         return float(idm_acceleration(self._speed[slot], self._cruise_speed[slot], gap, self._speed[leader]))
 
-    def _desired_speeds(self, lanes: np.ndarray) -> np.ndarray:
+    def _desired_speeds(self, lanes: np.ndarray, searching: np.ndarray) -> np.ndarray:
         cfg = self.config
         desired = self._cruise_speed.copy()
         desired[lanes == ENTRANCE_LANE] = np.minimum(desired[lanes == ENTRANCE_LANE], cfg["entrance_speed_kmh"] * KMH)
@@ -615,7 +615,7 @@ class LaneChangeEnv(AbstractEnv):
         turning[0] = False
         desired[turning] = np.minimum(desired[turning], cfg["turn_speed_kmh"] * KMH)
         # Drivers who still have to reach their destination lanes slow down to look for a gap.
-        desired[self._searching_lanes()] *= cfg["gap_search_speed_factor"]
+        desired[searching] *= cfg["gap_search_speed_factor"]
         return desired
 
     def _searching_lanes(self) -> np.ndarray:
@@ -637,7 +637,8 @@ class LaneChangeEnv(AbstractEnv):
         for _ in range(frames):
             slots = np.flatnonzero(self._active)
             x, y, v = self._x[slots], self._y[slots], self._speed[slots]
-            lanes = self._lanes()[slots]
+            all_lanes, searching = self._lanes(), self._searching_lanes()
+            lanes = all_lanes[slots]
             targets = self._target_lane[slots]
 
             # Leaders: vehicles ahead in the own or target lane, or coming into it.
@@ -656,13 +657,13 @@ class LaneChangeEnv(AbstractEnv):
             # Standing obstacles: the end of the entrance lane; the solid zone for traffic not in its lanes.
             on_entrance = (lanes == ENTRANCE_LANE) & (targets == ENTRANCE_LANE)
             entrance_gap = np.where(on_entrance, cfg["merge_zone_end"] - x - VEHICLE_LENGTH / 2, np.inf)
-            zone_gap = np.where(self._searching_lanes()[slots], solid_start - x - VEHICLE_LENGTH / 2, np.inf)
+            zone_gap = np.where(searching[slots], solid_start - x - VEHICLE_LENGTH / 2, np.inf)
             obstacle_gap = np.minimum(entrance_gap, zone_gap)
             use_obstacle = obstacle_gap < gap
             gap = np.where(use_obstacle, obstacle_gap, gap)
             leader_speed = np.where(use_obstacle, 0.0, leader_speed)
 
-            acceleration = idm_acceleration(v, self._desired_speeds(self._lanes())[slots], gap, leader_speed)
+            acceleration = idm_acceleration(v, self._desired_speeds(all_lanes, searching)[slots], gap, leader_speed)
             acceleration = np.clip(acceleration, -8.0, 3.0)
             crashed = self._crashed[slots]
             acceleration[crashed] = -v[crashed] / dt
