@@ -10,18 +10,21 @@ Methods, all with the same training budget and evaluated on the same fixed set o
 
 A theta sweep then compares AdherenceDQN, regular DQN and the baseline at several true compliance levels.
 Hyperparameters come from the rl-zoo files in ``zoo_configs/`` (one place for them); learning curves are
-measured on validation episodes, never on the test episodes.
+measured on validation episodes, never on the test episodes. Statistics (IQM, CIs across training seeds,
+probability of improvement) come from ``benchmarks/stats.py`` (rliable), on the tidy per-run table.
 
-    python benchmarks/paper_table.py --preset quick      # < 30 min on 2 cores
-    python benchmarks/paper_table.py --preset paper      # the paper's budget
+    python benchmarks/paper_table.py --preset quick --output     # < 30 min on 2 cores
+    python benchmarks/paper_table.py --preset paper --output     # the paper's budget
+    python benchmarks/paper_table.py --preset quick --executor ray --address auto   # on a Ray cluster
 
-Runs are cached under ``benchmarks/results/runs/<preset>/``: a second call redoes only what is missing.
+This module is also the runner of ``benchmarks/adherence_map.py``: a run (:class:`RunSpec`) is trained and
+evaluated by :func:`run`, cached as it finishes under ``<cache dir>/runs/<preset>/`` (a second call redoes only
+what is missing) and run in parallel by :func:`run_all`, locally or as Ray tasks.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import json
 import multiprocessing
@@ -29,74 +32,128 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+BENCHMARKS = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, BENCHMARKS)
 from common import provenance, provenance_markdown  # noqa: E402
 
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(BENCHMARKS)
+#: The committed results (written only with ``--output``) and the default run cache (``runs/``, git-ignored).
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
+#: Where reports go unless ``--output`` or ``--results-dir`` is given (git-ignored).
+SCRATCH = os.path.join(ROOT, "logs", "benchmarks")
 ENV_ID = "LaneChange-v0"
 PAPER_THETA = 0.5
 # Test episodes: seeds TEST_SEED_START + i. Never looked at while designing the scenario (whose checks used
 # seeds 0.. and 1_000_000..) or choosing hyperparameters (validation seeds).
 TEST_SEED_START = 3_000_000
 VALIDATION_SEED_START = 2_000_000  # learning-curve episodes, disjoint from the test episodes
+#: Bumped when a cached result's format or meaning changes: older results are then redone.
+RESULT_FORMAT = 2
+#: Columns of the tidy per-run table, besides the metrics.
+RUN_COLUMNS = ("theta", "method", "seed", "timesteps", "split")
+#: Per-run metrics of the tidy table (episode means within the run; travel time over the drives that finished).
+TABLE_METRICS = (
+    "return", "travel_time", "average_speed_kmh", "crashed", "lane_changes",
+    "speed", "lane_change", "safety", "missed_lane_change",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
-class Preset:
-    """Budget of one benchmark run.
+class Budget:
+    """What one run does: its hyperparameter set, training steps and evaluation episodes.
 
-    :param zoo_set: which ``zoo_configs/<set>/`` hyperparameters to use
-    :param n_timesteps: training steps per run (None: the zoo file's ``n_timesteps``)
-    :param n_seeds: training seeds per method
-    :param n_test_episodes: test episodes per evaluation
-    :param n_curve_points: validation points on the learning curve
-    :param n_validation_episodes: episodes per validation point
-    :param sweep_thetas: true compliance levels of the sweep
-    :param n_sweep_seeds: training seeds per method and theta in the sweep
+    :param zoo_set: which ``zoo_configs/<set>/`` hyperparameters to use (a method may name its own)
+    :param n_timesteps: training steps (None: the zoo file's ``n_timesteps``)
+    :param n_test_episodes: test episodes of the final evaluation
+    :param n_validation_episodes: validation episodes per learning-curve point
+    :param n_curve_points: learning-curve points evenly spaced over the budget (when ``curve_timesteps`` is empty)
+    :param curve_timesteps: the step counts of the learning-curve points
+    :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs
     """
 
     zoo_set: str
     n_timesteps: int | None
-    n_seeds: int
     n_test_episodes: int
-    n_curve_points: int
     n_validation_episodes: int
+    n_curve_points: int = 0
+    curve_timesteps: tuple[int, ...] = ()
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def curve(self, n_timesteps: int) -> tuple[int, ...]:
+        """The learning-curve step counts of a run of ``n_timesteps``."""
+        if self.curve_timesteps:
+            return self.curve_timesteps
+        interval = max(1, n_timesteps // max(1, self.n_curve_points))
+        return tuple(range(interval, n_timesteps + 1, interval))
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A paper-table benchmark: the budget of each run, seeds and the theta sweep.
+
+    :param budget: what each run does
+    :param n_seeds: training seeds per method in the table
+    :param sweep_thetas: true compliance levels of the sweep
+    :param n_sweep_seeds: training seeds per method and theta in the sweep
+    """
+
+    budget: Budget
+    n_seeds: int
     sweep_thetas: tuple[float, ...]
     n_sweep_seeds: int
 
 
 PRESETS = {
-    "quick": Preset("tuned", 20_000, 3, 50, 8, 5, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), 1),
-    "paper": Preset("paper", None, 5, 100, 20, 10, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), 3),
-    # A few hundred steps of every method, for the test suite.
-    "smoke": Preset("tuned", 300, 1, 2, 2, 1, (0.5,), 1),
+    "quick": Preset(Budget("tuned", 20_000, 50, 5, n_curve_points=8), 3, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), 1),
+    "paper": Preset(Budget("paper", None, 100, 10, n_curve_points=20), 5, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), 3),
+    # A few hundred steps of every method for the test suite. With the zoo file's learning_starts (1000) no learner
+    # would take a gradient step and every method would act alike; from step 50 at lr 1e-3, each takes 350 steps
+    # and the methods' policies differ.
+    "smoke": Preset(
+        Budget("tuned", 400, 3, 1, n_curve_points=2, overrides=(("learning_starts", 50), ("learning_rate", 1e-3))),
+        2,
+        (0.5,),
+        1,
+    ),
 }
 
-#: method name -> (zoo algorithm, fixed theta: None = estimated, "true" = the env's true theta)
-METHODS: dict[str, tuple[str, float | str | None] | None] = {
-    "baseline": None,
-    "regular_dqn": ("dqn", None),
-    "full_compliance_dqn": ("adherence_dqn", 1.0),
-    "adherence_dqn_oracle": ("adherence_dqn", "true"),
-    "adherence_dqn": ("adherence_dqn", None),
+
+@dataclass(frozen=True)
+class Method:
+    """A compared method.
+
+    :param label: name in tables and plots
+    :param algo: zoo algorithm (``dqn`` or ``adherence_dqn``); None for the driver alone
+    :param fixed_theta: AdherenceDQN's theta: None = estimated online, ``"true"`` = the env's true theta
+    :param zoo_set: its own ``zoo_configs/<set>/`` (None: the budget's)
+    :param initial_theta: AdherenceDQN's estimate before any informative step (None: the algorithm's default)
+    """
+
+    label: str
+    algo: str | None
+    fixed_theta: float | str | None = None
+    zoo_set: str | None = None
+    initial_theta: float | None = None
+
+
+METHODS: dict[str, Method] = {
+    "baseline": Method("Baseline", None),
+    "regular_dqn": Method("Regular DQN", "dqn"),
+    "full_compliance_dqn": Method("Full-compliance DQN", "adherence_dqn", 1.0),
+    "adherence_dqn_oracle": Method("AdherenceDQN (oracle theta)", "adherence_dqn", "true"),
+    "adherence_dqn": Method("AdherenceDQN (estimated theta)", "adherence_dqn"),
 }
+TABLE_METHODS = tuple(METHODS)
 SWEEP_METHODS = ("baseline", "regular_dqn", "adherence_dqn")
-LABELS = {
-    "baseline": "Baseline",
-    "regular_dqn": "Regular DQN",
-    "full_compliance_dqn": "Full-compliance DQN",
-    "adherence_dqn_oracle": "AdherenceDQN (oracle theta)",
-    "adherence_dqn": "AdherenceDQN (estimated theta)",
-}
 
 #: metric -> (label, paper's baseline / regular RL / adherence-aware RL values, or None)
 METRICS: dict[str, tuple[str, tuple[float, float, float] | None]] = {
@@ -114,18 +171,37 @@ METRICS: dict[str, tuple[str, tuple[float, float, float] | None]] = {
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One training-and-evaluation run."""
+    """One training-and-evaluation run; it carries everything :func:`run` needs (also on a remote worker).
+
+    :param preset: name of the preset (the cache folder)
+    :param method: name of the method
+    :param theta: the env's true compliance
+    :param seed: training seed
+    :param budget: what the run does
+    :param definition: the method
+    """
 
     preset: str
     method: str
     theta: float
     seed: int
-    results_dir: str
+    budget: Budget = field(compare=False)
+    definition: Method = field(compare=False)
 
     @property
     def name(self) -> str:
         """File name of the cached result."""
         return f"{self.method}_theta{self.theta:g}_seed{self.seed}"
+
+    @property
+    def zoo_set(self) -> str:
+        """The hyperparameter set the run uses."""
+        return self.definition.zoo_set or self.budget.zoo_set
+
+
+def make_specs(preset: str, budget: Budget, method: str, thetas: Any, seeds: Any) -> list[RunSpec]:
+    """The runs of ``method`` (a key of :data:`METHODS`) at each theta and seed."""
+    return [RunSpec(preset, method, float(t), int(s), budget, METHODS[method]) for t in thetas for s in seeds]
 
 
 def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
@@ -141,30 +217,49 @@ def make_env(theta: float, env_kwargs: dict[str, Any]) -> gym.Env:
 
 
 def run(spec: RunSpec) -> dict[str, Any]:
-    """Train (unless baseline) and evaluate one method at one theta and seed."""
+    """Train (unless baseline) and evaluate one method at one theta and seed.
+
+    :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
+        on the validation episodes (``curve``), theta_hat, the number of gradient steps and the seconds taken
+    """
     import torch as th
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
 
     from sb3_adherence import AdherenceDQN
 
-    th.set_num_threads(1)
-    preset = PRESETS[spec.preset]
-    test_seeds = range(TEST_SEED_START, TEST_SEED_START + preset.n_test_episodes)
-    validation_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + preset.n_validation_episodes)
+    th.set_num_threads(1)  # runs go in parallel, one per core
+    budget, method = spec.budget, spec.definition
+    test_seeds = range(TEST_SEED_START, TEST_SEED_START + budget.n_test_episodes)
+    validation_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + budget.n_validation_episodes)
     started = time.perf_counter()
-    method = METHODS[spec.method]
-    if method is None:
-        _, env_kwargs, _ = zoo_hyperparameters(preset.zoo_set, "adherence_dqn")
+    record = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed, "zoo_set": spec.zoo_set}}
+    if method.algo is None:
+        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
         # The driver alone: with theta = 0 every recommendation is ignored.
-        episodes = run_episodes(lambda observation: 1, make_env(0.0, env_kwargs), test_seeds)
-        return {"spec": spec.__dict__, "episodes": episodes, "curve": [], "seconds": time.perf_counter() - started}
+        driver_alone = make_env(0.0, env_kwargs)
+        record.update(
+            n_timesteps=0,
+            curve=[{"timesteps": 0, "episodes": run_episodes(lambda observation: 1, driver_alone, validation_seeds)}],
+            test=run_episodes(lambda observation: 1, driver_alone, test_seeds),
+            n_updates=0,
+            train_seconds=0.0,
+        )
+        return {**record, "seconds": time.perf_counter() - started}
 
-    algo, fixed_theta = method
-    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(preset.zoo_set, algo)
-    n_timesteps = preset.n_timesteps or zoo_timesteps
-    if algo == "adherence_dqn":
-        kwargs["theta"] = spec.theta if fixed_theta == "true" else fixed_theta
+    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, method.algo)
+    kwargs.update(dict(budget.overrides))
+    n_timesteps = budget.n_timesteps or zoo_timesteps
+    if n_timesteps <= kwargs.get("learning_starts", 100):
+        warnings.warn(
+            f"{spec.name}: {n_timesteps} training steps <= learning_starts {kwargs.get('learning_starts', 100)}: "
+            "the learner takes no gradient step.",
+            stacklevel=2,
+        )
+    if method.algo == "adherence_dqn":
+        kwargs["theta"] = spec.theta if method.fixed_theta == "true" else method.fixed_theta
+        if method.initial_theta is not None:
+            kwargs["initial_theta"] = method.initial_theta
         algorithm_class: type = AdherenceDQN
     else:
         algorithm_class = DQN
@@ -173,346 +268,488 @@ def run(spec: RunSpec) -> dict[str, Any]:
     def greedy(observation: np.ndarray) -> int:
         return int(model.predict(observation, deterministic=True)[0])
 
-    curve: list[dict[str, float]] = []
+    curve: list[dict[str, Any]] = []
+    curve_steps = set(budget.curve(n_timesteps))
     validation_env = make_env(spec.theta, env_kwargs)
+    evaluation_seconds = [0.0]
 
     class LearningCurve(BaseCallback):
-        """Validation return (and theta_hat) every ``n_timesteps / n_curve_points`` steps."""
+        """Validation episodes (and theta_hat) at each learning-curve step count."""
 
         def _on_step(self) -> bool:
-            if self.num_timesteps % max(1, n_timesteps // preset.n_curve_points) == 0:
-                returns = [e["return"] for e in run_episodes(greedy, validation_env, validation_seeds)]
-                point = {"timesteps": self.num_timesteps, "return": float(np.mean(returns))}
+            if self.num_timesteps in curve_steps:
+                evaluation_started = time.perf_counter()
+                episodes = run_episodes(greedy, validation_env, validation_seeds)
+                point = {"timesteps": self.num_timesteps, "episodes": episodes}
                 if isinstance(model, AdherenceDQN):
                     point["theta_hat"] = model.theta_hat
                 curve.append(point)
+                evaluation_seconds[0] += time.perf_counter() - evaluation_started
             return True
 
     model.learn(n_timesteps, callback=LearningCurve())
-    episodes = run_episodes(greedy, make_env(spec.theta, env_kwargs), test_seeds)
-    result = {"spec": spec.__dict__, "episodes": episodes, "curve": curve, "seconds": time.perf_counter() - started}
+    train_seconds = time.perf_counter() - started - evaluation_seconds[0]
+    record.update(
+        n_timesteps=n_timesteps,
+        curve=curve,
+        test=run_episodes(greedy, make_env(spec.theta, env_kwargs), test_seeds),
+        n_updates=int(model._n_updates),
+        train_seconds=train_seconds,
+    )
     if isinstance(model, AdherenceDQN):
-        result["theta_hat"] = model.theta_hat
-    return result
+        record["theta_hat"] = model.theta_hat
+        record["initial_theta"] = model.compliance_estimator.initial_theta
+    return {**record, "seconds": time.perf_counter() - started}
+
+
+# ---------------------------------------------------------------------------------------------------- runs
 
 
 def inputs_fingerprint(spec: RunSpec) -> str:
-    """Hash of what decides a run's result besides the code: the preset and the hyperparameter files."""
-    digest = hashlib.sha256(repr(PRESETS[spec.preset]).encode())
-    for algo in ("adherence_dqn", "dqn"):
-        with open(os.path.join(ROOT, "zoo_configs", PRESETS[spec.preset].zoo_set, f"{algo}.yml"), "rb") as file:
+    """Hash of what decides a run's result besides the code: its budget, its method and its hyperparameter file."""
+    digest = hashlib.sha256(repr((RESULT_FORMAT, spec.budget, spec.definition)).encode())
+    if spec.definition.algo is not None:
+        with open(os.path.join(ROOT, "zoo_configs", spec.zoo_set, f"{spec.definition.algo}.yml"), "rb") as file:
             digest.update(file.read())
     return digest.hexdigest()[:16]
 
 
-def cached_run(spec: RunSpec) -> dict[str, Any]:
-    """Run ``spec`` unless a result made with the same preset and hyperparameter files is already on disk.
+def cache_path(spec: RunSpec, cache_dir: str) -> str:
+    """Where the result of ``spec`` is cached."""
+    return os.path.join(cache_dir, "runs", spec.preset, f"{spec.name}.json")
 
-    Each result records the commit it was made with; the report lists them, so a table built from runs of
-    different code says so.
-    """
-    path = os.path.join(spec.results_dir, "runs", spec.preset, f"{spec.name}.json")
-    fingerprint = inputs_fingerprint(spec)
-    if os.path.exists(path):
-        with open(path) as file:
-            cached = json.load(file)
-        if cached.get("inputs") == fingerprint:
-            return cached
-    result = run(spec)
-    result.update(inputs=fingerprint, commit=provenance()["commit"])
+
+def load_cached(spec: RunSpec, cache_dir: str) -> dict[str, Any] | None:
+    """The cached result of ``spec`` if one made with the same inputs is on disk, else None."""
+    path = cache_path(spec, cache_dir)
+    if not os.path.exists(path):
+        return None
+    with open(path) as file:
+        cached = json.load(file)
+    return cached if cached.get("inputs") == inputs_fingerprint(spec) else None
+
+
+def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance: dict[str, str]) -> dict[str, Any]:
+    """Cache a finished run with the commit, command and machine that made it (a killed call loses no result)."""
+    result = {**result, "inputs": inputs_fingerprint(spec), **{key: run_provenance[key] for key in PROVENANCE_KEYS}}
+    path = cache_path(spec, cache_dir)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path + ".tmp", "w") as file:
         json.dump(result, file)
-    os.replace(path + ".tmp", path)  # a killed run leaves no half-written result
+    os.replace(path + ".tmp", path)  # no half-written result
     return result
 
 
-def run_all(specs: list[RunSpec], n_workers: int) -> list[dict[str, Any]]:
-    """Run the specs in parallel worker processes, with a progress bar, in a stable order."""
+PROVENANCE_KEYS = ("commit", "command", "machine")
+EXECUTORS = ("local", "ray")
+
+
+def run_all(
+    specs: list[RunSpec],
+    cache_dir: str,
+    n_workers: int,
+    executor: str = "local",
+    address: str | None = None,
+    run_provenance: dict[str, str] | None = None,
+) -> list[dict[str, Any]]:
+    """Results of ``specs`` in their order: cached ones loaded, the others run in parallel and cached as they finish.
+
+    :param executor: ``"local"``: worker processes on this machine; ``"ray"``: Ray tasks (one CPU each) on the
+        cluster at ``address``, or on a local Ray instance of ``n_workers`` CPUs when ``address`` is None. Results
+        come back to this process, which caches them, so the cache and resume are the same for both.
+    """
     from tqdm import tqdm
 
+    if executor not in EXECUTORS:
+        raise ValueError(f"Unknown executor {executor!r}: use one of {EXECUTORS}.")
+    run_provenance = run_provenance or provenance()
     results: dict[int, dict[str, Any]] = {}
-    context = multiprocessing.get_context("spawn")  # no torch state shared with the workers
-    with context.Pool(n_workers) as pool, tqdm(total=len(specs), desc="runs", unit="run") as progress:
-        for index, result in pool.imap_unordered(_indexed_run, list(enumerate(specs))):
-            results[index] = result
-            progress.update()
+    for index, spec in enumerate(specs):
+        cached = load_cached(spec, cache_dir)
+        if cached is not None:
+            results[index] = cached
+    missing = [(index, spec) for index, spec in enumerate(specs) if index not in results]
+    with tqdm(total=len(specs), initial=len(results), desc="runs", unit="run") as progress:
+        if missing:
+            finished = _ray_runs(missing, n_workers, address) if executor == "ray" else _local_runs(missing, n_workers)
+            for index, result in finished:
+                results[index] = store(specs[index], result, cache_dir, run_provenance)
+                progress.update()
     return [results[index] for index in range(len(specs))]
 
 
 def _indexed_run(indexed_spec: tuple[int, RunSpec]) -> tuple[int, dict[str, Any]]:
-    """:func:`cached_run` that returns the spec's index, so results can arrive in any order."""
+    """:func:`run` that returns the spec's index, so results can arrive in any order."""
     index, spec = indexed_spec
-    return index, cached_run(spec)
+    return index, run(spec)
 
 
-# ---------------------------------------------------------------------------------------------------- statistics
+def _local_runs(missing: list[tuple[int, RunSpec]], n_workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
+    context = multiprocessing.get_context("spawn")  # no torch state shared with the workers
+    with context.Pool(min(n_workers, len(missing))) as pool:
+        yield from pool.imap_unordered(_indexed_run, missing)
 
 
-def mean_ci(values: np.ndarray) -> tuple[float, float, int]:
-    """Mean, half-width of the 95% Student-t confidence interval, and number of the finite values.
+def _ray_runs(
+    missing: list[tuple[int, RunSpec]], n_workers: int, address: str | None
+) -> Iterator[tuple[int, dict[str, Any]]]:
+    try:
+        import ray
+    except ImportError as error:
+        raise ImportError('--executor ray needs Ray: pip install -e ".[cluster]"') from error
 
-    NaN values (travel times of drives that crashed or timed out) are left out; the half-width is NaN below
-    two values.
+    # Workers import this module by name (and sb3_adherence, installed); on a cluster every node needs this
+    # checkout at the same path with the package installed (a shared filesystem or image).
+    runtime_env = {"env_vars": {"PYTHONPATH": BENCHMARKS, "OMP_NUM_THREADS": "1"}}
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address:
+            ray.init(address=address, runtime_env=runtime_env)
+        else:
+            ray.init(num_cpus=n_workers, include_dashboard=False, runtime_env=runtime_env)
+    try:
+        import paper_table  # by name, not __main__, so that tasks pickle it by reference
+
+        remote_run = ray.remote(num_cpus=1)(paper_table._indexed_run)
+        pending = [remote_run.remote(indexed_spec) for indexed_spec in missing]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# ---------------------------------------------------------------------------------------------------- tidy table
+
+
+def _episode_means(episodes: list[dict[str, float]]) -> dict[str, float]:
+    """Metrics averaged over a run's episodes (NaN travel times, of drives that did not finish, left out)."""
+    means = {}
+    for metric in TABLE_METRICS:
+        values = np.array([episode.get(metric, np.nan) for episode in episodes], dtype=float)
+        means[metric] = float(values[np.isfinite(values)].mean()) if np.isfinite(values).any() else float("nan")
+    return means
+
+
+def tidy_rows(result: dict[str, Any], theta: float | None = None) -> list[dict[str, Any]]:
+    """One row per split and step count of a run: episode means of :data:`TABLE_METRICS`, with provenance.
+
+    :param theta: the theta to file the run under (the driver alone serves every theta); default: the run's own
     """
-    from scipy import stats
+    spec = result["spec"]
+    common = {
+        "theta": spec["theta"] if theta is None else theta,
+        "method": spec["method"],
+        "seed": spec["seed"],
+    }
+    extra = {
+        "zoo_set": spec["zoo_set"],
+        "initial_theta": result.get("initial_theta", np.nan),
+        "n_updates": result["n_updates"],
+        "run_seconds": round(result["seconds"], 2),
+        **{key: result.get(key, "unknown") for key in PROVENANCE_KEYS},
+    }
+    rows = [
+        {**common, "timesteps": point["timesteps"], "split": "validation", **_episode_means(point["episodes"]),
+         "n_episodes": len(point["episodes"]), "theta_hat": point.get("theta_hat", np.nan), **extra}
+        for point in result["curve"]
+    ]  # fmt: skip
+    rows.append(
+        {**common, "timesteps": result["n_timesteps"], "split": "test", **_episode_means(result["test"]),
+         "n_episodes": len(result["test"]), "theta_hat": result.get("theta_hat", np.nan), **extra}
+    )  # fmt: skip
+    return rows
 
-    values = np.asarray(values, dtype=float)
-    values = values[np.isfinite(values)]
-    if len(values) < 2:
-        return (float(values.mean()) if len(values) else float("nan")), float("nan"), len(values)
-    half_width = stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
-    return float(values.mean()), float(half_width), len(values)
 
+def tidy_table(results: list[dict[str, Any]], baseline_thetas: tuple[float, ...] = ()) -> Any:
+    """The tidy per-run table (pandas): one row per (theta, method, seed, timesteps, split).
 
-def _nanmean(values: Any, axis: int | None = None) -> Any:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN slice stays NaN
-        return np.nanmean(np.asarray(values, dtype=float), axis=axis)
-
-
-def per_seed_means(results: list[dict[str, Any]], metric: str) -> np.ndarray:
-    """A method's metric averaged over the test episodes (NaNs left out), one value per training seed."""
-    return np.array([_nanmean([episode[metric] for episode in result["episodes"]]) for result in results])
-
-
-def per_episode_means(results: list[dict[str, Any]], metric: str) -> np.ndarray:
-    """A method's metric per test episode, averaged over training seeds (episodes are paired across methods)."""
-    return _nanmean([[episode[metric] for episode in result["episodes"]] for result in results], axis=0)
-
-
-def spread(results: list[dict[str, Any]], metric: str) -> tuple[float, float, int, str]:
-    """Mean, 95% CI half-width, sample size and what the CI is over.
-
-    Across training seeds when there are several; across test episodes for the untrained baseline or a single
-    training seed.
+    :param baseline_thetas: thetas under which to file the baseline runs too (the driver alone is one run,
+        whatever the compliance)
     """
-    if len(results) == 1:
-        return (*mean_ci(np.array([episode[metric] for episode in results[0]["episodes"]])), "test episodes")
-    return (*mean_ci(per_seed_means(results, metric)), "training seeds")
+    import pandas as pd
+
+    rows = []
+    for result in results:
+        if result["spec"]["method"] == "baseline" and baseline_thetas:
+            for theta in baseline_thetas:
+                rows.extend(tidy_rows(result, theta))
+        else:
+            rows.extend(tidy_rows(result))
+    return pd.DataFrame(rows).drop_duplicates(subset=list(RUN_COLUMNS)).reset_index(drop=True)
 
 
 # ---------------------------------------------------------------------------------------------------- reports
 
 
-def fmt(mean: float, half_width: float, *_: Any) -> str:
-    """``mean ± half_width`` (extra fields of :func:`spread` are ignored)."""
-    return f"{mean:.2f}" if np.isnan(half_width) else f"{mean:.2f} ± {half_width:.2f}"
+def final_scores(runs: Any, metric: str, method: str, theta: float) -> np.ndarray:
+    """Per-run values of ``metric`` on the test episodes."""
+    import stats
+
+    return stats.run_scores(runs, metric, method=method, theta=theta, split="test")
 
 
-def comparisons(by_method: dict[str, list[dict[str, Any]]]) -> list[str]:
-    """The paper's two headline comparisons, with significance tests."""
-    from scipy import stats
+def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
+    """Each trained method against the baseline (travel time) and against Regular DQN (return), across seeds."""
+    import stats
 
+    baseline_time = float(np.nanmean(final_scores(runs, "travel_time", "baseline", theta)))
+    regular_return = final_scores(runs, "return", "regular_dqn", theta)
     lines = []
-    baseline_time = per_episode_means(by_method["baseline"], "travel_time")
-    for method in METHODS:
+    for method in methods:
         if method == "baseline":
             continue
-        method_time = per_episode_means(by_method[method], "travel_time")
-        relative = per_seed_means(by_method[method], "travel_time") / _nanmean(baseline_time) - 1
-        mean, half_width, _ = mean_ci(100 * relative)
-        paired = stats.ttest_rel(method_time, baseline_time, nan_policy="omit")
+        relative = 100 * (final_scores(runs, "travel_time", method, theta) / baseline_time - 1)
         lines.append(
-            f"- {LABELS[method]}: travel time {fmt(mean, half_width)} % against the baseline "
-            f"(paired t-test over the test episodes: p = {paired.pvalue:.2g})"
+            f"- {METHODS[method].label}: travel time {stats.aggregate(relative).format()} % against the driver alone "
+            f"(IQM [95% CI] over {len(relative)} training seeds)"
         )
-    regular = by_method["regular_dqn"]
-    for method in ("adherence_dqn", "adherence_dqn_oracle", "full_compliance_dqn"):
-        difference = per_seed_means(by_method[method], "return").mean() - per_seed_means(regular, "return").mean()
-        relative = 100 * difference / abs(per_seed_means(regular, "return").mean())
-        welch = stats.ttest_ind(
-            per_seed_means(by_method[method], "return"), per_seed_means(regular, "return"), equal_var=False
-        )
-        paired = stats.ttest_rel(
-            per_episode_means(by_method[method], "return"), per_episode_means(regular, "return"), nan_policy="omit"
-        )
+    for method in methods:
+        if method in ("baseline", "regular_dqn"):
+            continue
+        scores = final_scores(runs, "return", method, theta)
         lines.append(
-            f"- {LABELS[method]}: return {difference:+.2f} ({relative:+.1f} %) against Regular DQN "
-            f"(Welch t-test across seeds: p = {welch.pvalue:.2g}; paired over test episodes: p = {paired.pvalue:.2g})"
+            f"- {METHODS[method].label} against Regular DQN: return IQM difference "
+            f"{stats.difference(scores, regular_return).format()}, P(better) "
+            f"{stats.probability_of_improvement(scores, regular_return).format()} "
+            f"(n = {len(scores)} and {len(regular_return)} seeds)"
+        )
+    steps, adherence = stats.run_curves(runs, "return", method="adherence_dqn", theta=theta, split="validation")
+    _, regular = stats.run_curves(runs, "return", method="regular_dqn", theta=theta, split="validation")
+    if len(steps) >= 2 and len(adherence) and len(regular):
+        needed = stats.sample_efficiency(steps, adherence, regular)
+        lines.append(
+            f"- Sample efficiency (validation curves): AdherenceDQN's IQM reaches Regular DQN's final IQM return "
+            f"after {needed.format(0)} steps of {steps[-1]:.0f} (inf: not within the budget); normalized area under "
+            f"the curve {stats.aggregate(stats.area_under_curve(steps, adherence)).format()} against "
+            f"{stats.aggregate(stats.area_under_curve(steps, regular)).format()}"
         )
     return lines
 
 
-def write_table(
-    results_dir: str,
-    preset_name: str,
-    by_method: dict[str, list[dict[str, Any]]],
-    run_provenance: dict[str, str],
-) -> str:
-    """Write the markdown and CSV of the paper's table; return the markdown."""
-    preset = PRESETS[preset_name]
-    header = ["Metric", *(LABELS[m] for m in METHODS), "Paper: Baseline", "Paper: Regular RL", "Paper: Adherence RL"]
-    rows = []
+def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: dict[str, str]) -> str:
+    """Write the markdown and CSV of the paper's table from the tidy per-run table; return the markdown."""
+    import pandas as pd
+    import stats
+
+    budget = PRESETS[preset_name].budget
+    header = ["Metric", *(METHODS[m].label for m in TABLE_METHODS), "Paper: Baseline", "Paper: Regular RL",
+              "Paper: Adherence RL"]  # fmt: skip
+    rows, csv_rows = [], []
     for metric, (label, paper) in METRICS.items():
-        cells = [fmt(*spread(by_method[method], metric)) for method in METHODS]
-        paper_cells = [f"{value:g}" for value in paper] if paper else ["", "", ""]
-        rows.append([label, *cells, *paper_cells])
-    trained = [r for method in METHODS if method != "baseline" for r in by_method[method]]
-    theta_hats = [r["theta_hat"] for r in by_method["adherence_dqn"]]
-    budget = preset.n_timesteps or zoo_hyperparameters(preset.zoo_set, "adherence_dqn")[2]
+        cells = []
+        for method in TABLE_METHODS:
+            scores = final_scores(runs, metric, method, PAPER_THETA)
+            iqm, mean = stats.aggregate(scores, "iqm"), stats.aggregate(scores, "mean")
+            cells.append(iqm.format())
+            csv_rows.append({"metric": metric, "method": method, "iqm": iqm.point, "iqm_low": iqm.low,
+                             "iqm_high": iqm.high, "mean": mean.point, "mean_low": mean.low, "mean_high": mean.high,
+                             "n_runs": iqm.n})  # fmt: skip
+        rows.append([label, *cells, *([f"{value:g}" for value in paper] if paper else ["", "", ""])])
+    tested = stats.select(runs, split="test", theta=PAPER_THETA)
+    trained = tested[tested["method"] != "baseline"]
+    theta_hats = final_scores(runs, "theta_hat", "adherence_dqn", PAPER_THETA)
+    n_timesteps = budget.n_timesteps or zoo_hyperparameters(budget.zoo_set, "adherence_dqn")[2]
+    seeds = tested.groupby("method")["seed"].nunique()
     lines = [
         f"# Paper table on {ENV_ID} (preset `{preset_name}`)",
         "",
         provenance_markdown(run_provenance).rstrip(),
-        f"- training runs: {sum(r['seconds'] for r in trained) / 60:.1f} CPU-min in all; made at commit(s) "
-        f"{', '.join(sorted({r.get('commit', 'unknown') for method in METHODS for r in by_method[method]}))}",
+        f"- training runs: {trained['run_seconds'].sum() / 60:.1f} CPU-min in all; made at commit(s) "
+        f"{', '.join(sorted(set(tested['commit'])))}",
         "",
-        f"True theta {PAPER_THETA}; {budget} training steps per run with the `zoo_configs/{preset.zoo_set}/` "
-        f"hyperparameters; {preset.n_seeds} training seeds per method; {preset.n_test_episodes} fixed test "
-        "episodes. Mean ± 95% CI across training seeds (for the untrained baseline: across test episodes). Travel "
-        "times are those of the drives that reached the stop line (crashes are in the crash rate). "
-        "The paper's cumulative and speed rewards are shifted by an unstated constant and its reward weights are "
-        "not given, so only signs and orderings of the reward rows compare.",
+        f"True theta {PAPER_THETA}; {n_timesteps} training steps per run with the `zoo_configs/{budget.zoo_set}/` "
+        f"hyperparameters; {int(seeds.drop('baseline').min())} training seeds per method; {budget.n_test_episodes} "
+        "fixed test episodes, averaged within each run. IQM [95% stratified-bootstrap CI] across training seeds "
+        "(rliable); the baseline is one run (the driver alone has no training seed), so it has no CI. Travel "
+        "times are those of the drives that reached the stop line (crashes are in the crash rate). The paper's "
+        "cumulative and speed rewards are shifted by an unstated constant and its reward weights are not given, "
+        "so only signs and orderings of the reward rows compare.",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
         *("| " + " | ".join(row) + " |" for row in rows),
         "",
-        f"theta_hat at the end of training (estimated): {fmt(*mean_ci(np.array(theta_hats)))}",
+        f"theta_hat at the end of training (estimated): {stats.aggregate(theta_hats).format()}",
         "",
-        *comparisons(by_method),
+        *comparisons(runs, TABLE_METHODS, PAPER_THETA),
         "",
     ]
     markdown = "\n".join(lines)
-    with open(os.path.join(results_dir, f"paper_table_{preset_name}.md"), "w") as file:
+    with open(os.path.join(output_dir, f"paper_table_{preset_name}.md"), "w") as file:
         file.write(markdown)
-    with open(os.path.join(results_dir, f"paper_table_{preset_name}.csv"), "w", newline="") as file:
-        writer = csv.writer(file)
-        writer.writerow(["metric", "method", "mean", "ci95_half_width", "n", "ci_over"])
-        for metric in METRICS:
-            for method in METHODS:
-                writer.writerow([metric, method, *spread(by_method[method], metric)])
-        writer.writerow([])
-        for key, value in run_provenance.items():
-            writer.writerow([f"# {key}", value])
+    pd.DataFrame(csv_rows).to_csv(os.path.join(output_dir, f"paper_table_{preset_name}.csv"), index=False)
     return markdown
 
 
-def plot_curves(results_dir: str, preset_name: str, by_method: dict[str, list[dict[str, Any]]]) -> None:
-    """Learning curves (validation return against steps, band = min..max across seeds) and theta_hat."""
+def _pyplot() -> Any:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def plot_curves(output_dir: str, preset_name: str, runs: Any, theta: float = PAPER_THETA) -> None:
+    """IQM learning curves (validation return; band: 95% bootstrap CI across seeds) and theta_hat."""
+    import stats
+
+    plt = _pyplot()
     figure, (returns_axis, theta_axis) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for method, results in by_method.items():
-        if method == "baseline" or not results[0]["curve"]:
+    for method in TABLE_METHODS:
+        if method == "baseline":
             continue
-        steps = [point["timesteps"] for point in results[0]["curve"]]
-        values = np.array([[point["return"] for point in r["curve"]] for r in results])
-        returns_axis.plot(steps, values.mean(axis=0), label=LABELS[method])
-        returns_axis.fill_between(steps, values.min(axis=0), values.max(axis=0), alpha=0.2)
+        steps, curves = stats.run_curves(runs, "return", method=method, theta=theta, split="validation")
+        if len(curves) == 0:
+            continue
+        iqm, low, high = stats.iqm_curve(curves)
+        label = f"{METHODS[method].label} (n={len(curves)})"
+        (line,) = returns_axis.plot(steps, iqm, marker="o", markersize=3, label=label)
+        returns_axis.fill_between(steps, low, high, alpha=0.2, color=line.get_color())
         if method == "adherence_dqn":
-            thetas = np.array([[point["theta_hat"] for point in r["curve"]] for r in results])
-            theta_axis.plot(steps, thetas.mean(axis=0), label="theta_hat (mean over seeds)")
-            theta_axis.fill_between(steps, thetas.min(axis=0), thetas.max(axis=0), alpha=0.2)
-    baseline_return = np.mean([e["return"] for e in by_method["baseline"][0]["episodes"]])
-    returns_axis.axhline(baseline_return, color="gray", linestyle="--", label="Baseline (test episodes)")
-    returns_axis.set(xlabel="environment steps", ylabel="validation return", title="Learning curves")
+            steps, thetas = stats.run_curves(runs, "theta_hat", method=method, theta=theta, split="validation")
+            iqm, low, high = stats.iqm_curve(thetas)
+            theta_axis.plot(steps, iqm, marker="o", markersize=3, label=f"theta_hat, IQM (n={len(thetas)})")
+            theta_axis.fill_between(steps, low, high, alpha=0.2)
+    baseline = stats.run_scores(runs, "return", method="baseline", theta=theta, split="validation")
+    if len(baseline):
+        returns_axis.axhline(baseline.mean(), color="gray", linestyle="--", label="Baseline (driver alone)")
+    returns_axis.set(xlabel="training steps", ylabel="validation return (IQM across seeds)",
+                     title=f"Learning curves at theta = {theta:g} (band: 95% CI)")  # fmt: skip
     returns_axis.legend(fontsize=8)
-    theta_axis.axhline(PAPER_THETA, color="gray", linestyle="--", label="true theta")
-    theta_axis.set(xlabel="environment steps", ylabel="theta_hat", ylim=(0, 1), title="Compliance estimate")
+    theta_axis.axhline(theta, color="gray", linestyle="--", label="true theta")
+    theta_axis.set(xlabel="training steps", ylabel="theta_hat", ylim=(0, 1), title="Compliance estimate")
     theta_axis.legend(fontsize=8)
+    figure.suptitle(f"{ENV_ID}, preset `{preset_name}`")
     figure.tight_layout()
-    figure.savefig(os.path.join(results_dir, f"learning_curves_{preset_name}.png"), dpi=110)
+    figure.savefig(os.path.join(output_dir, f"learning_curves_{preset_name}.png"), dpi=110)
     plt.close(figure)
 
 
-def write_sweep(
-    results_dir: str,
-    preset_name: str,
-    sweep: dict[tuple[str, float], list[dict[str, Any]]],
-    run_provenance: dict[str, str],
-) -> str:
-    """Markdown, CSV and plot of the theta sweep; return the markdown."""
-    import matplotlib
+def write_sweep(output_dir: str, preset_name: str, runs: Any, run_provenance: dict[str, str]) -> str:
+    """Markdown, CSV and plot of the theta sweep from the tidy per-run table; return the markdown."""
+    import pandas as pd
+    import stats
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    thetas = PRESETS[preset_name].sweep_thetas
+    preset = PRESETS[preset_name]
+    thetas = preset.sweep_thetas
+    plot_metrics = {"travel_time": "travel time (s)", "return": "return"}
     lines = [
         f"# Theta sweep on {ENV_ID} (preset `{preset_name}`)",
         "",
         provenance_markdown(run_provenance).rstrip(),
         "",
-        f"{PRESETS[preset_name].n_sweep_seeds} training seed(s) per method and theta; mean ± 95% CI across training "
-        "seeds, or across the test episodes where there is one seed (and for the baseline).",
+        f"{preset.n_sweep_seeds} training seed(s) per method and theta; IQM [95% CI] across training seeds (no CI "
+        "from a single seed, nor for the baseline, one run of the driver alone whatever theta); test episodes.",
         "",
-        "| theta | " + " | ".join(f"{LABELS[m]}: travel time (s) | {LABELS[m]}: return" for m in SWEEP_METHODS) + " |",
-        "|" + "---|" * (1 + 2 * len(SWEEP_METHODS)),
     ]
-    rows = []
-    figure, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for method in SWEEP_METHODS:
-        for axis, metric in zip(axes, ("travel_time", "return"), strict=True):
-            stats = [spread(sweep[(method, theta)], metric) for theta in thetas]
-            means, half_widths = [row[0] for row in stats], np.array([row[1] for row in stats])
-            axis.errorbar(thetas, means, yerr=np.nan_to_num(half_widths), marker="o", capsize=3, label=LABELS[method])
+    header = ["theta", *(f"{METHODS[m].label}: {label}" for m in SWEEP_METHODS for label in plot_metrics.values()),
+              "P(AdherenceDQN > Regular DQN), return"]  # fmt: skip
+    rows, csv_rows = [], []
+    plt = _pyplot()
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    # Offsets keep the error bars of the three methods apart.
+    for offset, method in zip((-0.01, 0.0, 0.01), SWEEP_METHODS, strict=True):
+        for axis, metric in zip(axes, plot_metrics, strict=True):
+            estimates = [stats.aggregate(final_scores(runs, metric, method, theta)) for theta in thetas]
+            points = np.array([e.point for e in estimates])
+            errors = np.abs(np.array([[e.low, e.high] for e in estimates]).T - points)
+            axis.errorbar(np.array(thetas) + offset, points, yerr=errors, marker="o", capsize=3,
+                          label=METHODS[method].label)  # fmt: skip
     for theta in thetas:
         cells = []
         for method in SWEEP_METHODS:
-            for metric in ("travel_time", "return"):
-                cells.append(fmt(*spread(sweep[(method, theta)], metric)))
-        rows.append([f"{theta:g}", *cells])
-        lines.append("| " + " | ".join(rows[-1]) + " |")
-    axes[0].set(xlabel="true theta", ylabel="travel time (s)")
-    axes[1].set(xlabel="true theta", ylabel="return")
-    axes[1].legend(fontsize=8)
+            for metric in plot_metrics:
+                estimate = stats.aggregate(final_scores(runs, metric, method, theta))
+                cells.append(estimate.format())
+                csv_rows.append({"theta": theta, "method": method, "metric": metric, "iqm": estimate.point,
+                                 "iqm_low": estimate.low, "iqm_high": estimate.high, "n_runs": estimate.n})  # fmt: skip
+        improvement = stats.probability_of_improvement(
+            final_scores(runs, "return", "adherence_dqn", theta), final_scores(runs, "return", "regular_dqn", theta)
+        )
+        rows.append([f"{theta:g}", *cells, improvement.format()])
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    for axis, label in zip(axes, plot_metrics.values(), strict=True):
+        axis.set(xlabel="true theta (compliance)", ylabel=f"{label}, IQM across seeds",
+                 title=f"{label.capitalize()} on the test episodes")  # fmt: skip
+        axis.set_xticks(thetas)
+        axis.set_xlim(min(thetas) - 0.1, max(thetas) + 0.1)
+        axis.legend(fontsize=8)
+    figure.suptitle(f"Theta sweep, preset `{preset_name}` (error bars: 95% CI across {preset.n_sweep_seeds} seed(s))")
     figure.tight_layout()
-    figure.savefig(os.path.join(results_dir, f"theta_sweep_{preset_name}.png"), dpi=110)
+    figure.savefig(os.path.join(output_dir, f"theta_sweep_{preset_name}.png"), dpi=110)
     plt.close(figure)
     markdown = "\n".join(lines) + "\n"
-    with open(os.path.join(results_dir, f"theta_sweep_{preset_name}.md"), "w") as file:
+    with open(os.path.join(output_dir, f"theta_sweep_{preset_name}.md"), "w") as file:
         file.write(markdown)
-    with open(os.path.join(results_dir, f"theta_sweep_{preset_name}.csv"), "w", newline="") as file:
-        writer = csv.writer(file)
-        writer.writerow(["theta", *(f"{m}_{k}" for m in SWEEP_METHODS for k in ("travel_time", "return"))])
-        writer.writerows(rows)
+    pd.DataFrame(csv_rows).to_csv(os.path.join(output_dir, f"theta_sweep_{preset_name}.csv"), index=False)
     return markdown
+
+
+# ---------------------------------------------------------------------------------------------------- command line
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options shared with ``adherence_map.py``: parallelism, executor, where results go."""
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel runs (default: cores)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="local",
+                        help="local worker processes (default) or Ray tasks")  # fmt: skip
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (e.g. auto or ray://host:10001); default: a local Ray")  # fmt: skip
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--output", action="store_true", help=f"write the reports to the committed {RESULTS}")
+    where.add_argument("--results-dir", default=None, help="write reports and the run cache to this folder")
+
+
+def resolve_dirs(args: argparse.Namespace) -> tuple[str, str]:
+    """(cache dir, output dir) of a call.
+
+    The run cache stays in ``benchmarks/results/runs`` unless ``--results-dir`` is given, so a scratch call and a
+    later ``--output`` share their runs; reports go to the scratch folder unless asked.
+    """
+    if args.results_dir:
+        directory = os.path.abspath(args.results_dir)
+        return directory, directory
+    return RESULTS, RESULTS if args.output else SCRATCH
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark from the command line."""
     parser = argparse.ArgumentParser(description="Reproduce the paper's Table II on LaneChange-v0.")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="quick")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel runs (default: cores)")
     parser.add_argument("--no-sweep", action="store_true", help="skip the theta sweep")
-    parser.add_argument("--results-dir", default=RESULTS, help="where results and the run cache go")
+    add_run_arguments(parser)
     args = parser.parse_args(argv)
-    results_dir = os.path.abspath(args.results_dir)
+    cache_dir, output_dir = resolve_dirs(args)
     preset = PRESETS[args.preset]
     started = time.perf_counter()
     run_provenance = provenance()  # the code that runs is the code at the start
 
-    table_specs = [
-        RunSpec(args.preset, method, PAPER_THETA, seed, results_dir)
-        for method in METHODS
-        for seed in range(1 if method == "baseline" else preset.n_seeds)
-    ]
-    # The driver alone ignores recommendations whatever theta: one baseline run (the table's) serves every theta.
-    sweep_runs = [
-        (theta, RunSpec(args.preset, method, PAPER_THETA if method == "baseline" else theta, seed, results_dir))
-        for theta in ([] if args.no_sweep else preset.sweep_thetas)
-        for method in SWEEP_METHODS
-        for seed in range(1 if method == "baseline" else preset.n_sweep_seeds)
-    ]
-    # The sweep reuses the table's theta = 0.5 runs.
-    specs = list(dict.fromkeys(table_specs + [spec for _, spec in sweep_runs]))
-    results = dict(zip(specs, run_all(specs, args.workers), strict=True))
+    specs = [
+        spec
+        for method in TABLE_METHODS
+        for spec in make_specs(args.preset, preset.budget, method, [PAPER_THETA],
+                               range(1 if method == "baseline" else preset.n_seeds))
+    ]  # fmt: skip
+    sweep_thetas = () if args.no_sweep else preset.sweep_thetas
+    # The driver alone ignores recommendations whatever theta: the table's baseline run serves every theta.
+    for method in SWEEP_METHODS[1:]:
+        specs += make_specs(args.preset, preset.budget, method, sweep_thetas, range(preset.n_sweep_seeds))
+    specs = list(dict.fromkeys(specs))  # the sweep reuses the table's theta = 0.5 runs
+    results = run_all(specs, cache_dir, args.workers, args.executor, args.address, run_provenance)
     run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
 
-    os.makedirs(results_dir, exist_ok=True)
-    by_method = {method: [results[s] for s in table_specs if s.method == method] for method in METHODS}
-    print(write_table(results_dir, args.preset, by_method, run_provenance))
-    plot_curves(results_dir, args.preset, by_method)
-    if sweep_runs:
-        sweep: dict[tuple[str, float], list[dict[str, Any]]] = {}
-        for theta, spec in sweep_runs:
-            sweep.setdefault((spec.method, theta), []).append(results[spec])
-        print(write_sweep(results_dir, args.preset, sweep, run_provenance))
+    os.makedirs(output_dir, exist_ok=True)
+    runs = tidy_table(results, baseline_thetas=tuple(dict.fromkeys((PAPER_THETA, *sweep_thetas))))
+    runs.to_csv(os.path.join(output_dir, f"paper_table_{args.preset}_runs.csv"), index=False)
+    print(write_table(output_dir, args.preset, runs, run_provenance))
+    plot_curves(output_dir, args.preset, runs)
+    if sweep_thetas:
+        print(write_sweep(output_dir, args.preset, runs, run_provenance))
+    print(f"Reports in {output_dir}")
 
 
 if __name__ == "__main__":

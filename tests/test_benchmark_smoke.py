@@ -1,26 +1,58 @@
-"""Every method of the paper-table benchmark runs end to end for a few hundred steps."""
+"""The paper-table benchmark runs every method end to end for a few hundred steps, locally and as Ray tasks."""
 
 import csv
 import os
 import subprocess
 import sys
 
+import pandas as pd
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
 
 
-def test_paper_table_smoke_preset_runs_every_method_and_resumes(tmp_path):
-    command = [sys.executable, "benchmarks/paper_table.py", "--preset", "smoke", "--results-dir", str(tmp_path)]
-    subprocess.run(command, cwd=ROOT, check=True, capture_output=True, timeout=300)
+def run_smoke(results_dir, *extra):
+    command = [sys.executable, "benchmarks/paper_table.py", "--preset", "smoke", "--results-dir", str(results_dir)]
+    result = subprocess.run([*command, *extra], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+def test_paper_table_smoke_preset_trains_every_method_and_resumes(tmp_path):
+    run_smoke(tmp_path)
     with open(tmp_path / "paper_table_smoke.csv") as file:
         rows = [row for row in csv.DictReader(file) if row["metric"] == "travel_time"]
-    methods = {row["method"] for row in rows}
-    assert methods == {"baseline", "regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
-    assert all(float(row["mean"]) > 0 for row in rows)
+    assert {row["method"] for row in rows} == {"baseline", *TRAINED}
+    assert all(float(row["iqm_low"]) <= float(row["iqm"]) <= float(row["iqm_high"]) for row in rows)
     for name in ("paper_table_smoke.md", "learning_curves_smoke.png", "theta_sweep_smoke.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+    runs = pd.read_csv(tmp_path / "paper_table_smoke_runs.csv")
+    assert {"theta", "method", "seed", "timesteps", "split", "return", "travel_time", "average_speed_kmh",
+            "crashed", "commit", "command", "machine"} <= set(runs.columns)  # fmt: skip
+    assert not runs.duplicated(["theta", "method", "seed", "timesteps", "split"]).any()
+    test = runs[runs["split"] == "test"]
+    trained = test[test["method"].isin(TRAINED)]
+    # Every learner took gradient steps, and they learnt different policies (the returns are not all one value).
+    assert (trained["n_updates"] > 0).all()
+    assert trained["return"].round(6).nunique() > 1
+    # Learning curves on validation episodes at two step counts per trained run.
+    validation = runs[(runs["split"] == "validation") & runs["method"].isin(TRAINED)]
+    assert validation.groupby(["method", "seed"])["timesteps"].nunique().eq(2).all()
+
     cached = sorted(os.listdir(tmp_path / "runs" / "smoke"))
-    assert len(cached) == 5
+    assert len(cached) == 9  # baseline + 4 methods x 2 seeds; the sweep at theta 0.5 reuses them
     # A second call finds every run in the cache and redoes none of them.
     before = {name: os.path.getmtime(tmp_path / "runs" / "smoke" / name) for name in cached}
-    subprocess.run(command, cwd=ROOT, check=True, capture_output=True, timeout=300)
+    run_smoke(tmp_path)
     assert before == {name: os.path.getmtime(tmp_path / "runs" / "smoke" / name) for name in cached}
+
+
+def test_paper_table_smoke_preset_runs_as_ray_tasks(tmp_path):
+    pytest.importorskip("ray", reason='the cluster extra: pip install -e ".[cluster]"')
+    run_smoke(tmp_path, "--executor", "ray", "--workers", "2", "--no-sweep")
+    runs = pd.read_csv(tmp_path / "paper_table_smoke_runs.csv")
+    assert set(runs["method"]) == {"baseline", *TRAINED}
+    assert len(os.listdir(tmp_path / "runs" / "smoke")) == 9
+    assert (tmp_path / "paper_table_smoke.md").stat().st_size > 0
