@@ -41,6 +41,7 @@ import numpy as np
 
 BENCHMARKS = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, BENCHMARKS)
+import stats  # noqa: E402
 from common import provenance, provenance_markdown  # noqa: E402
 
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes  # noqa: E402
@@ -151,8 +152,12 @@ METHODS: dict[str, Method] = {
     "full_compliance_dqn": Method("Full-compliance DQN", "adherence_dqn", 1.0),
     "adherence_dqn_oracle": Method("AdherenceDQN (oracle theta)", "adherence_dqn", "true"),
     "adherence_dqn": Method("AdherenceDQN (estimated theta)", "adherence_dqn"),
+    # Of the adherence map (benchmarks/adherence_map.py):
+    "regular_dqn_paper_hp": Method("Regular DQN (paper hyperparameters)", "dqn", zoo_set="paper"),
+    "adherence_dqn_paper_hp": Method("AdherenceDQN (paper hyperparameters)", "adherence_dqn", zoo_set="paper"),
+    "adherence_dqn_initial_theta_0.9": Method("AdherenceDQN (theta_hat from 0.9)", "adherence_dqn", initial_theta=0.9),
 }
-TABLE_METHODS = tuple(METHODS)
+TABLE_METHODS = ("baseline", "regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn")
 SWEEP_METHODS = ("baseline", "regular_dqn", "adherence_dqn")
 
 #: metric -> (label, paper's baseline / regular RL / adherence-aware RL values, or None)
@@ -485,15 +490,11 @@ def tidy_table(results: list[dict[str, Any]], baseline_thetas: tuple[float, ...]
 
 def final_scores(runs: Any, metric: str, method: str, theta: float) -> np.ndarray:
     """Per-run values of ``metric`` on the test episodes."""
-    import stats
-
     return stats.run_scores(runs, metric, method=method, theta=theta, split="test")
 
 
 def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
     """Each trained method against the baseline (travel time) and against Regular DQN (return), across seeds."""
-    import stats
-
     baseline_time = float(np.nanmean(final_scores(runs, "travel_time", "baseline", theta)))
     regular_return = final_scores(runs, "return", "regular_dqn", theta)
     lines = []
@@ -531,7 +532,6 @@ def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
 def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: dict[str, str]) -> str:
     """Write the markdown and CSV of the paper's table from the tidy per-run table; return the markdown."""
     import pandas as pd
-    import stats
 
     budget = PRESETS[preset_name].budget
     header = ["Metric", *(METHODS[m].label for m in TABLE_METHODS), "Paper: Baseline", "Paper: Regular RL",
@@ -594,8 +594,6 @@ def _pyplot() -> Any:
 
 def plot_curves(output_dir: str, preset_name: str, runs: Any, theta: float = PAPER_THETA) -> None:
     """IQM learning curves (validation return; band: 95% bootstrap CI across seeds) and theta_hat."""
-    import stats
-
     plt = _pyplot()
     figure, (returns_axis, theta_axis) = plt.subplots(1, 2, figsize=(12, 4.5))
     for method in TABLE_METHODS:
@@ -631,7 +629,6 @@ def plot_curves(output_dir: str, preset_name: str, runs: Any, theta: float = PAP
 def write_sweep(output_dir: str, preset_name: str, runs: Any, run_provenance: dict[str, str]) -> str:
     """Markdown, CSV and plot of the theta sweep from the tidy per-run table; return the markdown."""
     import pandas as pd
-    import stats
 
     preset = PRESETS[preset_name]
     thetas = preset.sweep_thetas
@@ -699,6 +696,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="local worker processes (default) or Ray tasks")  # fmt: skip
     parser.add_argument("--address", default=None,
                         help="Ray cluster address (e.g. auto or ray://host:10001); default: a local Ray")  # fmt: skip
+    parser.add_argument("--bootstrap-reps", type=int, default=stats.REPS,
+                        help="bootstrap replications of every CI (default: %(default)s)")  # fmt: skip
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--output", action="store_true", help=f"write the reports to the committed {RESULTS}")
     where.add_argument("--results-dir", default=None, help="write reports and the run cache to this folder")
@@ -724,6 +723,7 @@ def main(argv: list[str] | None = None) -> None:
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     cache_dir, output_dir = resolve_dirs(args)
+    stats.REPS = args.bootstrap_reps
     preset = PRESETS[args.preset]
     started = time.perf_counter()
     run_provenance = provenance()  # the code that runs is the code at the start

@@ -30,7 +30,8 @@ from rliable import library, metrics
 
 #: Coverage of every confidence interval.
 CONFIDENCE = 0.95
-#: Bootstrap replications (rliable's examples use 2000 for CIs of aggregates).
+#: Bootstrap replications of every CI unless a call gives its own (rliable's examples use 2000); the benchmarks'
+#: ``--bootstrap-reps`` sets it.
 REPS = 2000
 #: Seed of every bootstrap: the same table gives the same intervals.
 SEED = 0
@@ -59,8 +60,10 @@ class Estimate:
 
     def format(self, digits: int = 2) -> str:
         """``point [low, high]``, or the point alone where there is no spread to estimate (a single run)."""
-        if not np.isfinite(self.point):
+        if np.isnan(self.point):
             return "n/a"
+        if np.isinf(self.point):
+            return "not reached"
         if self.n < 2:
             return f"{self.point:.{digits}f}"
         return f"{self.point:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
@@ -100,7 +103,7 @@ def _interval(scores: np.ndarray | tuple[np.ndarray, ...], func: Callable, seed:
     return float(np.squeeze(points["x"])), float(np.squeeze(intervals["x"][0])), float(np.squeeze(intervals["x"][1]))
 
 
-def aggregate(scores: np.ndarray, statistic: str = "iqm", seed: int = SEED, reps: int = REPS) -> Estimate:
+def aggregate(scores: np.ndarray, statistic: str = "iqm", seed: int = SEED, reps: int | None = None) -> Estimate:
     """IQM or mean of per-run scores with a stratified-bootstrap CI across runs.
 
     :param scores: one value per run (episodes already averaged within the run)
@@ -110,31 +113,32 @@ def aggregate(scores: np.ndarray, statistic: str = "iqm", seed: int = SEED, reps
         raise ValueError(f"Unknown statistic {statistic!r}: use one of {sorted(AGGREGATES)}.")
     runs = _as_runs(scores)
     aggregate_fn = AGGREGATES[statistic]
-    return Estimate(*_interval(runs, lambda x: np.array([aggregate_fn(x)]), seed, reps), n=len(runs))
+    return Estimate(*_interval(runs, lambda x: np.array([aggregate_fn(x)]), seed, reps or REPS), n=len(runs))
 
 
 def difference(
-    scores_a: np.ndarray, scores_b: np.ndarray, statistic: str = "iqm", seed: int = SEED, reps: int = REPS
+    scores_a: np.ndarray, scores_b: np.ndarray, statistic: str = "iqm", seed: int = SEED, reps: int | None = None
 ) -> Estimate:
     """``statistic(A) - statistic(B)`` with a CI from resampling each method's runs independently."""
     aggregate_fn = AGGREGATES[statistic]
     runs_a, runs_b = _as_runs(scores_a), _as_runs(scores_b)
-    estimate = _interval((runs_a, runs_b), lambda a, b: np.array([aggregate_fn(a) - aggregate_fn(b)]), seed, reps)
+    func = lambda a, b: np.array([aggregate_fn(a) - aggregate_fn(b)])  # noqa: E731
+    estimate = _interval((runs_a, runs_b), func, seed, reps or REPS)
     return Estimate(*estimate, n=min(len(runs_a), len(runs_b)))
 
 
 def probability_of_improvement(
-    scores_a: np.ndarray, scores_b: np.ndarray, seed: int = SEED, reps: int = REPS
+    scores_a: np.ndarray, scores_b: np.ndarray, seed: int = SEED, reps: int | None = None
 ) -> Estimate:
     """P(A > B): the probability that a run of A scores above a run of B (ties count half), with its CI."""
     runs_a, runs_b = _as_runs(scores_a), _as_runs(scores_b)
     func = lambda a, b: np.array([metrics.probability_of_improvement(a, b)])  # noqa: E731
-    estimate = _interval((runs_a, runs_b), func, seed, reps)
+    estimate = _interval((runs_a, runs_b), func, seed, reps or REPS)
     return Estimate(*estimate, n=min(len(runs_a), len(runs_b)))
 
 
 def performance_profile(
-    scores: dict[str, np.ndarray], thresholds: np.ndarray, seed: int = SEED, reps: int = REPS
+    scores: dict[str, np.ndarray], thresholds: np.ndarray, seed: int = SEED, reps: int | None = None
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Score distributions: the fraction of each method's runs scoring above each threshold.
 
@@ -145,13 +149,15 @@ def performance_profile(
         return library.get_interval_estimates(
             {method: _as_runs(values) for method, values in scores.items()},
             lambda x: library.score_distributions(x, thresholds),
-            reps=reps,
+            reps=reps or REPS,
             confidence_interval_size=CONFIDENCE,
             random_state=random_state,
         )
 
 
-def iqm_curve(curves: np.ndarray, seed: int = SEED, reps: int = REPS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def iqm_curve(
+    curves: np.ndarray, seed: int = SEED, reps: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """IQM across runs at each point of the learning curves, with pointwise bootstrap bands.
 
     :param curves: (runs, points) scores of each run at each step count
@@ -162,7 +168,7 @@ def iqm_curve(curves: np.ndarray, seed: int = SEED, reps: int = REPS) -> tuple[n
         points, intervals = library.get_interval_estimates(
             {"x": curves[:, None, :]},
             lambda x: np.array([metrics.aggregate_iqm(x[..., point]) for point in range(x.shape[-1])]),
-            reps=reps,
+            reps=reps or REPS,
             confidence_interval_size=CONFIDENCE,
             random_state=random_state,
         )
@@ -186,7 +192,7 @@ def steps_to_reach(steps: np.ndarray, curve: np.ndarray, target: float) -> float
 
 
 def sample_efficiency(
-    steps: np.ndarray, curves_a: np.ndarray, curves_b: np.ndarray, seed: int = SEED, reps: int = REPS
+    steps: np.ndarray, curves_a: np.ndarray, curves_b: np.ndarray, seed: int = SEED, reps: int | None = None
 ) -> Estimate:
     """The steps A's IQM learning curve needs to reach B's final IQM (B's value at its last step count).
 
@@ -209,7 +215,7 @@ def sample_efficiency(
         return np.array([steps_to_reach(steps, np.array(iqm_a), metrics.aggregate_iqm(b[:, -1]))])
 
     point = float(needed(curves_a, curves_b)[0])
-    replicates = IndependentSamplesBootstrap(curves_a, curves_b, seed=seed).apply(needed, reps)[:, 0]
+    replicates = IndependentSamplesBootstrap(curves_a, curves_b, seed=seed).apply(needed, reps or REPS)[:, 0]
     # No interpolation between bootstrap values: some may be inf.
     low, high = np.quantile(replicates, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2], method="inverted_cdf")
     return Estimate(point, float(low), float(high), n=min(len(curves_a), len(curves_b)))

@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import pandas as pd
-import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
@@ -14,6 +13,7 @@ TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adhere
 
 def run_smoke(results_dir, *extra):
     command = [sys.executable, "benchmarks/paper_table.py", "--preset", "smoke", "--results-dir", str(results_dir)]
+    command += ["--bootstrap-reps", "200"]  # CIs of two seeds: a small bootstrap is as good and much faster
     result = subprocess.run([*command, *extra], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     return result
@@ -50,7 +50,7 @@ def test_paper_table_smoke_preset_trains_every_method_and_resumes(tmp_path):
 
 
 def test_paper_table_smoke_preset_runs_as_ray_tasks(tmp_path):
-    pytest.importorskip("ray", reason='the cluster extra: pip install -e ".[cluster]"')
+
     run_smoke(tmp_path, "--executor", "ray", "--workers", "2", "--no-sweep")
     runs = pd.read_csv(tmp_path / "paper_table_smoke_runs.csv")
     assert set(runs["method"]) == {"baseline", *TRAINED}

@@ -1,0 +1,400 @@
+"""Where adherence-awareness pays: a theta x budget map of AdherenceDQN against a regular DQN, over training seeds.
+
+At each true compliance theta, AdherenceDQN (theta estimated online, from the default ``initial_theta`` 0.5) and
+SB3's DQN train with ``zoo_configs/tuned/``; each run's learning curve is evaluated on validation episodes at
+several step counts (the budgets), and the final model on the fixed test episodes. The driver alone (one run,
+it ignores recommendations whatever theta) is the baseline. At theta 0.3 and 0.5 both also train with the
+paper's hyperparameters (``zoo_configs/paper/``, at the map's budget); at theta 0.5 AdherenceDQN also starts its
+estimate at 0.9, away from the truth. The runs are those of ``paper_table.py`` (same runner, cache and executors).
+
+    python benchmarks/adherence_map.py --thetas 0.1 0.3 --seeds 10      # fill part of the map (cached as it goes)
+    python benchmarks/adherence_map.py --output                        # the whole map, reports committed
+    python benchmarks/adherence_map.py --executor ray --address auto   # as Ray tasks on a cluster
+
+Every call reports on all the runs of the preset found in the cache, so the map can be filled over several
+sessions; it prints how long the missing runs take, estimated from the measured per-run times.
+
+Outputs (``<prefix>`` is ``adherence_map`` for the full preset, ``adherence_map_<preset>`` otherwise): the tidy
+per-run table ``<prefix>_runs.csv`` (one row per theta, method, seed, step count and split, with the commit,
+command and machine of each run), ``<prefix>.md`` (summary tables), ``<prefix>_heatmap.png`` (IQM return
+difference, theta x budget, cells whose 95% CI excludes 0 marked) and ``<prefix>_sample_efficiency.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import stats  # noqa: E402
+from common import provenance, provenance_markdown  # noqa: E402
+from paper_table import (  # noqa: E402
+    ENV_ID,
+    METHODS,
+    PAPER_THETA,
+    Budget,
+    RunSpec,
+    add_run_arguments,
+    load_cached,
+    make_specs,
+    resolve_dirs,
+    run_all,
+    tidy_table,
+)
+
+#: The compared pair: the difference and P(improvement) are A against B.
+METHOD_A, METHOD_B = "adherence_dqn", "regular_dqn"
+PAPER_HP_METHODS = ("regular_dqn_paper_hp", "adherence_dqn_paper_hp")
+PRIOR_METHOD = "adherence_dqn_initial_theta_0.9"
+
+
+@dataclass(frozen=True)
+class MapPreset:
+    """A map: the runs' budget, the thetas and the seeds.
+
+    :param budget: what each run does; its ``curve_timesteps`` are the map's budgets
+    :param thetas: true compliance levels
+    :param n_seeds: training seeds per method and theta
+    :param paper_hp_thetas: thetas at which both DQNs also train with ``zoo_configs/paper/``
+    :param prior_thetas: thetas at which AdherenceDQN also starts its estimate at 0.9
+    """
+
+    budget: Budget
+    thetas: tuple[float, ...]
+    n_seeds: int
+    paper_hp_thetas: tuple[float, ...]
+    prior_thetas: tuple[float, ...]
+
+
+MAP_PRESETS = {
+    "full": MapPreset(
+        Budget("tuned", 40_000, 100, 20, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000)),
+        (0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0),
+        10,
+        (0.3, 0.5),
+        (0.5,),
+    ),
+    # Every kind of run, a few hundred steps each (with gradient steps from step 50), for the test suite.
+    "tiny": MapPreset(
+        Budget(
+            "tuned", 200, 2, 1, curve_timesteps=(100, 200), overrides=(("learning_starts", 50), ("learning_rate", 1e-3))
+        ),
+        (0.3, 1.0),
+        2,
+        (0.3,),
+        (0.3,),
+    ),
+}
+
+
+def map_specs(
+    preset_name: str, thetas: tuple[float, ...] | None = None, n_seeds: int | None = None, methods: Any = None
+) -> list[RunSpec]:
+    """The runs of a map preset, or of the part of it given by ``thetas``, ``n_seeds`` and ``methods``."""
+    preset = MAP_PRESETS[preset_name]
+    thetas = preset.thetas if thetas is None else thetas
+    seeds = range(preset.n_seeds if n_seeds is None else n_seeds)
+    # The driver alone ignores every recommendation: one run serves every theta.
+    specs = make_specs(preset_name, preset.budget, "baseline", [PAPER_THETA], [0])
+    for method in (METHOD_B, METHOD_A):
+        specs += make_specs(preset_name, preset.budget, method, thetas, seeds)
+    for method in PAPER_HP_METHODS:
+        specs += make_specs(
+            preset_name, preset.budget, method, [t for t in thetas if t in preset.paper_hp_thetas], seeds
+        )
+    specs += make_specs(
+        preset_name, preset.budget, PRIOR_METHOD, [t for t in thetas if t in preset.prior_thetas], seeds
+    )
+    return [spec for spec in specs if methods is None or spec.method in methods]
+
+
+# ---------------------------------------------------------------------------------------------------- reports
+
+
+def _cells(runs: Any, thetas: tuple[float, ...], budgets: tuple[int, ...]) -> list[dict[str, Any]]:
+    """IQM return difference (A - B) and P(A > B) per theta and budget (validation), and at the end (test)."""
+    cells = []
+    for theta in thetas:
+        for split, timesteps in [*(("validation", b) for b in budgets), ("test", budgets[-1])]:
+            where = {"theta": theta, "split": split, "timesteps": timesteps}
+            scores_a = stats.run_scores(runs, "return", method=METHOD_A, **where)
+            scores_b = stats.run_scores(runs, "return", method=METHOD_B, **where)
+            cell = {"theta": theta, "split": split, "timesteps": timesteps, "n_a": len(scores_a), "n_b": len(scores_b)}
+            if len(scores_a) >= 2 and len(scores_b) >= 2:
+                cell["difference"] = stats.difference(scores_a, scores_b)
+                cell["improvement"] = stats.probability_of_improvement(scores_a, scores_b)
+            cells.append(cell)
+    return cells
+
+
+def _sample_efficiency(runs: Any, theta: float) -> dict[str, Any] | None:
+    steps, curves_a = stats.run_curves(runs, "return", method=METHOD_A, theta=theta, split="validation")
+    _, curves_b = stats.run_curves(runs, "return", method=METHOD_B, theta=theta, split="validation")
+    if len(curves_a) < 2 or len(curves_b) < 2 or len(steps) < 2:
+        return None
+    return {
+        "steps": stats.sample_efficiency(steps, curves_a, curves_b),
+        "budget": steps[-1],
+        "auc_a": stats.aggregate(stats.area_under_curve(steps, curves_a)),
+        "auc_b": stats.aggregate(stats.area_under_curve(steps, curves_b)),
+    }
+
+
+def _ratio(estimate: stats.Estimate, budget: float) -> stats.Estimate:
+    return stats.Estimate(estimate.point / budget, estimate.low / budget, estimate.high / budget, estimate.n)
+
+
+def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ...], budgets: tuple[int, ...]) -> None:
+    """IQM return difference per theta (rows) and budget (columns); ``*``: the 95% CI excludes 0."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = [*(f"{b / 1000:g}k" for b in budgets), f"{budgets[-1] / 1000:g}k\n(test)"]
+    values = np.full((len(thetas), len(columns)), np.nan)
+    for cell in cells:
+        if "difference" in cell:
+            row = thetas.index(cell["theta"])
+            column = len(budgets) if cell["split"] == "test" else budgets.index(cell["timesteps"])
+            values[row, column] = cell["difference"].point
+    limit = np.nanmax(np.abs(values)) if np.isfinite(values).any() else 1.0
+    figure, axis = plt.subplots(figsize=(1.4 * len(columns) + 2.5, 0.6 * len(thetas) + 2))
+    image = axis.imshow(values, cmap="RdBu", vmin=-limit, vmax=limit, aspect="auto")
+    for cell in cells:
+        if "difference" not in cell:
+            continue
+        row = thetas.index(cell["theta"])
+        column = len(budgets) if cell["split"] == "test" else budgets.index(cell["timesteps"])
+        marked = cell["difference"].excludes(0.0)
+        axis.text(column, row, f"{cell['difference'].point:+.1f}{'*' if marked else ''}", ha="center", va="center",
+                  fontsize=9, fontweight="bold" if marked else "normal")  # fmt: skip
+    axis.set_xticks(range(len(columns)), columns)
+    axis.set_yticks(range(len(thetas)), [f"{theta:g}" for theta in thetas])
+    axis.set(xlabel="training steps (validation episodes; last column: test episodes)", ylabel="true theta")
+    axis.set_title(
+        "IQM return, AdherenceDQN - Regular DQN\n(* and bold: 95% CI across seeds excludes 0; blank: < 2 seeds)"
+    )
+    figure.colorbar(image, ax=axis, label="IQM return difference")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def plot_sample_efficiency(path: str, efficiency: dict[float, dict[str, Any]]) -> None:
+    """Steps AdherenceDQN needs to reach Regular DQN's final IQM, as a fraction of the budget, per theta."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6.5, 4))
+    thetas = sorted(efficiency)
+    ratios = [_ratio(efficiency[theta]["steps"], efficiency[theta]["budget"]) for theta in thetas]
+    # Never reached within the budget (inf) is drawn at the top of the axis.
+    cap = 1.5
+    points = np.minimum([r.point for r in ratios], cap)
+    errors = np.abs(np.minimum([[r.low for r in ratios], [r.high for r in ratios]], cap) - points)
+    axis.errorbar(thetas, points, yerr=errors, marker="o", capsize=3)
+    axis.axhline(1.0, color="gray", linestyle="--", label="Regular DQN's budget")
+    axis.axhline(0.5, color="gray", linestyle=":", label="half of it")
+    title = "Steps AdherenceDQN needs to reach Regular DQN's final IQM\n(95% CI across seeds; top: not reached)"
+    axis.set(xlabel="true theta", ylabel="steps needed / budget", ylim=(0, cap + 0.05), xticks=thetas, title=title)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def estimate_seconds(measured: list[dict[str, Any]], specs: list[RunSpec]) -> float:
+    """CPU-seconds of ``specs`` from measured runs: seconds per training step and per evaluation episode.
+
+    :raises ValueError: without a measured trained run
+    """
+    trained = [r for r in measured if r["n_timesteps"] > 0]
+    if not trained:
+        raise ValueError("No measured trained run to estimate from: run a few (e.g. --preset tiny) first.")
+    per_step = sum(r["train_seconds"] for r in trained) / sum(r["n_timesteps"] for r in trained)
+    episodes = [len(r["test"]) + sum(len(p["episodes"]) for p in r["curve"]) for r in measured]
+    per_episode = sum(r["seconds"] - r["train_seconds"] for r in measured) / sum(episodes)
+    total = 0.0
+    for spec in specs:
+        n_timesteps = 0 if spec.definition.algo is None else spec.budget.n_timesteps or 0
+        n_points = 1 if spec.definition.algo is None else len(spec.budget.curve(n_timesteps))
+        n_episodes = spec.budget.n_test_episodes + n_points * spec.budget.n_validation_episodes
+        total += per_step * n_timesteps + per_episode * n_episodes
+    return total
+
+
+def write_report(
+    output_dir: str, preset_name: str, results: list[dict[str, Any]], run_provenance: dict[str, str], timing: str
+) -> str:
+    """The tidy CSV, the summary markdown and the figures of the map; return the markdown."""
+    preset = MAP_PRESETS[preset_name]
+    budgets = preset.budget.curve_timesteps
+    prefix = "adherence_map" if preset_name == "full" else f"adherence_map_{preset_name}"
+    trained_thetas = {r["spec"]["theta"] for r in results if r["spec"]["method"] != "baseline"}
+    present_thetas = tuple(theta for theta in preset.thetas if theta in trained_thetas)
+    runs = tidy_table(results, baseline_thetas=present_thetas)
+    runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
+    commits = sorted(set(runs["commit"]))
+    lines = [
+        f"# Adherence map on {ENV_ID} (preset `{preset_name}`)",
+        "",
+        provenance_markdown(run_provenance).rstrip(),
+        f"- runs made at commit(s): {', '.join(commits)}"
+        + (" (MIXED: rerun the older runs before drawing conclusions)" if len(commits) > 1 else ""),
+        "",
+        f"Tuned hyperparameters (`zoo_configs/{preset.budget.zoo_set}/`), {preset.budget.n_timesteps} training steps; "
+        f"learning curves on {preset.budget.n_validation_episodes} validation episodes per point, final models on "
+        f"{preset.budget.n_test_episodes} test episodes; episodes averaged within each run, IQM and 95% "
+        "stratified-bootstrap CIs across training seeds (rliable). Per-run table: "
+        f"[{prefix}_runs.csv]({prefix}_runs.csv).",
+        "",
+        "## Runs present (training seeds per method and theta)",
+        "",
+        stats.markdown_table(
+            runs[runs["split"] == "test"].pivot_table(index="method", columns="theta", values="seed", aggfunc="nunique")
+            .fillna(0).astype(int).reset_index()
+        ),
+        "",
+        "## AdherenceDQN - Regular DQN: IQM return difference [95% CI], and P(AdherenceDQN > Regular DQN)",
+        "",
+    ]  # fmt: skip
+    cells = _cells(runs, present_thetas, budgets)
+    table = []
+    for cell in cells:
+        table.append({
+            "theta": f"{cell['theta']:g}", "split": cell["split"], "steps": cell["timesteps"],
+            "n (A/B)": f"{cell['n_a']}/{cell['n_b']}",
+            "IQM difference": cell["difference"].format() if "difference" in cell else "n/a (< 2 seeds)",
+            "CI excludes 0": ("yes" if cell["difference"].excludes(0.0) else "no") if "difference" in cell else "",
+            "P(A > B)": cell["improvement"].format() if "improvement" in cell else "",
+        })  # fmt: skip
+    import pandas as pd
+
+    lines += [stats.markdown_table(pd.DataFrame(table)), ""]
+    efficiency = {theta: e for theta in present_thetas if (e := _sample_efficiency(runs, theta)) is not None}
+    lines += [
+        "## Sample efficiency (validation curves)",
+        "",
+        "Steps AdherenceDQN's IQM curve needs to reach Regular DQN's final IQM return (linear between evaluation "
+        "points; inf: not within the budget in part of the bootstrap), and the normalized area under each curve "
+        "(mean validation return over the budget).",
+        "",
+        stats.markdown_table(pd.DataFrame([
+            {"theta": f"{theta:g}", "steps needed": e["steps"].format(0),
+             "ratio to budget": _ratio(e["steps"], e["budget"]).format(), "AUC AdherenceDQN": e["auc_a"].format(),
+             "AUC Regular DQN": e["auc_b"].format()}
+            for theta, e in efficiency.items()
+        ])) if efficiency else "Not enough runs yet.",
+        "",
+        "## Every method on the test episodes (final budget): IQM return [95% CI]",
+        "",
+    ]  # fmt: skip
+    final = stats.select(runs, split="test")
+    rows = []
+    for (method, theta), group in final.groupby(["method", "theta"]):
+        rows.append({"method": METHODS[method].label, "theta": f"{theta:g}", "n": len(group),
+                     "return": stats.aggregate(group["return"].to_numpy()).format(),
+                     "travel time (s)": stats.aggregate(group["travel_time"].to_numpy()).format()
+                     if group["travel_time"].notna().any() else "n/a",
+                     "crash rate": stats.aggregate(group["crashed"].to_numpy()).format()})  # fmt: skip
+    lines += [stats.markdown_table(pd.DataFrame(rows)), ""]
+    estimated = stats.select(runs, split="validation")
+    estimated = estimated[estimated["theta_hat"].notna() & estimated["method"].str.startswith("adherence_dqn")]
+    rows = []
+    for (method, theta, timesteps), group in estimated.groupby(["method", "theta", "timesteps"]):
+        rows.append({"method": METHODS[method].label, "theta": f"{theta:g}", "steps": timesteps,
+                     "initial theta_hat": f"{group['initial_theta'].iloc[0]:g}",
+                     "theta_hat": stats.aggregate(group["theta_hat"].to_numpy()).format(3),
+                     "|theta_hat - theta|": stats.aggregate(np.abs(group["theta_hat"] - theta)).format(3)})  # fmt: skip
+    lines += [
+        "## Compliance estimate along training (IQM [95% CI] across seeds)",
+        "",
+        stats.markdown_table(pd.DataFrame(rows)) if rows else "No run yet.",
+        "",
+        "## Time",
+        "",
+        timing,
+        "",
+    ]
+    if cells:
+        plot_heatmap(os.path.join(output_dir, f"{prefix}_heatmap.png"), cells, present_thetas, budgets)
+    if efficiency:
+        plot_sample_efficiency(os.path.join(output_dir, f"{prefix}_sample_efficiency.png"), efficiency)
+    markdown = "\n".join(lines)
+    with open(os.path.join(output_dir, f"{prefix}.md"), "w") as file:
+        file.write(markdown)
+    return markdown
+
+
+def timing_report(measured: list[dict[str, Any]], all_specs: list[RunSpec], missing: list[RunSpec], cores: int) -> str:
+    """Measured per-run times and the estimated time of the whole map and of its missing runs."""
+    import pandas as pd
+
+    frame = pd.DataFrame([{"method": r["spec"]["method"], "seconds": r["seconds"], "steps": r["n_timesteps"]}
+                          for r in measured])  # fmt: skip
+    per_method = frame.groupby("method").agg(runs=("seconds", "size"), median_seconds=("seconds", "median"),
+                                             steps=("steps", "max")).reset_index()  # fmt: skip
+    per_method["median_seconds"] = per_method["median_seconds"].round(1)
+    try:
+        full = map_specs("full")
+        total, remaining = estimate_seconds(measured, full), estimate_seconds(measured, missing)
+        estimate = (
+            f"Estimated from these per-run times (seconds per training step and per evaluation episode; runs of a "
+            f"few hundred steps overstate the cost per step by their setup time): the full map ({len(full)} runs) "
+            f"{total / 3600:.1f} CPU-hours, {total / 3600 / cores:.1f} h wall on {cores} cores; the {len(missing)} "
+            f"runs of this preset still missing {remaining / 3600:.2f} CPU-hours. Times measured on a shared "
+            "machine are noisy."
+        )
+    except ValueError as error:
+        estimate = str(error)
+    return stats.markdown_table(per_method) + "\n\n" + estimate
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run (part of) the map from the command line and report on every cached run of the preset."""
+    parser = argparse.ArgumentParser(description="Theta x budget map of AdherenceDQN against a regular DQN.")
+    parser.add_argument("--preset", choices=sorted(MAP_PRESETS), default="full")
+    parser.add_argument("--thetas", type=float, nargs="+", default=None, help="run only these thetas of the preset")
+    parser.add_argument("--seeds", type=int, default=None, help="run only seeds 0..N-1 (default: the preset's)")
+    parser.add_argument("--methods", nargs="+", default=None, choices=sorted(METHODS), help="run only these methods")
+    parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
+    parser.add_argument("--full-map-cores", type=int, default=2, help="cores of the time estimate (default 2)")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    preset = MAP_PRESETS[args.preset]
+    if args.thetas is not None and not set(args.thetas) <= set(preset.thetas):
+        parser.error(f"--thetas must be among the preset's thetas {preset.thetas}, got {args.thetas}.")
+    if args.seeds is not None and args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}.")
+    cache_dir, output_dir = resolve_dirs(args)
+    stats.REPS = args.bootstrap_reps
+    started = time.perf_counter()
+    run_provenance = provenance()
+
+    to_run = map_specs(args.preset, tuple(args.thetas) if args.thetas else None, args.seeds, args.methods)
+    if not args.estimate_only:
+        run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
+    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
+    all_specs = list(dict.fromkeys(map_specs(args.preset) + to_run))
+    cached = {spec: load_cached(spec, cache_dir) for spec in all_specs}
+    results = [result for result in cached.values() if result is not None]
+    missing = [spec for spec, result in cached.items() if result is None]
+    timing = timing_report(results, all_specs, missing, args.full_map_cores) if results else "No run yet."
+    print(timing)
+    if results:
+        os.makedirs(output_dir, exist_ok=True)
+        print(write_report(output_dir, args.preset, results, run_provenance, timing))
+        print(f"Reports in {output_dir}")
+
+
+if __name__ == "__main__":
+    main()
