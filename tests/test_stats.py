@@ -1,0 +1,147 @@
+"""benchmarks/stats.py on synthetic per-run scores whose answer is known."""
+
+import os
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.stats
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+import stats  # noqa: E402
+
+REPS = 500  # enough for 95% CIs of these sizes; fixed bootstrap seed
+
+
+def normal_runs(mean: float, n: int, seed: int, scale: float = 0.5) -> np.ndarray:
+    return np.random.default_rng(seed).normal(mean, scale, n)
+
+
+def test_iqm_is_the_quarter_trimmed_mean_and_ignores_one_wild_seed():
+    scores = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 1000.0])
+    estimate = stats.aggregate(scores, "iqm", reps=REPS)
+    assert estimate.point == pytest.approx(scipy.stats.trim_mean(scores, 0.25))
+    assert estimate.point < 10 < stats.aggregate(scores, "mean", reps=REPS).point
+    assert estimate.low <= estimate.point <= estimate.high and estimate.n == 8
+
+
+def test_ci_across_runs_covers_the_true_mean_and_shrinks_with_more_runs():
+    few, many = stats.aggregate(normal_runs(3.0, 8, 0), reps=REPS), stats.aggregate(normal_runs(3.0, 64, 0), reps=REPS)
+    assert few.low < 3.0 < few.high and many.low < 3.0 < many.high
+    assert many.high - many.low < few.high - few.low
+
+
+def test_a_single_run_has_no_spread_and_nan_runs_are_left_out():
+    single = stats.aggregate(np.array([2.0, np.nan]), reps=REPS)
+    assert (single.point, single.low, single.high, single.n) == (2.0, 2.0, 2.0, 1)
+    assert single.format() == "2.00"
+    with pytest.raises(ValueError, match="No finite per-run score"):
+        stats.aggregate(np.array([np.nan]))
+    with pytest.raises(ValueError, match="Unknown statistic"):
+        stats.aggregate(np.ones(3), "median")
+
+
+def test_clearly_better_method_has_probability_of_improvement_above_one_half():
+    better, worse = normal_runs(1.0, 10, 1), normal_runs(0.0, 10, 2)
+    improvement = stats.probability_of_improvement(better, worse, reps=REPS)
+    assert improvement.low > 0.5 and improvement.point > 0.85
+    difference = stats.difference(better, worse, reps=REPS)
+    assert difference.excludes(0.0) and difference.low < 1.0 < difference.high
+
+
+def test_identical_distributions_give_probability_one_half():
+    same = normal_runs(0.0, 10, 3)
+    assert stats.probability_of_improvement(same, same.copy(), reps=REPS).point == 0.5
+    # Two samples of one distribution: an estimate near 0.5 whose CI contains it, a difference whose CI has 0.
+    improvement = stats.probability_of_improvement(normal_runs(0.0, 20, 4), normal_runs(0.0, 20, 5), reps=REPS)
+    assert improvement.low < 0.5 < improvement.high and abs(improvement.point - 0.5) < 0.2
+    assert not stats.difference(normal_runs(0.0, 20, 4), normal_runs(0.0, 20, 5), reps=REPS).excludes(0.0)
+
+
+def test_bootstrap_is_reproducible_and_leaves_the_global_rng_alone():
+    scores = normal_runs(0.0, 10, 6)
+    np.random.seed(123)
+    expected_next = np.random.random()
+    np.random.seed(123)
+    first = stats.aggregate(scores, reps=REPS)
+    assert np.random.random() == expected_next
+    assert stats.aggregate(scores, reps=REPS) == first
+
+
+def test_performance_profile_counts_the_runs_above_each_threshold():
+    profiles, intervals = stats.performance_profile(
+        {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([0.0, 0.0, 0.0, 5.0])}, np.array([0.5, 2.5, 4.5]), reps=REPS
+    )
+    np.testing.assert_allclose(profiles["a"], [1.0, 0.5, 0.0])
+    np.testing.assert_allclose(profiles["b"], [0.25, 0.25, 0.25])
+    assert intervals["a"].shape == (2, 3) and np.all(intervals["a"][0] <= profiles["a"] + 1e-12)
+
+
+def saturating(steps: np.ndarray) -> np.ndarray:
+    return -100.0 * np.exp(-steps / 10_000)
+
+
+STEPS = np.arange(0, 40_001, 2_500, dtype=float)
+
+
+def shifted_curves(factor: float, n: int, seed: int) -> np.ndarray:
+    """Runs whose curve is the saturating one at ``factor`` times the steps, plus a per-run offset."""
+    return saturating(factor * STEPS)[None, :] + np.random.default_rng(seed).normal(0, 1.0, (n, 1))
+
+
+def test_sample_efficiency_of_curves_shifted_by_a_factor_two_is_half_the_budget():
+    needed = stats.sample_efficiency(STEPS, shifted_curves(2.0, 20, 7), shifted_curves(1.0, 20, 8), reps=REPS)
+    # A(t) = B(2t): A reaches B's final value at half of B's budget (linear interpolation adds a little).
+    assert needed.point / STEPS[-1] == pytest.approx(0.5, abs=0.06)
+    assert needed.low / STEPS[-1] < 0.5 < needed.high / STEPS[-1]
+    assert needed.high < STEPS[-1]
+
+
+def test_sample_efficiency_of_a_slower_method_is_not_reached():
+    needed = stats.sample_efficiency(STEPS, shifted_curves(0.5, 10, 9), shifted_curves(1.0, 10, 10), reps=REPS)
+    assert needed.point == np.inf and needed.format() == "not reached"
+    with pytest.raises(ValueError, match="do not match"):
+        stats.sample_efficiency(STEPS[:-1], shifted_curves(1.0, 3, 0), shifted_curves(1.0, 3, 1))
+
+
+def test_steps_to_reach_interpolates_between_evaluation_points():
+    assert stats.steps_to_reach([0, 10, 20], [0.0, 1.0, 2.0], 1.5) == 15.0
+    assert stats.steps_to_reach([0, 10, 20], [3.0, 1.0, 2.0], 1.5) == 0.0
+    assert stats.steps_to_reach([0, 10, 20], [0.0, 1.0, 2.0], 2.5) == np.inf
+
+
+def test_area_under_curve_is_the_mean_score_over_the_budget():
+    steps = np.array([0.0, 10.0, 20.0])
+    np.testing.assert_allclose(stats.area_under_curve(steps, np.array([[2.0, 2.0, 2.0], [0.0, 1.0, 2.0]])), [2.0, 1.0])
+
+
+def test_iqm_curve_has_a_band_around_each_point():
+    curves = shifted_curves(1.0, 10, 11)
+    iqm, low, high = stats.iqm_curve(curves, reps=REPS)
+    assert iqm.shape == low.shape == high.shape == (len(STEPS),)
+    assert np.all(low <= iqm) and np.all(iqm <= high)
+    np.testing.assert_allclose(iqm, scipy.stats.trim_mean(curves, 0.25, axis=0))
+
+
+def tidy_runs() -> pd.DataFrame:
+    rows = [
+        {"theta": 0.5, "method": method, "seed": seed, "timesteps": steps, "split": "validation", "return": value}
+        for method, offset in (("a", 1.0), ("b", 0.0))
+        for seed in range(3)
+        for steps, value in ((100, offset + seed), (200, offset + seed + 1))
+    ]
+    return pd.DataFrame(rows)
+
+
+def test_tidy_table_selection_gives_one_score_per_run_and_whole_curves():
+    runs = tidy_runs()
+    np.testing.assert_allclose(stats.run_scores(runs, "return", method="a", timesteps=200, theta=0.5), [2, 3, 4])
+    with pytest.raises(ValueError, match="Several rows per seed"):
+        stats.run_scores(runs, "return", method="a")
+    with pytest.raises(KeyError, match="no column 'budget'"):
+        stats.select(runs, budget=1)
+    steps, curves = stats.run_curves(runs, "return", method="b")
+    np.testing.assert_allclose(steps, [100, 200])
+    np.testing.assert_allclose(curves, [[0, 1], [1, 2], [2, 3]])
+    assert stats.markdown_table(runs.head(1)).splitlines()[1] == "|---|---|---|---|---|---|"
