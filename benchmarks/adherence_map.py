@@ -173,8 +173,11 @@ def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ..
         row = thetas.index(cell["theta"])
         column = len(budgets) if cell["split"] == "test" else budgets.index(cell["timesteps"])
         marked = cell["difference"].excludes(0.0)
-        axis.text(column, row, f"{cell['difference'].point:+.1f}{'*' if marked else ''}", ha="center", va="center",
-                  fontsize=9, fontweight="bold" if marked else "normal")  # fmt: skip
+        value = cell["difference"].point
+        color = "white" if abs(value) > 0.6 * limit else "black"  # readable on the dark ends of the colour map
+        weight = "bold" if marked else "normal"
+        axis.text(column, row, f"{value:+.1f}{'*' if marked else ''}", ha="center", va="center", fontsize=9,
+                  fontweight=weight, color=color)  # fmt: skip
     axis.set_xticks(range(len(columns)), columns)
     axis.set_yticks(range(len(thetas)), [f"{theta:g}" for theta in thetas])
     axis.set(xlabel="training steps (validation episodes; last column: test episodes)", ylabel="true theta")
@@ -213,16 +216,16 @@ def plot_sample_efficiency(path: str, efficiency: dict[float, dict[str, Any]]) -
 
 
 def estimate_seconds(measured: list[dict[str, Any]], specs: list[RunSpec]) -> float:
-    """CPU-seconds of ``specs`` from measured runs: seconds per training step and per evaluation episode.
+    """CPU-seconds of ``specs`` from the CPU time of measured runs per training step and per evaluation episode.
 
     :raises ValueError: without a measured trained run
     """
     trained = [r for r in measured if r["n_timesteps"] > 0]
     if not trained:
         raise ValueError("No measured trained run to estimate from: run a few (e.g. --preset tiny) first.")
-    per_step = sum(r["train_seconds"] for r in trained) / sum(r["n_timesteps"] for r in trained)
+    per_step = sum(r["train_cpu_seconds"] for r in trained) / sum(r["n_timesteps"] for r in trained)
     episodes = [len(r["test"]) + sum(len(p["episodes"]) for p in r["curve"]) for r in measured]
-    per_episode = sum(r["seconds"] - r["train_seconds"] for r in measured) / sum(episodes)
+    per_episode = sum(r["cpu_seconds"] - r["train_cpu_seconds"] for r in measured) / sum(episodes)
     total = 0.0
     for spec in specs:
         n_timesteps = 0 if spec.definition.algo is None else spec.budget.n_timesteps or 0
@@ -339,20 +342,20 @@ def timing_report(measured: list[dict[str, Any]], all_specs: list[RunSpec], miss
     """Measured per-run times and the estimated time of the whole map and of its missing runs."""
     import pandas as pd
 
-    frame = pd.DataFrame([{"method": r["spec"]["method"], "seconds": r["seconds"], "steps": r["n_timesteps"]}
-                          for r in measured])  # fmt: skip
-    per_method = frame.groupby("method").agg(runs=("seconds", "size"), median_seconds=("seconds", "median"),
-                                             steps=("steps", "max")).reset_index()  # fmt: skip
-    per_method["median_seconds"] = per_method["median_seconds"].round(1)
+    frame = pd.DataFrame([{"method": r["spec"]["method"], "wall": r["seconds"], "cpu": r["cpu_seconds"],
+                           "steps": r["n_timesteps"]} for r in measured])  # fmt: skip
+    per_method = frame.groupby("method").agg(
+        runs=("wall", "size"), steps=("steps", "max"), median_wall_s=("wall", "median"), median_cpu_s=("cpu", "median")
+    )
+    per_method = per_method.round(1).reset_index()
     try:
         full = map_specs("full")
         total, remaining = estimate_seconds(measured, full), estimate_seconds(measured, missing)
         estimate = (
-            f"Estimated from these per-run times (seconds per training step and per evaluation episode; runs of a "
-            f"few hundred steps overstate the cost per step by their setup time): the full map ({len(full)} runs) "
-            f"{total / 3600:.1f} CPU-hours, {total / 3600 / cores:.1f} h wall on {cores} cores; the {len(missing)} "
-            f"runs of this preset still missing {remaining / 3600:.2f} CPU-hours. Times measured on a shared "
-            "machine are noisy."
+            f"Estimated from the CPU time of these runs per training step and per evaluation episode (runs of a few "
+            f"hundred steps overstate the cost per step by their setup time): the full map ({len(full)} runs) "
+            f"{total / 3600:.1f} CPU-hours, {total / 3600 / cores:.1f} h wall on {cores} otherwise idle cores; the "
+            f"{len(missing)} runs of this preset still missing {remaining / 3600:.2f} CPU-hours."
         )
     except ValueError as error:
         estimate = str(error)

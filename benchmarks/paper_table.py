@@ -58,7 +58,7 @@ PAPER_THETA = 0.5
 TEST_SEED_START = 3_000_000
 VALIDATION_SEED_START = 2_000_000  # learning-curve episodes, disjoint from the test episodes
 #: Bumped when a cached result's format or meaning changes: older results are then redone.
-RESULT_FORMAT = 2
+RESULT_FORMAT = 3
 #: Columns of the tidy per-run table, besides the metrics.
 RUN_COLUMNS = ("theta", "method", "seed", "timesteps", "split")
 #: Per-run metrics of the tidy table (episode means within the run; travel time over the drives that finished).
@@ -225,7 +225,8 @@ def run(spec: RunSpec) -> dict[str, Any]:
     """Train (unless baseline) and evaluate one method at one theta and seed.
 
     :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
-        on the validation episodes (``curve``), theta_hat, the number of gradient steps and the seconds taken
+        on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
+        seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
     """
     import torch as th
     from stable_baselines3 import DQN
@@ -237,7 +238,7 @@ def run(spec: RunSpec) -> dict[str, Any]:
     budget, method = spec.budget, spec.definition
     test_seeds = range(TEST_SEED_START, TEST_SEED_START + budget.n_test_episodes)
     validation_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + budget.n_validation_episodes)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     record = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed, "zoo_set": spec.zoo_set}}
     if method.algo is None:
         _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
@@ -249,8 +250,9 @@ def run(spec: RunSpec) -> dict[str, Any]:
             test=run_episodes(lambda observation: 1, driver_alone, test_seeds),
             n_updates=0,
             train_seconds=0.0,
+            train_cpu_seconds=0.0,
         )
-        return {**record, "seconds": time.perf_counter() - started}
+        return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
     kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, method.algo)
     kwargs.update(dict(budget.overrides))
@@ -276,35 +278,38 @@ def run(spec: RunSpec) -> dict[str, Any]:
     curve: list[dict[str, Any]] = []
     curve_steps = set(budget.curve(n_timesteps))
     validation_env = make_env(spec.theta, env_kwargs)
-    evaluation_seconds = [0.0]
+    evaluation_seconds = [0.0, 0.0]  # wall, CPU
 
     class LearningCurve(BaseCallback):
         """Validation episodes (and theta_hat) at each learning-curve step count."""
 
         def _on_step(self) -> bool:
             if self.num_timesteps in curve_steps:
-                evaluation_started = time.perf_counter()
+                evaluation_started = time.perf_counter(), time.process_time()
                 episodes = run_episodes(greedy, validation_env, validation_seeds)
                 point = {"timesteps": self.num_timesteps, "episodes": episodes}
                 if isinstance(model, AdherenceDQN):
                     point["theta_hat"] = model.theta_hat
                 curve.append(point)
-                evaluation_seconds[0] += time.perf_counter() - evaluation_started
+                evaluation_seconds[0] += time.perf_counter() - evaluation_started[0]
+                evaluation_seconds[1] += time.process_time() - evaluation_started[1]
             return True
 
     model.learn(n_timesteps, callback=LearningCurve())
     train_seconds = time.perf_counter() - started - evaluation_seconds[0]
+    train_cpu_seconds = time.process_time() - cpu_started - evaluation_seconds[1]
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,
         test=run_episodes(greedy, make_env(spec.theta, env_kwargs), test_seeds),
         n_updates=int(model._n_updates),
         train_seconds=train_seconds,
+        train_cpu_seconds=train_cpu_seconds,
     )
     if isinstance(model, AdherenceDQN):
         record["theta_hat"] = model.theta_hat
         record["initial_theta"] = model.compliance_estimator.initial_theta
-    return {**record, "seconds": time.perf_counter() - started}
+    return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
 
 # ---------------------------------------------------------------------------------------------------- runs
