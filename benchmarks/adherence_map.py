@@ -17,7 +17,8 @@ sessions; it prints how long the missing runs take, estimated from the measured 
 Outputs (``<prefix>`` is ``adherence_map`` for the full preset, ``adherence_map_<preset>`` otherwise): the tidy
 per-run table ``<prefix>_runs.csv`` (one row per theta, method, seed, step count and split, with the commit,
 command and machine of each run), ``<prefix>.md`` (summary tables), ``<prefix>_heatmap.png`` (IQM return
-difference, theta x budget, cells whose 95% CI excludes 0 marked) and ``<prefix>_sample_efficiency.png``.
+difference, theta x budget, cells whose 95% CI excludes 0 marked), ``<prefix>_sample_efficiency.png`` and
+``<prefix>_profiles.png`` (performance profiles on the test episodes).
 """
 
 from __future__ import annotations
@@ -215,6 +216,32 @@ def plot_sample_efficiency(path: str, efficiency: dict[float, dict[str, Any]]) -
     plt.close(figure)
 
 
+def plot_profiles(path: str, runs: Any, thetas: tuple[float, ...], n_thresholds: int = 50) -> None:
+    """Performance profiles on the test episodes: the fraction of runs whose return exceeds each threshold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    final = stats.select(runs, split="test")
+    methods = ("baseline", METHOD_B, METHOD_A)
+    figure, axes = plt.subplots(1, len(thetas), figsize=(4 * len(thetas), 3.6), squeeze=False, sharey=True)
+    thresholds = np.linspace(final["return"].min(), final["return"].max(), n_thresholds)
+    for axis, theta in zip(axes[0], thetas, strict=True):
+        scores = {m: stats.run_scores(final, "return", method=m, theta=theta) for m in methods}
+        profiles, intervals = stats.performance_profile({m: v for m, v in scores.items() if len(v)}, thresholds)
+        for method, profile in profiles.items():
+            (line,) = axis.plot(thresholds, profile, label=f"{METHODS[method].label} (n={len(scores[method])})")
+            axis.fill_between(thresholds, *intervals[method], alpha=0.2, color=line.get_color())
+        axis.set(title=f"theta = {theta:g}", xlabel="test return threshold")
+        axis.legend(fontsize=7)
+    axes[0][0].set_ylabel("fraction of runs above")
+    figure.suptitle("Performance profiles at the final budget (band: 95% CI across seeds)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
 def estimate_seconds(measured: list[dict[str, Any]], specs: list[RunSpec]) -> float:
     """CPU-seconds of ``specs`` from the CPU time of measured runs per training step and per evaluation episode.
 
@@ -330,6 +357,8 @@ def write_report(
     ]
     if cells:
         plot_heatmap(os.path.join(output_dir, f"{prefix}_heatmap.png"), cells, present_thetas, budgets)
+    if present_thetas:
+        plot_profiles(os.path.join(output_dir, f"{prefix}_profiles.png"), runs, present_thetas)
     if efficiency:
         plot_sample_efficiency(os.path.join(output_dir, f"{prefix}_sample_efficiency.png"), efficiency)
     markdown = "\n".join(lines)

@@ -45,8 +45,8 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
 
     summary = (tmp_path / "adherence_map_tiny.md").read_text()
     assert "IQM return difference" in summary and "Sample efficiency" in summary
-    for name in ("adherence_map_tiny_heatmap.png", "adherence_map_tiny_sample_efficiency.png"):
-        assert (tmp_path / name).stat().st_size > 0
+    for figure in ("heatmap", "sample_efficiency", "profiles"):
+        assert (tmp_path / f"adherence_map_tiny_{figure}.png").stat().st_size > 0
 
 
 def test_map_rejects_thetas_outside_its_preset(tmp_path):
