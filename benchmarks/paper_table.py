@@ -340,7 +340,7 @@ def load_cached(spec: RunSpec, cache_dir: str) -> dict[str, Any] | None:
 
 
 def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance: dict[str, str]) -> dict[str, Any]:
-    """Cache a finished run with the commit, command and machine that made it (a killed call loses no result)."""
+    """Cache a finished run with the commit, command, machine and date that made it (a killed call loses none)."""
     result = {**result, "inputs": inputs_fingerprint(spec), **{key: run_provenance[key] for key in PROVENANCE_KEYS}}
     path = cache_path(spec, cache_dir)
     os.makedirs(os.path.dirname(path), exist_ok=True)
@@ -350,7 +350,7 @@ def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance:
     return result
 
 
-PROVENANCE_KEYS = ("commit", "command", "machine")
+PROVENANCE_KEYS = ("commit", "command", "machine", "date")
 EXECUTORS = ("local", "ray")
 
 

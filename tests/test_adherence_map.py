@@ -28,7 +28,7 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
     assert {name: os.path.getmtime(cache / name) for name in first} == first
     # baseline + 2 DQNs x 2 thetas x 2 seeds + paper hyperparameters (2 x 2 seeds) + initial_theta 0.9 (2 seeds)
     assert len(os.listdir(cache)) == 1 + 8 + 4 + 2
-    assert "full map (" in result.stdout and "h wall on 2 cores" in result.stdout
+    assert "full map (" in result.stdout and "h wall on 2 otherwise idle cores" in result.stdout
 
     runs = pd.read_csv(tmp_path / "adherence_map_tiny_runs.csv")
     required = {"theta", "method", "seed", "timesteps", "split", "return", "travel_time", "average_speed_kmh",
