@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pandas as pd
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
@@ -56,3 +57,14 @@ def test_paper_table_smoke_preset_runs_as_ray_tasks(tmp_path):
     assert set(runs["method"]) == {"baseline", *TRAINED}
     assert len(os.listdir(tmp_path / "runs" / "smoke")) == 9
     assert (tmp_path / "paper_table_smoke.md").stat().st_size > 0
+
+
+def test_a_run_without_gradient_steps_warns():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import paper_table
+
+    budget = paper_table.Budget("tuned", 20, 1, 1, n_curve_points=1)  # the zoo file's learning_starts is 1000
+    (spec,) = paper_table.make_specs("warn", budget, "regular_dqn", [0.5], [0])
+    with pytest.warns(UserWarning, match="takes no gradient step"):
+        result = paper_table.run(spec)
+    assert result["n_updates"] == 0 and len(result["test"]) == 1
