@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import provenance_markdown, write_report  # noqa: E402
 
 from sb3_adherence.envs.lane_change import LaneChangeEnv
-from sb3_adherence.envs.lane_change_logic import (
+from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,
     RIGHT,

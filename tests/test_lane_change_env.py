@@ -8,12 +8,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from sb3_adherence import ComplianceEstimator
 from sb3_adherence.contract import parse_step_infos
-from sb3_adherence.envs.lane_change import (
-    EXECUTED_ARROW_COLOR,
-    RECOMMENDED_ARROW_COLOR,
-    LaneChangeEnv,
-)
-from sb3_adherence.envs.lane_change_logic import KEEP
+from sb3_adherence.envs.lane_change import LaneChangeEnv
+from sb3_adherence.envs.lane_change.logic import KEEP
+from sb3_adherence.envs.lane_change.renderer import EXECUTED_ARROW_COLOR, RECOMMENDED_ARROW_COLOR
 
 END_KEYS = ("travel_time", "average_speed_kmh", "lane_changes", "crashed", "episode_reward_components")
 COMPONENTS = {"speed", "lane_change", "safety", "missed_lane_change"}
@@ -169,8 +166,9 @@ def test_import_is_light_and_registration_is_by_entry_point():
     code = (
         "import sys, gymnasium as gym, sb3_adherence;"
         "assert 'highway_env' not in sys.modules and 'rl_zoo3' not in sys.modules, 'heavy import';"
-        "env = gym.make('LaneChange-v0');"
-        "assert 'highway_env' in sys.modules; print(env.unwrapped.__class__.__name__)"
+        "env = gym.make('LaneChange-v0'); env.reset(seed=0); env.step(1);"
+        "assert 'highway_env' not in sys.modules, 'highway-env is for drawing only';"
+        "print(env.unwrapped.__class__.__name__)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "LaneChangeEnv"

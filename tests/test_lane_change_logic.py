@@ -1,13 +1,12 @@
 import numpy as np
 import pytest
 
-from sb3_adherence.envs.lane_change_logic import (
+from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,
     OBSERVATION_SIZE,
     RIGHT,
-    RewardWeights,
-    RoadLayout,
     TrafficSnapshot,
     gap_is_safe,
     key_vehicle_states,
@@ -20,8 +19,8 @@ from sb3_adherence.envs.lane_change_logic import (
     reward_components,
 )
 
-LAYOUT = RoadLayout()
-WEIGHTS = RewardWeights()
+LAYOUT = LaneChangeConfig().layout()
+WEIGHTS = LaneChangeConfig().reward_weights()
 
 
 def snapshot(vehicles, ego_changing_lane=False):
@@ -68,7 +67,7 @@ def test_masking_at_edges_and_in_solid_zone():
     assert lane_change_allowed(in_zone, LAYOUT) == (False, False)
     # A change that would still be under way at the zone counts as one into it.
     entering = snapshot([(LAYOUT.solid_zone_start - 15.0, 10.0, 1)])
-    assert lane_change_allowed(entering, LAYOUT, lane_change_duration=2.0) == (False, False)
+    assert LAYOUT.lane_change_duration == 2.0 and lane_change_allowed(entering, LAYOUT) == (False, False)
     assert lane_change_allowed(snapshot([(0.0, 10.0, 1)], ego_changing_lane=True), LAYOUT) == (False, False)
     assert mask_action(LEFT, (False, True)) == (KEEP, True)
     assert mask_action(RIGHT, (False, True)) == (RIGHT, False)

@@ -2,8 +2,8 @@
 
 Everything here is computed from a :class:`TrafficSnapshot` (plain numpy arrays of the vehicles' states) and a
 :class:`RoadLayout`: the key vehicles and the paper's virtual vehicles, the observation, the action masking, the
-safety check of a gap, the reward terms and the baseline drivers. The highway-env side
-(:mod:`sb3_adherence.envs.lane_change`) only builds snapshots.
+safety check of a gap, the reward terms and the baseline drivers. The traffic model
+(:mod:`sb3_adherence.envs.lane_change.traffic`) builds the snapshots.
 
 Lanes are numbered as the freeway's lanes from the left: 0 is the leftmost freeway lane, ``n_lanes - 1`` the
 rightmost, and :data:`ENTRANCE_LANE` (-1) the entrance lane merging from the left.
@@ -16,20 +16,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sb3_adherence.envs.lane_change import kinematics
+from sb3_adherence.envs.lane_change.kinematics import VEHICLE_LENGTH
+
 LEFT, KEEP, RIGHT = 0, 1, 2
 N_ACTIONS = 3
-ENTRANCE_LANE = -1
 STRAIGHT, RIGHT_TURN = 0, 1
 
 #: Order of the five key vehicles in :func:`key_vehicles` and in the observation.
 KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
 
-VEHICLE_LENGTH = 5.0  # [m], highway-env's Vehicle.LENGTH
+#: A lane change counts as finished when the vehicle is this close to its target lane's centre [lane widths].
+LANE_CHANGE_DONE_OFFSET = 0.15
 
 
 @dataclass(frozen=True)
 class RoadLayout:
-    """The road geometry the decision logic needs.
+    """The road geometry the decision logic needs (built by ``LaneChangeConfig.layout()``, which holds the defaults).
 
     :param n_lanes: number of freeway lanes
     :param lane_width: lane width [m]
@@ -37,14 +40,16 @@ class RoadLayout:
     :param solid_zone_length: length of the no-lane-change zone that ends at the stop line [m]
     :param speed_limit: speed limit [m/s]
     :param right_turn_lanes: number of right-turn-only lanes (the rightmost ones)
+    :param lane_change_duration: how long a lane change takes [s], for the availability of a change
     """
 
-    n_lanes: int = 4
-    lane_width: float = 3.5
-    road_length: float = 300.0
-    solid_zone_length: float = 45.0
-    speed_limit: float = 55.0 / 3.6
-    right_turn_lanes: int = 2
+    n_lanes: int
+    lane_width: float
+    road_length: float
+    solid_zone_length: float
+    speed_limit: float
+    right_turn_lanes: int
+    lane_change_duration: float
 
     @property
     def solid_zone_start(self) -> float:
@@ -182,6 +187,8 @@ def key_vehicle_states(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_di
 
 #: Length of the observation vector of :func:`observation`.
 OBSERVATION_SIZE = 3 + 5 * 3 + 2
+#: The observation is clipped to [-OBSERVATION_BOUND, OBSERVATION_BOUND].
+OBSERVATION_BOUND = 2.0
 
 
 def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance: float) -> np.ndarray:
@@ -190,7 +197,7 @@ def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance:
     Ego: [position / road_length, speed / speed_limit, lane / (n_lanes - 1)]; each key vehicle:
     [(position - ego position) / virtual_distance, speed / speed_limit, lane / (n_lanes - 1)]; then the ego's
     lateral offset (lane widths) and the distance to the solid-line zone / road_length (0 inside it).
-    Values are clipped to [-2, 2].
+    Values are clipped to [-:data:`OBSERVATION_BOUND`, :data:`OBSERVATION_BOUND`].
 
     :param snapshot: the traffic state
     :param layout: the road
@@ -209,24 +216,21 @@ def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance:
     ]
     to_solid_zone = max(layout.solid_zone_start - snapshot.ego_position, 0.0) / layout.road_length
     vector = np.concatenate([ego, keys.ravel(), [snapshot.ego_lateral_offset, to_solid_zone]])
-    return np.clip(vector, -2.0, 2.0).astype(np.float32)
+    return np.clip(vector, -OBSERVATION_BOUND, OBSERVATION_BOUND).astype(np.float32)
 
 
-def lane_change_allowed(
-    snapshot: TrafficSnapshot, layout: RoadLayout, lane_change_duration: float = 2.0
-) -> tuple[bool, bool]:
+def lane_change_allowed(snapshot: TrafficSnapshot, layout: RoadLayout) -> tuple[bool, bool]:
     """Whether a left and a right change are allowed by the road (before any safety check).
 
     A change is not allowed toward a missing or forbidden lane (the entrance lane), while a change is in
     progress, within the solid-line zone, or into it: a change that would still be under way when the ego
-    reaches the zone (at its current speed) counts as one into the zone.
+    reaches the zone (at its current speed, over ``layout.lane_change_duration``) counts as one into the zone.
 
     :param snapshot: the traffic state
     :param layout: the road
-    :param lane_change_duration: how long a lane change takes [s]
     :return: (left allowed, right allowed)
     """
-    end_of_manoeuvre = snapshot.ego_position + snapshot.ego_speed * lane_change_duration
+    end_of_manoeuvre = snapshot.ego_position + snapshot.ego_speed * layout.lane_change_duration
     if snapshot.ego_changing_lane or end_of_manoeuvre >= layout.solid_zone_start:
         return False, False
     return side_lane_exists(snapshot, layout, -1), side_lane_exists(snapshot, layout, 1)
@@ -242,38 +246,6 @@ def mask_action(action: int, allowed: tuple[bool, bool]) -> tuple[int, bool]:
     if (action == LEFT and not allowed[0]) or (action == RIGHT and not allowed[1]):
         return KEEP, True
     return action, False
-
-
-def idm_acceleration(
-    speed: np.ndarray,
-    desired_speed: np.ndarray,
-    gap: np.ndarray,
-    leader_speed: np.ndarray,
-    max_acceleration: float = 2.0,
-    comfortable_deceleration: float = 3.0,
-    minimum_gap: float = 2.0,
-    time_headway: float = 1.2,
-) -> np.ndarray:
-    """Intelligent Driver Model acceleration (vectorized; an infinite gap means a free road).
-
-    :param speed: the vehicles' speeds [m/s]
-    :param desired_speed: their desired speeds [m/s]
-    :param gap: bumper-to-bumper gaps to their leaders [m]
-    :param leader_speed: their leaders' speeds [m/s]
-    :param max_acceleration: IDM a [m/s^2]
-    :param comfortable_deceleration: IDM b [m/s^2]
-    :param minimum_gap: IDM s0 [m]
-    :param time_headway: IDM T [s]
-    :return: accelerations [m/s^2]
-    """
-    speed = np.asarray(speed, dtype=np.float64)
-    free_road = 1.0 - (np.maximum(speed, 0.0) / np.maximum(desired_speed, 0.1)) ** 4
-    closing = speed - leader_speed
-    desired_gap = minimum_gap + np.maximum(
-        speed * time_headway + speed * closing / (2.0 * np.sqrt(max_acceleration * comfortable_deceleration)), 0.0
-    )
-    interaction = (desired_gap / np.maximum(gap, 0.1)) ** 2
-    return max_acceleration * (free_road - interaction)
 
 
 def gap_is_safe(
@@ -297,21 +269,20 @@ def gap_is_safe(
     :param max_follower_deceleration: largest acceptable deceleration of the new follower [m/s^2, positive]
     :return: whether the gap is safe
     """
-    offsets = snapshot.positions - snapshot.positions[subject]
-    in_lane = snapshot.lanes == target_lane
-    if snapshot.target_lanes is not None:
-        in_lane |= snapshot.target_lanes == target_lane
-    in_lane[subject] = False
-    gaps = np.abs(offsets[in_lane]) - VEHICLE_LENGTH
-    if gaps.size and gaps.min() < minimum_gap:
-        return False
-    behind = in_lane & (offsets < 0.0)
-    if not behind.any():
-        return True
-    follower = np.flatnonzero(behind)[np.argmax(offsets[behind])]
-    follower_gap = -offsets[follower] - VEHICLE_LENGTH
-    deceleration = idm_acceleration(snapshot.speeds[follower], desired_speed, follower_gap, snapshot.speeds[subject])
-    return bool(deceleration >= -max_follower_deceleration)
+    targets = snapshot.lanes if snapshot.target_lanes is None else snapshot.target_lanes
+    return bool(
+        kinematics.gap_is_safe(
+            np.asarray(snapshot.positions, dtype=np.float64),
+            np.asarray(snapshot.speeds, dtype=np.float64),
+            np.asarray(snapshot.lanes, dtype=np.int64),
+            np.asarray(targets, dtype=np.int64),
+            subject,
+            target_lane,
+            desired_speed,
+            minimum_gap,
+            max_follower_deceleration,
+        )
+    )
 
 
 def lane_speeds(snapshot: TrafficSnapshot, layout: RoadLayout) -> dict[int, float]:
@@ -336,7 +307,7 @@ def lane_speeds(snapshot: TrafficSnapshot, layout: RoadLayout) -> dict[int, floa
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights and thresholds of the paper's reward (all are env config keys, see the README).
+    """Weights and thresholds of the paper's reward (built by ``LaneChangeConfig.reward_weights()``).
 
     :param speed_weight: a1, per m/s of |v - v_des|
     :param lane_change_weight: a2, per unnecessary lane change
@@ -349,37 +320,36 @@ class RewardWeights:
     :param crash_penalty: added to the safety cost on a crash
     """
 
-    speed_weight: float = 0.1
-    lane_change_weight: float = 1.0
-    safety_weight: float = 0.5
-    missed_lane_change_weight: float = 1.0
-    desired_speed: float = 55.0 / 3.6
-    no_congestion_speed: float = 40.0 / 3.6
-    min_speed_advantage: float = 1.0
-    safety_time_headway: float = 1.5
-    crash_penalty: float = 10.0
+    speed_weight: float
+    lane_change_weight: float
+    safety_weight: float
+    missed_lane_change_weight: float
+    desired_speed: float
+    no_congestion_speed: float
+    min_speed_advantage: float
+    safety_time_headway: float
+    crash_penalty: float
 
 
 def reward_components(
     decision: TrafficSnapshot,
-    executed_action: int,
+    applied_action: int,
     result: TrafficSnapshot,
     layout: RoadLayout,
     weights: RewardWeights,
-    lane_change_duration: float = 2.0,
     crashed: bool = False,
 ) -> dict[str, float]:
     """The paper's reward terms, as signed contributions to the reward.
 
     Speed and safety are measured at the resulting state; the lane-change and missed-lane-change costs judge
-    the decision, so they use the state it was taken in.
+    the decision, so they use the state it was taken in. They judge what the vehicle did (``applied_action``): a
+    change the road or the safety module turned into keep counts as keep.
 
     :param decision: the state the action was decided in
-    :param executed_action: the action really executed
+    :param applied_action: what the vehicle did (LEFT, KEEP or RIGHT)
     :param result: the state after the step
     :param layout: the road
     :param weights: the reward's weights and thresholds
-    :param lane_change_duration: how long a lane change takes [s], for the availability of a change
     :param crashed: whether the ego crashed during the step
     :return: {"speed", "lane_change", "safety", "missed_lane_change"}, summing to the step reward
     """
@@ -390,7 +360,7 @@ def reward_components(
     unnecessary = decision.ego_speed > weights.no_congestion_speed or (
         decision.ego_speed - leader_speed < weights.min_speed_advantage
     )
-    lane_change_cost = float(executed_action != KEEP and unnecessary)
+    lane_change_cost = float(applied_action != KEEP and unnecessary)
 
     indices = key_vehicles(result, layout)
     indices = indices[indices >= 0]
@@ -401,8 +371,8 @@ def reward_components(
     safety_cost = float(np.count_nonzero(headways < weights.safety_time_headway))
 
     speeds = lane_speeds(decision, layout)
-    can_change = any(lane_change_allowed(decision, layout, lane_change_duration))
-    missed = executed_action == KEEP and can_change and decision.ego_speed < min(speeds.values())
+    can_change = any(lane_change_allowed(decision, layout))
+    missed = applied_action == KEEP and can_change and decision.ego_speed < min(speeds.values())
     return {
         "speed": -weights.speed_weight * speed_cost,
         "lane_change": -weights.lane_change_weight * lane_change_cost,
@@ -415,19 +385,16 @@ def reward_components(
 BaselineDriver = Callable[[TrafficSnapshot, RoadLayout], np.ndarray]
 
 
-def paper_baseline(
-    snapshot: TrafficSnapshot, layout: RoadLayout, congestion_speed: float, lane_change_duration: float = 2.0
-) -> np.ndarray:
+def paper_baseline(snapshot: TrafficSnapshot, layout: RoadLayout, congestion_speed: float) -> np.ndarray:
     """The paper's human: follow the leader; below ``congestion_speed`` change to an allowed lane, 50/50.
 
     :param snapshot: the traffic state
     :param layout: the road
     :param congestion_speed: speed below which the driver changes lanes [m/s]
-    :param lane_change_duration: how long a lane change takes [s]
     :return: probabilities over (LEFT, KEEP, RIGHT)
     """
     probs = np.zeros(N_ACTIONS)
-    allowed = lane_change_allowed(snapshot, layout, lane_change_duration)
+    allowed = lane_change_allowed(snapshot, layout)
     if snapshot.ego_speed >= congestion_speed or not any(allowed):
         probs[KEEP] = 1.0
         return probs
@@ -435,9 +402,7 @@ def paper_baseline(
     return probs / probs.sum()
 
 
-def mobil_baseline(
-    snapshot: TrafficSnapshot, layout: RoadLayout, gain_threshold: float, lane_change_duration: float = 2.0
-) -> np.ndarray:
+def mobil_baseline(snapshot: TrafficSnapshot, layout: RoadLayout, gain_threshold: float) -> np.ndarray:
     """A MOBIL-style human: change to the allowed side lane whose speed gain exceeds ``gain_threshold``.
 
     The gain of a side lane is its speed (as in :func:`lane_speeds`) minus the ego lane's; the larger gain wins,
@@ -446,11 +411,10 @@ def mobil_baseline(
     :param snapshot: the traffic state
     :param layout: the road
     :param gain_threshold: smallest lane-speed gain worth a change [m/s]
-    :param lane_change_duration: how long a lane change takes [s]
     :return: one-hot probabilities over (LEFT, KEEP, RIGHT)
     """
     probs = np.zeros(N_ACTIONS)
-    allowed = lane_change_allowed(snapshot, layout, lane_change_duration)
+    allowed = lane_change_allowed(snapshot, layout)
     speeds = lane_speeds(snapshot, layout)
     gains = {
         action: speeds[direction] - speeds[0]

@@ -1,0 +1,16 @@
+"""LaneChange-v0, the paper's lane-change scenario, in one module per idea.
+
+- :mod:`.config`: :class:`LaneChangeConfig`, every key with its default, unit and check;
+- :mod:`.kinematics`: highway-env's vehicle models as numba kernels;
+- :mod:`.traffic`: :class:`TrafficModel`, the vehicles (spawn, decide, step, snapshot);
+- :mod:`.logic`: observation, reward terms, masking, gap safety and baseline drivers on a ``TrafficSnapshot``;
+- :mod:`.env`: :class:`LaneChangeEnv`, the gym env; :mod:`.vector`: its batched vector env;
+- :mod:`.renderer`: the drawing (the only part that imports highway-env and pygame).
+"""
+
+from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.env import LaneChangeEnv
+from sb3_adherence.envs.lane_change.logic import RewardWeights, RoadLayout, TrafficSnapshot
+from sb3_adherence.envs.lane_change.traffic import TrafficModel
+
+__all__ = ["LaneChangeConfig", "LaneChangeEnv", "RewardWeights", "RoadLayout", "TrafficModel", "TrafficSnapshot"]

@@ -1,0 +1,335 @@
+"""The configuration of LaneChange-v0: one definition of every key, with its default, unit and validation.
+
+:class:`LaneChangeConfig` is a frozen dataclass; its fields are the env's config keys (documented in the README,
+section LaneChange-v0). Building one checks every value, so a bad value fails with an error that names the key,
+its expected type and its range. The road as the decision logic sees it (:class:`RoadLayout`) and the reward's
+weights (:class:`RewardWeights`) are built from it, so no default is repeated elsewhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sb3_adherence.envs.lane_change.logic import (
+    RIGHT_TURN,
+    STRAIGHT,
+    VEHICLE_LENGTH,
+    RewardWeights,
+    RoadLayout,
+)
+
+KMH = 1.0 / 3.6  # [m/s] per km/h
+BASELINE_NAMES = ("paper", "mobil")
+
+_DEFAULT_FIXED_VEHICLES = (
+    (25.0, 0, RIGHT_TURN),
+    (60.0, 0, RIGHT_TURN),
+    (110.0, 0, STRAIGHT),
+    (150.0, 0, RIGHT_TURN),
+    (35.0, 1, STRAIGHT),
+    (90.0, 1, STRAIGHT),
+    (150.0, 1, RIGHT_TURN),
+    (200.0, 1, STRAIGHT),
+    (200.0, 2, RIGHT_TURN),
+    (240.0, 2, RIGHT_TURN),
+    (230.0, 3, RIGHT_TURN),
+)
+
+
+def _key(default: Any, unit: str, check: str, *, minimum: int | None = None, factory: bool = False) -> Any:
+    """A config key: its default, unit and check ("positive", "non_negative", "probability", "int", ...)."""
+    metadata = {"unit": unit, "check": check, "minimum": minimum}
+    if factory:
+        return field(default_factory=lambda: default, metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+@dataclass(frozen=True)
+class LaneChangeConfig:
+    """Every tunable of LaneChange-v0 (see the README, section LaneChange-v0, for what each one does).
+
+    Build it from keyword arguments or with :meth:`from_dict`; both check every value. ``config["key"]`` reads a
+    value as highway-env users expect.
+    """
+
+    # Simulation
+    simulation_frequency: int = _key(10, "Hz", "int", minimum=1)
+    policy_frequency: int = _key(1, "Hz", "int", minimum=1)
+    time_limit_s: float = _key(120.0, "s", "positive")
+    # Road
+    road_length: float = _key(300.0, "m", "positive")
+    lanes_count: int = _key(4, "lanes", "int", minimum=2)
+    lane_width: float = _key(3.5, "m", "positive")
+    speed_limit_kmh: float = _key(55.0, "km/h", "positive")
+    solid_zone_length: float = _key(45.0, "m", "positive")
+    right_turn_lanes: int = _key(2, "lanes", "int", minimum=1)
+    entrance_upstream_length: float = _key(100.0, "m", "positive")
+    merge_zone_start: float = _key(20.0, "m", "non_negative")
+    merge_zone_end: float = _key(110.0, "m", "positive")
+    # Traffic
+    entrance_speed_kmh: float = _key(20.0, "km/h", "positive")
+    entrance_headway_s: float = _key(1.5, "s", "positive")
+    entrance_right_turn_probability: float = _key(0.8, "", "probability")
+    initial_entrance_positions: tuple[float, ...] = _key(
+        (-20.0, 10.0, 30.0, 50.0, 70.0, 90.0, 105.0), "m", "positions", factory=True
+    )
+    fixed_vehicles: tuple[tuple[float, int, int], ...] = _key(_DEFAULT_FIXED_VEHICLES, "[m, lane, 0|1]", "vehicles")
+    random_vehicles_count: int = _key(6, "vehicles", "int", minimum=0)
+    freeway_right_turn_probability: float = _key(0.5, "", "probability")
+    max_vehicles: int = _key(24, "vehicles", "int", minimum=1)
+    turn_speed_kmh: float = _key(10.0, "km/h", "positive")
+    turn_slowdown_distance: float = _key(100.0, "m", "non_negative")
+    traffic_min_gap: float = _key(1.0, "m", "non_negative")
+    traffic_lane_change_gain: float = _key(0.5, "m/s^2", "non_negative")
+    traffic_give_up_time_s: float = _key(10.0, "s", "positive")
+    gap_search_speed_factor: float = _key(0.35, "", "probability")
+    # Ego and human
+    theta: float = _key(0.5, "", "probability")
+    baseline: str | Callable = _key("paper", "", "baseline")
+    # The paper gives no value. An impatient driver (changes below ~2/3 of the limit) drifts into the queued
+    # right-turn lanes now and then, which is what a recommender can prevent.
+    baseline_congestion_speed_kmh: float = _key(35.0, "km/h", "positive")
+    mobil_gain_threshold_kmh: float = _key(5.0, "km/h", "non_negative")
+    lane_change_duration: float = _key(2.0, "s", "positive")
+    safety_check: bool = _key(True, "", "bool")
+    safety_min_gap: float = _key(2.0, "m", "non_negative")
+    safety_max_follower_deceleration: float = _key(4.0, "m/s^2", "non_negative")
+    virtual_distance: float = _key(100.0, "m", "positive")
+    # Reward
+    speed_weight: float = _key(0.1, "per m/s", "non_negative")
+    lane_change_weight: float = _key(1.0, "per change", "non_negative")
+    safety_weight: float = _key(0.5, "per vehicle", "non_negative")
+    missed_lane_change_weight: float = _key(1.0, "per step", "non_negative")
+    no_congestion_speed_kmh: float = _key(40.0, "km/h", "non_negative")
+    min_speed_advantage: float = _key(1.0, "m/s", "non_negative")
+    safety_time_headway: float = _key(1.5, "s", "positive")
+    crash_penalty: float = _key(10.0, "", "non_negative")
+    # Rendering (highway-env's keys)
+    screen_width: int = _key(900, "px", "int", minimum=1)
+    screen_height: int = _key(200, "px", "int", minimum=1)
+    scaling: float = _key(3.0, "px/m", "positive")
+    centering_position: tuple[float, float] = _key((0.4, 0.5), "screen fraction", "pair", factory=True)
+    show_trajectories: bool = _key(False, "", "bool")
+    render_agent: bool = _key(True, "", "bool")
+    offscreen_rendering: bool | None = _key(None, "", "optional_bool")
+    real_time_rendering: bool = _key(False, "", "bool")
+
+    def __post_init__(self) -> None:
+        for spec in dataclasses.fields(self):
+            value = _checked(spec.name, getattr(self, spec.name), spec.metadata["check"], spec.metadata["minimum"])
+            object.__setattr__(self, spec.name, value)
+        self._check_relations()
+
+    @classmethod
+    def from_dict(cls, overrides: Mapping[str, Any] | None = None, base: LaneChangeConfig | None = None) -> Any:
+        """A config from overrides of ``base`` (the defaults by default).
+
+        :param overrides: {key: value}
+        :param base: the config to update
+        :return: the new config
+        :raises ValueError: on an unknown key or a bad value, saying what to change
+        """
+        overrides = dict(overrides or {})
+        unknown = sorted(set(overrides) - set(cls.keys()))
+        if unknown:
+            raise ValueError(
+                f"Unknown LaneChangeEnv config keys {unknown}. Use only keys of LaneChangeConfig "
+                f"(see the README, section LaneChange-v0): {sorted(cls.keys())}."
+            )
+        return dataclasses.replace(base or cls(), **overrides)
+
+    @classmethod
+    def keys(cls) -> tuple[str, ...]:
+        """All config keys."""
+        return tuple(spec.name for spec in dataclasses.fields(cls))
+
+    @classmethod
+    def units(cls) -> dict[str, str]:
+        """The unit of every key ("" for dimensionless ones)."""
+        return {spec.name: spec.metadata["unit"] for spec in dataclasses.fields(cls)}
+
+    def as_dict(self) -> dict[str, Any]:
+        """The config as a plain dict of key -> value."""
+        return {key: getattr(self, key) for key in self.keys()}
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.keys():
+            raise KeyError(f"No LaneChangeEnv config key {key!r}; the keys are {sorted(self.keys())}.")
+        return getattr(self, key)
+
+    @property
+    def speed_limit(self) -> float:
+        """Speed limit [m/s]."""
+        return self.speed_limit_kmh * KMH
+
+    @property
+    def decision_period(self) -> float:
+        """Simulated time of one decision [s]."""
+        return 1.0 / self.policy_frequency
+
+    @property
+    def frames_per_decision(self) -> int:
+        """Simulation frames per decision."""
+        return self.simulation_frequency // self.policy_frequency
+
+    def layout(self) -> RoadLayout:
+        """The road as the decision logic sees it."""
+        return RoadLayout(
+            n_lanes=self.lanes_count,
+            lane_width=self.lane_width,
+            road_length=self.road_length,
+            solid_zone_length=self.solid_zone_length,
+            speed_limit=self.speed_limit,
+            right_turn_lanes=self.right_turn_lanes,
+            lane_change_duration=self.lane_change_duration,
+        )
+
+    def reward_weights(self) -> RewardWeights:
+        """The weights and thresholds of the reward."""
+        return RewardWeights(
+            speed_weight=self.speed_weight,
+            lane_change_weight=self.lane_change_weight,
+            safety_weight=self.safety_weight,
+            missed_lane_change_weight=self.missed_lane_change_weight,
+            desired_speed=self.speed_limit,
+            no_congestion_speed=self.no_congestion_speed_kmh * KMH,
+            min_speed_advantage=self.min_speed_advantage,
+            safety_time_headway=self.safety_time_headway,
+            crash_penalty=self.crash_penalty,
+        )
+
+    def _check_relations(self) -> None:
+        if self.right_turn_lanes >= self.lanes_count:
+            raise ValueError(
+                f"right_turn_lanes ({self.right_turn_lanes}) must be below lanes_count ({self.lanes_count}): "
+                "the ego goes straight and needs a straight lane."
+            )
+        if self.simulation_frequency % self.policy_frequency:
+            raise ValueError(
+                f"simulation_frequency ({self.simulation_frequency}) must be a multiple of policy_frequency "
+                f"({self.policy_frequency}), so that each decision lasts a whole number of frames."
+            )
+        solid_start = self.road_length - self.solid_zone_length
+        if self.solid_zone_length >= self.road_length:
+            raise ValueError(
+                f"solid_zone_length ({self.solid_zone_length} m) must be shorter than road_length "
+                f"({self.road_length} m)."
+            )
+        if not self.merge_zone_start < self.merge_zone_end < solid_start:
+            raise ValueError(
+                "Need 0 <= merge_zone_start < merge_zone_end < road_length - solid_zone_length, got "
+                f"{self.merge_zone_start}, {self.merge_zone_end}, {solid_start}: the merge must end before the "
+                "solid-line zone."
+            )
+        placed = len(self.fixed_vehicles) + self.random_vehicles_count + len(self.initial_entrance_positions)
+        if placed > self.max_vehicles:
+            raise ValueError(
+                f"max_vehicles ({self.max_vehicles}, the ego not counted) is below the {placed} vehicles placed at "
+                "reset (fixed_vehicles, random_vehicles_count, initial_entrance_positions): raise it or place fewer."
+            )
+        for position in self.initial_entrance_positions:
+            if not -self.entrance_upstream_length <= position < self.merge_zone_end:
+                raise ValueError(
+                    f"initial_entrance_positions entry {position!r} must lie on the entrance, in "
+                    f"[-entrance_upstream_length, merge_zone_end) = [{-self.entrance_upstream_length}, "
+                    f"{self.merge_zone_end}) m."
+                )
+        for entry in self.fixed_vehicles:
+            x, lane, _ = entry
+            if not -self.entrance_upstream_length <= x < self.road_length or not 0 <= lane < self.lanes_count:
+                raise ValueError(
+                    f"fixed_vehicles entry {list(entry)} must be [position in [-entrance_upstream_length, "
+                    f"road_length) = [{-self.entrance_upstream_length}, {self.road_length}) m, lane in "
+                    f"0..{self.lanes_count - 1}, destination {STRAIGHT} (straight) or {RIGHT_TURN} (right)]."
+                )
+            if lane == 0 and abs(x) < VEHICLE_LENGTH:
+                raise ValueError(
+                    f"fixed_vehicles entry {list(entry)} overlaps the ego, which starts at x = 0 m in lane 0: "
+                    f"keep it at least {VEHICLE_LENGTH} m (a vehicle length) away."
+                )
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _number(key: str, value: Any, what: str = "a finite number") -> float:
+    if not _is_number(value) or not math.isfinite(value):
+        raise ValueError(f"Config key {key!r} must be {what}, got {value!r} ({type(value).__name__}).")
+    return float(value)
+
+
+def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
+    """``value`` of config key ``key`` in its canonical type, or a ValueError naming the key, type and range."""
+    if check == "int":
+        if not _is_int(value) or value < minimum:
+            raise ValueError(f"Config key {key!r} must be an integer >= {minimum}, got {value!r}.")
+        return int(value)
+    if check in ("bool", "optional_bool"):
+        if value is None and check == "optional_bool":
+            return None
+        if not isinstance(value, (bool, np.bool_)):
+            optional = " or None" if check == "optional_bool" else ""
+            raise ValueError(f"Config key {key!r} must be True or False{optional}, got {value!r}.")
+        return bool(value)
+    if check == "positive":
+        number = _number(key, value, "a finite number > 0")
+        if number <= 0:
+            raise ValueError(f"Config key {key!r} must be positive (a finite number > 0), got {value!r}.")
+        return number
+    if check == "non_negative":
+        number = _number(key, value, "a finite number >= 0")
+        if number < 0:
+            raise ValueError(f"Config key {key!r} must be >= 0 (a finite number), got {value!r}.")
+        return number
+    if check == "probability":
+        number = _number(key, value, "a probability (a number in [0, 1])")
+        if not 0 <= number <= 1:
+            raise ValueError(f"Config key {key!r} must be a probability in [0, 1], got {value!r}.")
+        return number
+    if check == "baseline":
+        if not callable(value) and value not in BASELINE_NAMES:
+            raise ValueError(
+                f"Config key 'baseline' is {value!r}: use one of {BASELINE_NAMES} or a callable "
+                "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
+            )
+        return value
+    if check in ("positions", "pair"):
+        what = "a list of 2 finite numbers" if check == "pair" else "a list of finite numbers [m]"
+        if isinstance(value, (str, bytes)) or not np.iterable(value):
+            raise ValueError(f"Config key {key!r} must be {what}, got {value!r}.")
+        numbers = tuple(_number(f"{key}[{i}]", item) for i, item in enumerate(value))
+        if check == "pair" and len(numbers) != 2:
+            raise ValueError(f"Config key {key!r} must be {what}, got {value!r}.")
+        return numbers
+    if check == "vehicles":
+        return tuple(_fixed_vehicle(key, entry) for entry in _iterable(key, value))
+    raise AssertionError(f"unknown check {check!r}")
+
+
+def _iterable(key: str, value: Any) -> Any:
+    if isinstance(value, (str, bytes)) or not np.iterable(value):
+        raise ValueError(f"Config key {key!r} must be a list of [position, lane, destination], got {value!r}.")
+    return value
+
+
+def _fixed_vehicle(key: str, entry: Any) -> tuple[float, int, int]:
+    expected = f"[position (finite number, m), lane (integer), destination ({STRAIGHT} straight or {RIGHT_TURN} right)]"
+    if isinstance(entry, (str, bytes)) or not np.iterable(entry) or len(entry) != 3:
+        raise ValueError(f"Config key {key!r}: entry {entry!r} must be {expected}.")
+    x, lane, destination = entry
+    if not _is_number(x) or not math.isfinite(x) or not _is_int(lane) or destination not in (STRAIGHT, RIGHT_TURN):
+        raise ValueError(f"Config key {key!r}: entry {list(entry)!r} must be {expected}.")
+    if not _is_int(destination):
+        raise ValueError(f"Config key {key!r}: entry {list(entry)!r} must be {expected}.")
+    return float(x), int(lane), int(destination)

@@ -1,0 +1,336 @@
+"""The traffic of LaneChange-v0: spawning, lane-change decisions and motion of all vehicles, the ego included.
+
+:class:`TrafficModel` keeps the vehicles as arrays (slot 0 is the ego) and steps them with the numba kernels of
+:mod:`~sb3_adherence.envs.lane_change.kinematics` (highway-env's IDM, lateral controller and bicycle model).
+Traffic behaviour: IDM at a cruise speed; mandatory lane changes toward the destination lanes with a relaxed
+gap acceptance, discretionary ones within them for an acceleration gain; drivers still looking for their lanes
+slow down and stop before the solid-line zone; after a while stopped there they give up their route. Only
+collisions of the ego count (traffic contacts would leave wrecks blocking a lane for the whole episode).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
+from sb3_adherence.envs.lane_change.kinematics import (
+    ENTRANCE_LANE,
+    IDM_PARAMETERS,
+    MAX_ACCELERATION,
+    MAX_BRAKING,
+    VEHICLE_LENGTH,
+    VEHICLE_WIDTH,
+    acceleration_in_lane,
+    bicycle_step,
+    gap_is_safe,
+    idm_acceleration,
+    steering_angle,
+    vehicle_lanes,
+)
+from sb3_adherence.envs.lane_change.logic import (
+    LANE_CHANGE_DONE_OFFSET,
+    RIGHT_TURN,
+    STRAIGHT,
+    TrafficSnapshot,
+)
+
+EGO = 0  # the ego's slot
+EGO_START_SPEED_FACTOR = 0.8  # ego's speed at reset, times the limit
+TRAFFIC_START_SPEED_FACTOR = 0.7  # traffic's speed at reset, times its cruise speed
+CRUISE_SPEED_RANGE = (0.9, 1.0)  # traffic cruise speeds, times the limit, uniform
+RANDOM_POSITION_RANGE = (-60.0, -20.0)  # [m] random vehicles start in [-60, road_length - 20)
+RANDOM_VEHICLE_SPACING = 15.0  # [m] smallest distance of a random vehicle to the others in its lane
+RANDOM_PLACEMENT_TRIES = 10  # a random vehicle that finds no room in this many draws is left out
+ENTRANCE_HEADWAY_JITTER = (0.5, 1.5)  # entrance headways are entrance_headway_s times this uniform factor
+ENTRANCE_CLEARANCE = 2 * VEHICLE_LENGTH + 5.0  # [m] free length needed at the entrance's start to inject a vehicle
+EXIT_DISTANCE = 40.0  # [m] past the stop line traffic is removed (it has turned or crossed the intersection)
+STUCK_SPEED = 1.0  # [m/s] below this speed ...
+STUCK_DISTANCE = 15.0  # [m] ... this close to the solid-line zone, in a wrong lane, a driver counts as stuck
+MANDATORY_MAX_BRAKING = 4.5  # [m/s^2] braking a mandatory change may impose on the new follower
+DISCRETIONARY_MAX_BRAKING = 2.0  # [m/s^2] braking a discretionary change may impose on the new follower
+
+
+@numba.njit(cache=True)
+def _decide(x, speed, lanes, target, destination, cruise, crashed, waiting, road, limits):  # noqa: ANN001
+    """Lane-change decisions of the traffic (slot 0, the ego, is skipped), in place on the compacted arrays.
+
+    road = (solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up_time);
+    limits = (traffic_min_gap, safety_min_gap, lane_change_gain).
+    """
+    solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up = road
+    traffic_min_gap, safety_min_gap, gain_threshold = limits
+    targets_before = target.copy()
+    for i in range(1, x.size):
+        lane = lanes[i]
+        if crashed[i] or target[i] != lane or x[i] >= solid_start:
+            continue
+        low, high = (first_right, n_lanes) if destination[i] == RIGHT_TURN else (0, first_right)
+        wrong = not low <= lane < high
+        if lane != ENTRANCE_LANE and wrong and speed[i] < STUCK_SPEED and x[i] > solid_start - STUCK_DISTANCE:
+            # Stuck at the solid-line zone in a wrong lane: after a while the driver gives up its route, which
+            # also breaks the deadlock of two neighbours waiting to swap lanes.
+            waiting[i] += period
+            if waiting[i] > give_up:
+                destination[i] = STRAIGHT if destination[i] == RIGHT_TURN else RIGHT_TURN
+                continue
+        if lane == ENTRANCE_LANE:
+            if merge_start <= x[i] <= merge_end and gap_is_safe(
+                x, speed, lanes, targets_before, i, 0, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
+            ):
+                target[i] = 0
+        elif wrong:
+            toward = lane + 1 if lane < low else lane - 1
+            if gap_is_safe(
+                x, speed, lanes, targets_before, i, toward, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
+            ):
+                target[i] = toward
+        else:
+            for candidate in (lane - 1, lane + 1):
+                if not low <= candidate < high:
+                    continue
+                gain = acceleration_in_lane(x, speed, lanes, i, candidate, cruise[i]) - acceleration_in_lane(
+                    x, speed, lanes, i, lane, cruise[i]
+                )
+                if gain > gain_threshold and gap_is_safe(
+                    x, speed, lanes, targets_before, i, candidate, cruise[i], safety_min_gap, DISCRETIONARY_MAX_BRAKING
+                ):
+                    target[i] = candidate
+                    break
+
+
+@numba.njit(cache=True)
+def _simulate(x, y, speed, heading, target, destination, cruise, crashed, frames, dt, road):  # noqa: ANN001
+    """Advance the compacted vehicle arrays (index 0 the ego) by ``frames`` frames, in place.
+
+    road = (lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed,
+    gap_search_factor).
+    """
+    lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed, factor = road
+    n = x.size
+    a, b, s0, t = IDM_PARAMETERS
+    acceleration = np.empty(n)
+    steering = np.empty(n)
+    for _ in range(frames):
+        lanes = vehicle_lanes(y, lane_width, int(n_lanes))
+        for i in range(n):
+            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane.
+            gap, leader_speed = np.inf, 0.0
+            for j in range(n):
+                dx = x[j] - x[i]
+                if dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
+                    if dx - VEHICLE_LENGTH < gap:
+                        gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
+            # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
+            if destination[i] == RIGHT_TURN:
+                searching = target[i] < first_right
+            else:
+                searching = target[i] >= first_right
+            searching = searching and x[i] < solid_start and i != 0
+            # Standing obstacles: the end of the entrance lane; the solid zone for traffic not in its lanes.
+            obstacle = np.inf
+            if lanes[i] == ENTRANCE_LANE and target[i] == ENTRANCE_LANE:
+                obstacle = merge_end - x[i] - VEHICLE_LENGTH / 2
+            if searching:
+                obstacle = min(obstacle, solid_start - x[i] - VEHICLE_LENGTH / 2)
+            if obstacle < gap:
+                gap, leader_speed = obstacle, 0.0
+            desired = cruise[i]
+            if lanes[i] == ENTRANCE_LANE:
+                desired = min(desired, entrance_speed)
+            if i != 0 and destination[i] == RIGHT_TURN and x[i] > slowdown_start:
+                desired = min(desired, turn_speed)
+            if searching:
+                desired *= factor
+            if crashed[i]:
+                acceleration[i], steering[i] = -speed[i] / dt, 0.0
+            else:
+                acc = idm_acceleration(speed[i], desired, gap, leader_speed, a, b, s0, t)
+                acceleration[i] = min(max(acc, MAX_BRAKING), MAX_ACCELERATION)
+                steering[i] = steering_angle(y[i], target[i] * lane_width, heading[i], speed[i])
+        for i in range(n):
+            x[i], y[i], heading[i], speed[i] = bicycle_step(
+                x[i], y[i], heading[i], speed[i], acceleration[i], steering[i], dt
+            )
+        # Collisions of the ego only: overlapping bounding boxes on a straight road.
+        for j in range(1, n):
+            if abs(x[j] - x[0]) < VEHICLE_LENGTH and abs(y[j] - y[0]) < VEHICLE_WIDTH:
+                crashed[j] = True
+                crashed[0] = True
+
+
+class TrafficModel:
+    """All vehicles of one LaneChange-v0 scene as arrays; slot 0 is the ego.
+
+    :param config: the env's config
+    :param rng: the random generator of the traffic (positions, destinations, cruise speeds, entrance times)
+    """
+
+    def __init__(self, config: LaneChangeConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self.layout = config.layout()
+        self.rng = rng
+        capacity = config.max_vehicles + 1
+        self.active = np.zeros(capacity, dtype=bool)
+        self.x = np.zeros(capacity)
+        self.y = np.zeros(capacity)
+        self.speed = np.zeros(capacity)
+        self.heading = np.zeros(capacity)
+        self.target_lane = np.zeros(capacity, dtype=np.int64)
+        self.destination = np.zeros(capacity, dtype=np.int64)
+        self.cruise_speed = np.zeros(capacity)
+        self.crashed = np.zeros(capacity, dtype=bool)
+        self.waiting_time = np.zeros(capacity)
+        self.next_entrance_time = 0.0
+
+    # ----------------------------------------------------------------- spawning and removal
+    def populate(self) -> None:
+        """Place the ego, the fixed, random and entrance vehicles of a new episode."""
+        cfg, limit = self.config, self.config.speed_limit
+        self.active[:] = False
+        self.spawn(0.0, 0, STRAIGHT, EGO_START_SPEED_FACTOR * limit, limit)
+        placed = list(cfg.fixed_vehicles)
+        for _ in range(cfg.random_vehicles_count):
+            for _try in range(RANDOM_PLACEMENT_TRIES):
+                x = float(self.rng.uniform(RANDOM_POSITION_RANGE[0], cfg.road_length + RANDOM_POSITION_RANGE[1]))
+                lane = int(self.rng.integers(cfg.lanes_count))
+                others = placed + [(0.0, 0, STRAIGHT)]  # the ego
+                if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in others if pl == lane):
+                    destination = RIGHT_TURN if self.rng.random() < cfg.freeway_right_turn_probability else STRAIGHT
+                    placed.append((x, lane, destination))
+                    break
+        for x, lane, destination in placed:
+            cruise = limit * float(self.rng.uniform(*CRUISE_SPEED_RANGE))
+            self.spawn(x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise)
+        for x in cfg.initial_entrance_positions:
+            self.spawn_entrance(float(x))
+        self.next_entrance_time = float(cfg.entrance_headway_s * self.rng.uniform(*ENTRANCE_HEADWAY_JITTER))
+
+    def spawn(self, x: float, lane: int, destination: int, speed: float, cruise: float) -> bool:
+        """Add a vehicle in the first free slot, on its lane's centre, heading along the road.
+
+        :param x: longitudinal position [m]
+        :param lane: lane (-1 the entrance)
+        :param destination: STRAIGHT or RIGHT_TURN
+        :param speed: initial speed [m/s]
+        :param cruise: cruise speed [m/s]
+        :return: whether there was a free slot
+        """
+        free = np.flatnonzero(~self.active)
+        if free.size == 0:
+            return False
+        slot = int(free[0])
+        self.active[slot] = True
+        self.x[slot], self.y[slot], self.speed[slot], self.heading[slot] = x, lane * self.layout.lane_width, speed, 0.0
+        self.target_lane[slot], self.destination[slot] = lane, destination
+        self.cruise_speed[slot], self.crashed[slot], self.waiting_time[slot] = cruise, False, 0.0
+        return True
+
+    def spawn_entrance(self, x: float) -> bool:
+        """Add an entrance vehicle at ``x`` with a random destination and cruise speed."""
+        cfg = self.config
+        destination = RIGHT_TURN if self.rng.random() < cfg.entrance_right_turn_probability else STRAIGHT
+        cruise = cfg.speed_limit * float(self.rng.uniform(*CRUISE_SPEED_RANGE))
+        return self.spawn(x, ENTRANCE_LANE, destination, cfg.entrance_speed_kmh * KMH, cruise)
+
+    # ----------------------------------------------------------------- decisions and motion
+    def lanes(self) -> np.ndarray:
+        """Lane of every slot, by lateral position."""
+        return vehicle_lanes(self.y, self.layout.lane_width, self.layout.n_lanes)
+
+    def decide(self, time: float) -> None:
+        """Once per decision: remove exited traffic, inject entrance traffic, decide traffic lane changes.
+
+        :param time: the time since reset [s]
+        """
+        cfg = self.config
+        exited = self.active & (self.x > cfg.road_length + EXIT_DISTANCE)
+        exited[EGO] = False
+        self.active &= ~exited
+        if time >= self.next_entrance_time:
+            start = -cfg.entrance_upstream_length
+            blocked = self.active & (self.lanes() == ENTRANCE_LANE) & (self.x < start + ENTRANCE_CLEARANCE)
+            if not blocked.any() and self.spawn_entrance(start):
+                jitter = float(self.rng.uniform(*ENTRANCE_HEADWAY_JITTER))
+                self.next_entrance_time = time + cfg.entrance_headway_s * jitter
+        slots = np.flatnonzero(self.active)
+        target, destination, waiting = self.target_lane[slots], self.destination[slots], self.waiting_time[slots]
+        road = (
+            self.layout.solid_zone_start,
+            cfg.merge_zone_start,
+            cfg.merge_zone_end,
+            self.layout.n_lanes - self.layout.right_turn_lanes,
+            self.layout.n_lanes,
+            cfg.decision_period,
+            cfg.traffic_give_up_time_s,
+        )
+        limits = (cfg.traffic_min_gap, cfg.safety_min_gap, cfg.traffic_lane_change_gain)
+        x, speed, lanes = self.x[slots], self.speed[slots], self.lanes()[slots]
+        _decide(
+            x, speed, lanes, target, destination, self.cruise_speed[slots], self.crashed[slots], waiting, road, limits
+        )
+        self.target_lane[slots], self.destination[slots], self.waiting_time[slots] = target, destination, waiting
+
+    def step(self, frames: int) -> None:
+        """Move all vehicles over ``frames`` simulation frames (IDM, lateral control, bicycle model, ego crashes).
+
+        :param frames: number of frames of 1 / simulation_frequency s
+        """
+        cfg, layout = self.config, self.layout
+        slots = np.flatnonzero(self.active)
+        arrays = [array[slots] for array in (self.x, self.y, self.speed, self.heading, self.crashed)]
+        road = (
+            layout.lane_width,
+            float(layout.n_lanes),
+            layout.n_lanes - layout.right_turn_lanes,
+            layout.solid_zone_start,
+            cfg.merge_zone_end,
+            cfg.road_length - cfg.turn_slowdown_distance,
+            cfg.turn_speed_kmh * KMH,
+            cfg.entrance_speed_kmh * KMH,
+            cfg.gap_search_speed_factor,
+        )
+        x, y, speed, heading, crashed = arrays
+        _simulate(
+            x,
+            y,
+            speed,
+            heading,
+            self.target_lane[slots],
+            self.destination[slots],
+            self.cruise_speed[slots],
+            crashed,
+            frames,
+            1.0 / cfg.simulation_frequency,
+            road,
+        )
+        self.x[slots], self.y[slots], self.speed[slots], self.heading[slots], self.crashed[slots] = arrays
+
+    # ----------------------------------------------------------------- state
+    @property
+    def ego_crashed(self) -> bool:
+        """Whether the ego has crashed."""
+        return bool(self.crashed[EGO])
+
+    def steer_ego(self, lane: int) -> None:
+        """Start the ego's change to ``lane``."""
+        self.target_lane[EGO] = lane
+
+    def snapshot(self) -> TrafficSnapshot:
+        """The plain state of the active vehicles, the ego first.
+
+        :return: the snapshot the decision logic works on
+        """
+        slots = np.flatnonzero(self.active)
+        lanes = self.lanes()[slots]
+        offset = (self.y[EGO] - lanes[EGO] * self.layout.lane_width) / self.layout.lane_width
+        changing = bool(self.target_lane[EGO] != lanes[EGO] or abs(offset) > LANE_CHANGE_DONE_OFFSET)
+        return TrafficSnapshot(
+            positions=self.x[slots],
+            speeds=self.speed[slots],
+            lanes=lanes,
+            destinations=self.destination[slots],
+            ego_lateral_offset=float(offset),
+            ego_changing_lane=changing,
+            target_lanes=self.target_lane[slots],
+        )
