@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_adherence.envs.lane_change import kinematics
-from sb3_adherence.envs.lane_change.kinematics import VEHICLE_LENGTH
+from sb3_adherence.envs.lane_change.kinematics import ENTRANCE_LANE, VEHICLE_LENGTH  # noqa: F401 (the lane numbering)
 
 LEFT, KEEP, RIGHT = 0, 1, 2
 N_ACTIONS = 3
