@@ -1,10 +1,10 @@
 """Check that LaneChange-v0 leaves room for a recommender: the baseline human is slow, good advice helps.
 
 Runs seeded episodes with recommendations ignored (theta = 0, the baseline alone) and with a few scripted
-recommenders at theta = 0.5, prints the paper's table columns and queueing figures, and writes
-benchmarks/results/scenario_check.md.
+recommenders at theta = 0.5, prints the paper's table columns and queueing figures (written to ``--output``
+only when given).
 
-Usage: ``python benchmarks/scenario_check.py [--episodes 50] [--baseline paper]``
+Usage: ``python benchmarks/scenario_check.py [--episodes 50] [--seed-start 0] [--baseline paper] [--output F]``
 """
 
 from __future__ import annotations
@@ -16,12 +16,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import provenance_markdown, write_report  # noqa: E402
 
-from sb3_adherence.envs.lane_change import LaneChangeEnv
+import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,
@@ -31,6 +32,7 @@ from sb3_adherence.envs.lane_change.logic import (
     lane_change_allowed,
     lane_speeds,
 )
+from sb3_adherence.evaluation import EPISODE_METRICS, LANE_CHANGE_ENV_ID, run_driver_alone, run_episodes
 
 Recommender = Callable[[TrafficSnapshot, RoadLayout], int]
 SLOW_SPEED = 10.0 / 3.6  # a vehicle slower than this counts as queued [m/s]
@@ -71,64 +73,55 @@ RECOMMENDERS: dict[str, Recommender] = {
 }
 
 
-def run_episodes(recommender: Recommender, theta: float, seeds: range, baseline: str) -> dict[str, float]:
-    """Mean episode figures of one recommender.
+FINAL_KEYS = (*EPISODE_METRICS, "missed_route")
+#: Columns of the table: (name, key of the episode dicts of :func:`run_episodes`).
+COLUMNS = (
+    ("average_speed_kmh", "average_speed_kmh"),
+    ("travel_time_s", "travel_time"),
+    ("reward", "return"),
+    ("speed", "speed"),
+    ("lane_change", "lane_change"),
+    ("safety", "safety"),
+    ("missed_lane_change", "missed_lane_change"),
+    ("lane_changes", "lane_changes"),
+    ("crash_rate", "crashed"),
+    ("missed_route_rate", "missed_route"),
+    ("timeout_rate", "truncated"),
+    ("queued_vehicles", "queued_vehicles"),
+)
 
-    :param recommender: snapshot, layout -> recommended action
+
+def queued_vehicles(env: gym.Env) -> float:
+    """Number of other vehicles slower than :data:`SLOW_SPEED`."""
+    return float(np.count_nonzero(env.unwrapped.snapshot().speeds[1:] < SLOW_SPEED))
+
+
+def figures(recommender: Recommender | None, theta: float, seeds: range, baseline: str) -> dict[str, float]:
+    """Mean episode figures of one recommender (None: the driver alone), with 95% CIs of the main ones.
+
+    :param recommender: snapshot, layout -> recommended action, read from the env's own state and layout
     :param theta: the human's compliance
     :param seeds: one episode per seed
     :param baseline: the human's baseline name
     :return: averaged figures
     """
-    env = LaneChangeEnv(theta=theta, baseline=baseline)
-    rows = []
-    for seed in seeds:
-        env.reset(seed=seed)
-        done, queued, steps, reward = False, 0, 0, 0.0
-        while not done:
-            _, step_reward, terminated, truncated, info = env.step(recommender(env.snapshot(), env.layout))
-            reward += step_reward
-            queued += int(np.count_nonzero(env.snapshot().speeds[1:] < SLOW_SPEED))
-            steps += 1
-            done = terminated or truncated
-        components = info["episode_reward_components"]
-        rows.append(
-            [
-                info["average_speed_kmh"],
-                info["travel_time"],
-                reward,
-                components["speed"],
-                components["lane_change"],
-                components["safety"],
-                components["missed_lane_change"],
-                info["lane_changes"],
-                float(info["crashed"]),
-                float(info["missed_route"]),
-                float(truncated),
-                queued / steps,
-            ]
+    options = {"final_keys": FINAL_KEYS, "step_metrics": {"queued_vehicles": queued_vehicles}}
+    if recommender is None:
+        episodes = run_driver_alone({"baseline": baseline}, seeds, **options)
+    else:
+        env = gym.make(LANE_CHANGE_ENV_ID, theta=theta, baseline=baseline)
+        lane_change = env.unwrapped
+        episodes = run_episodes(
+            lambda observation: recommender(lane_change.snapshot(), lane_change.layout), env, seeds, **options
         )
-    keys = (
-        "average_speed_kmh",
-        "travel_time_s",
-        "reward",
-        "speed",
-        "lane_change",
-        "safety",
-        "missed_lane_change",
-        "lane_changes",
-        "crash_rate",
-        "missed_route_rate",
-        "timeout_rate",
-        "queued_vehicles",
-    )
     # nanmean: a drive that crashed or timed out has no travel time.
-    figures = dict(zip(keys, np.nanmean(rows, axis=0).tolist(), strict=True))
-    # 95% normal-approximation half-width of the mean travel time (the episodes are independent seeds).
-    travel_times = np.array([row[1] for row in rows])
-    travel_times = travel_times[np.isfinite(travel_times)]
-    figures["travel_time_ci95"] = 1.96 * float(np.std(travel_times, ddof=1)) / np.sqrt(len(travel_times))
-    return figures
+    row = {name: float(np.nanmean([episode[key] for episode in episodes])) for name, key in COLUMNS}
+    for name, key in (("travel_time_ci95", "travel_time"), ("average_speed_ci95", "average_speed_kmh")):
+        # 95% normal-approximation half-width of the mean (the episodes are independent seeds).
+        values = np.array([episode[key] for episode in episodes])
+        values = values[np.isfinite(values)]
+        row[name] = 1.96 * float(np.std(values, ddof=1)) / np.sqrt(len(values))
+    return row
 
 
 def main() -> None:
@@ -136,15 +129,16 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed-start", type=int, default=0, help="episodes use seeds seed_start, seed_start + 1, ...")
     parser.add_argument("--baseline", default="paper")
-    parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "scenario_check.md")
+    parser.add_argument(
+        "--output", type=Path, help="also write the report there (e.g. benchmarks/results/scenario_check.md)"
+    )
     args = parser.parse_args()
 
     start = time.perf_counter()
     seeds = range(args.seed_start, args.seed_start + args.episodes)
-    ignored = run_episodes(lambda snapshot, layout: KEEP, 0.0, seeds, args.baseline)
-    results = {"baseline only (theta=0)": ignored}
+    results = {"baseline only (theta=0)": figures(None, 0.0, seeds, args.baseline)}
     for name, recommender in RECOMMENDERS.items():
-        results[f"{name} (theta=0.5)"] = run_episodes(recommender, 0.5, seeds, args.baseline)
+        results[f"{name} (theta=0.5)"] = figures(recommender, 0.5, seeds, args.baseline)
     elapsed = time.perf_counter() - start
 
     base_time = results["baseline only (theta=0)"]["travel_time_s"]
@@ -175,7 +169,10 @@ def main() -> None:
             "",
         ]
     )
-    write_report(args.output, report)
+    if args.output:
+        write_report(args.output, report)
+    else:
+        print(report)
 
 
 if __name__ == "__main__":

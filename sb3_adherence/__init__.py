@@ -15,7 +15,11 @@ from sb3_adherence.estimator import ComplianceEstimator
 __version__ = "0.1.0"
 
 if "LaneChange-v0" not in gym.registry:
-    gym.register(id="LaneChange-v0", entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv")
+    gym.register(
+        id="LaneChange-v0",
+        entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv",
+        vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
+    )
 
 __all__ = [
     "AdherenceDQN",

@@ -17,7 +17,7 @@ import numpy as np
 
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.callbacks import EpisodeMetricsCallback
-from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes
+from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes
 
 ENV_ID = "LaneChange-v0"
 ACTION_NAMES = ("left", "keep", "right")
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> None:
         recommendations.append(action)
         return action
 
-    alone = run_episodes(lambda observation: 1, gym.make(ENV_ID, **{**env_kwargs, "theta": 0.0}), seeds)
+    alone = run_driver_alone(env_kwargs, seeds, ENV_ID)
     assisted = run_episodes(recommend, gym.make(ENV_ID, **env_kwargs), seeds)
     print(f"\nOn {args.test_episodes} seeded test episodes:")
     print(f"  driver alone        : {summarize(alone)}")

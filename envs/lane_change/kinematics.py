@@ -1,4 +1,7 @@
-"""highway-env's vehicle models over arrays of vehicles, compiled with numba.
+"""The compiled kernels of the traffic: highway-env's vehicle models and the traffic's rules over arrays of vehicles.
+
+Every numba kernel and every constant they read live in this one module: numba's cache is invalidated by a change
+of the file a kernel is defined in, not of the files its callees or constants come from.
 
 The models are highway-env's (``IDMVehicle.acceleration``, ``ControlledVehicle.steering_control``,
 ``Vehicle.step``), written once as numba kernels that loop over all vehicles of a scene, because highway-env's
@@ -26,6 +29,7 @@ import numpy as np
 VEHICLE_LENGTH = 5.0  # [m], highway-env's Vehicle.LENGTH
 VEHICLE_WIDTH = 2.0  # [m], highway-env's Vehicle.WIDTH
 ENTRANCE_LANE = -1
+STRAIGHT, RIGHT_TURN = 0, 1  # destinations
 
 #: IDM (a [m/s^2], b [m/s^2], s0 [m], T [s]) of the traffic and of the safety checks: city traffic, softer than
 #: highway-env's freeway IDMVehicle (3, 5, 10 m centre to centre, 1.5 s).
@@ -41,6 +45,11 @@ KP_HEADING = 1.0 / 0.2  # [1/s]
 MAX_HEADING_COMMAND = np.pi / 4  # [rad]
 MAX_STEERING_ANGLE = np.pi / 3  # [rad]
 MIN_STEERING_SPEED = 1.0  # [m/s]
+# Traffic lane-change rules.
+STUCK_SPEED = 1.0  # [m/s] below this speed ...
+STUCK_DISTANCE = 15.0  # [m] ... this close to the solid-line zone, in a wrong lane, a driver counts as stuck
+MANDATORY_MAX_BRAKING = 4.5  # [m/s^2] braking a mandatory change may impose on the new follower
+DISCRETIONARY_MAX_BRAKING = 2.0  # [m/s^2] braking a discretionary change may impose on the new follower
 
 
 @numba.njit(cache=True)
@@ -170,3 +179,127 @@ def acceleration_in_lane(
         return idm_acceleration(speeds[subject], desired_speed, np.inf, 0.0, a, b, s0, t)
     gap = leader_position - positions[subject] - VEHICLE_LENGTH
     return idm_acceleration(speeds[subject], desired_speed, gap, speeds[leader], a, b, s0, t)
+
+
+@numba.njit(cache=True)
+def closest_in_lane(positions: np.ndarray, lanes: np.ndarray, subject: int, lane: int, ahead: bool) -> int:
+    """Index of the closest vehicle ahead of (at or past ``subject``'s position) or behind ``subject`` in ``lane``.
+
+    :return: the index, or -1 when there is none (the first of equally close ones)
+    """
+    best, best_distance = -1, np.inf
+    for j in range(positions.size):
+        offset = positions[j] - positions[subject]
+        if j == subject or lanes[j] != lane or (offset >= 0.0) != ahead:
+            continue
+        if abs(offset) < best_distance:
+            best, best_distance = j, abs(offset)
+    return best
+
+
+@numba.njit(cache=True)
+def decide_lane_changes(x, speed, lanes, target, destination, cruise, crashed, waiting, road, limits):
+    """Lane-change decisions of the traffic (slot 0, the ego, is skipped), in place on the compacted arrays.
+
+    road = (solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up_time);
+    limits = (traffic_min_gap, safety_min_gap, lane_change_gain).
+    """
+    solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up = road
+    traffic_min_gap, safety_min_gap, gain_threshold = limits
+    targets_before = target.copy()
+    for i in range(1, x.size):
+        lane = lanes[i]
+        if crashed[i] or target[i] != lane or x[i] >= solid_start:
+            continue
+        low, high = (first_right, n_lanes) if destination[i] == RIGHT_TURN else (0, first_right)
+        wrong = not low <= lane < high
+        if lane != ENTRANCE_LANE and wrong and speed[i] < STUCK_SPEED and x[i] > solid_start - STUCK_DISTANCE:
+            # Stuck at the solid-line zone in a wrong lane: after a while the driver gives up its route, which
+            # also breaks the deadlock of two neighbours waiting to swap lanes.
+            waiting[i] += period
+            if waiting[i] > give_up:
+                destination[i] = STRAIGHT if destination[i] == RIGHT_TURN else RIGHT_TURN
+                continue
+        if lane == ENTRANCE_LANE:
+            if merge_start <= x[i] <= merge_end and gap_is_safe(
+                x, speed, lanes, targets_before, i, 0, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
+            ):
+                target[i] = 0
+        elif wrong:
+            toward = lane + 1 if lane < low else lane - 1
+            if gap_is_safe(
+                x, speed, lanes, targets_before, i, toward, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
+            ):
+                target[i] = toward
+        else:
+            for candidate in (lane - 1, lane + 1):
+                if not low <= candidate < high:
+                    continue
+                gain = acceleration_in_lane(x, speed, lanes, i, candidate, cruise[i]) - acceleration_in_lane(
+                    x, speed, lanes, i, lane, cruise[i]
+                )
+                if gain > gain_threshold and gap_is_safe(
+                    x, speed, lanes, targets_before, i, candidate, cruise[i], safety_min_gap, DISCRETIONARY_MAX_BRAKING
+                ):
+                    target[i] = candidate
+                    break
+
+
+@numba.njit(cache=True)
+def simulate(x, y, speed, heading, target, destination, cruise, crashed, frames, dt, road):
+    """Advance the compacted vehicle arrays (index 0 the ego) by ``frames`` frames, in place.
+
+    road = (lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed,
+    gap_search_factor).
+    """
+    lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed, factor = road
+    n = x.size
+    a, b, s0, t = IDM_PARAMETERS
+    acceleration = np.empty(n)
+    steering = np.empty(n)
+    for _ in range(frames):
+        lanes = vehicle_lanes(y, lane_width, int(n_lanes))
+        for i in range(n):
+            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane.
+            gap, leader_speed = np.inf, 0.0
+            for j in range(n):
+                dx = x[j] - x[i]
+                if dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
+                    if dx - VEHICLE_LENGTH < gap:
+                        gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
+            # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
+            if destination[i] == RIGHT_TURN:
+                searching = target[i] < first_right
+            else:
+                searching = target[i] >= first_right
+            searching = searching and x[i] < solid_start and i != 0
+            # Standing obstacles: the end of the entrance lane; the solid zone for traffic not in its lanes.
+            obstacle = np.inf
+            if lanes[i] == ENTRANCE_LANE and target[i] == ENTRANCE_LANE:
+                obstacle = merge_end - x[i] - VEHICLE_LENGTH / 2
+            if searching:
+                obstacle = min(obstacle, solid_start - x[i] - VEHICLE_LENGTH / 2)
+            if obstacle < gap:
+                gap, leader_speed = obstacle, 0.0
+            desired = cruise[i]
+            if lanes[i] == ENTRANCE_LANE:
+                desired = min(desired, entrance_speed)
+            if i != 0 and destination[i] == RIGHT_TURN and x[i] > slowdown_start:
+                desired = min(desired, turn_speed)
+            if searching:
+                desired *= factor
+            if crashed[i]:
+                acceleration[i], steering[i] = -speed[i] / dt, 0.0
+            else:
+                acc = idm_acceleration(speed[i], desired, gap, leader_speed, a, b, s0, t)
+                acceleration[i] = min(max(acc, MAX_BRAKING), MAX_ACCELERATION)
+                steering[i] = steering_angle(y[i], target[i] * lane_width, heading[i], speed[i])
+        for i in range(n):
+            x[i], y[i], heading[i], speed[i] = bicycle_step(
+                x[i], y[i], heading[i], speed[i], acceleration[i], steering[i], dt
+            )
+        # Collisions of the ego only: overlapping bounding boxes on a straight road.
+        for j in range(1, n):
+            if abs(x[j] - x[0]) < VEHICLE_LENGTH and abs(y[j] - y[0]) < VEHICLE_WIDTH:
+                crashed[j] = True
+                crashed[0] = True

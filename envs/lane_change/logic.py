@@ -17,11 +17,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_adherence.envs.lane_change import kinematics
-from sb3_adherence.envs.lane_change.kinematics import ENTRANCE_LANE, VEHICLE_LENGTH  # noqa: F401 (the lane numbering)
+from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the lane and destination numbering)
+    ENTRANCE_LANE,
+    RIGHT_TURN,
+    STRAIGHT,
+    VEHICLE_LENGTH,
+)
 
 LEFT, KEEP, RIGHT = 0, 1, 2
 N_ACTIONS = 3
-STRAIGHT, RIGHT_TURN = 0, 1
 
 #: Order of the five key vehicles in :func:`key_vehicles` and in the observation.
 KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
@@ -116,15 +120,7 @@ def neighbour_in_lane(snapshot: TrafficSnapshot, lane: int, ahead: bool) -> int:
     :param ahead: search for a leader (True) or a follower (False)
     :return: the vehicle's index, or -1
     """
-    offsets = snapshot.positions - snapshot.ego_position
-    candidates = snapshot.lanes == lane
-    candidates[snapshot.ego_index] = False
-    candidates &= offsets >= 0.0 if ahead else offsets < 0.0
-    if not candidates.any():
-        return -1
-    indices = np.flatnonzero(candidates)
-    distances = np.abs(offsets[indices])
-    return int(indices[np.argmin(distances)])
+    return kinematics.closest_in_lane(snapshot.positions, snapshot.lanes, snapshot.ego_index, lane, ahead)
 
 
 def side_lane_exists(snapshot: TrafficSnapshot, layout: RoadLayout, direction: int) -> bool:

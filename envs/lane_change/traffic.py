@@ -10,22 +10,14 @@ collisions of the ego count (traffic contacts would leave wrecks blocking a lane
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.kinematics import (
     ENTRANCE_LANE,
-    IDM_PARAMETERS,
-    MAX_ACCELERATION,
-    MAX_BRAKING,
     VEHICLE_LENGTH,
-    VEHICLE_WIDTH,
-    acceleration_in_lane,
-    bicycle_step,
-    gap_is_safe,
-    idm_acceleration,
-    steering_angle,
+    decide_lane_changes,
+    simulate,
     vehicle_lanes,
 )
 from sb3_adherence.envs.lane_change.logic import (
@@ -45,118 +37,6 @@ RANDOM_PLACEMENT_TRIES = 10  # a random vehicle that finds no room in this many 
 ENTRANCE_HEADWAY_JITTER = (0.5, 1.5)  # entrance headways are entrance_headway_s times this uniform factor
 ENTRANCE_CLEARANCE = 2 * VEHICLE_LENGTH + 5.0  # [m] free length needed at the entrance's start to inject a vehicle
 EXIT_DISTANCE = 40.0  # [m] past the stop line traffic is removed (it has turned or crossed the intersection)
-STUCK_SPEED = 1.0  # [m/s] below this speed ...
-STUCK_DISTANCE = 15.0  # [m] ... this close to the solid-line zone, in a wrong lane, a driver counts as stuck
-MANDATORY_MAX_BRAKING = 4.5  # [m/s^2] braking a mandatory change may impose on the new follower
-DISCRETIONARY_MAX_BRAKING = 2.0  # [m/s^2] braking a discretionary change may impose on the new follower
-
-
-@numba.njit(cache=True)
-def _decide(x, speed, lanes, target, destination, cruise, crashed, waiting, road, limits):  # noqa: ANN001
-    """Lane-change decisions of the traffic (slot 0, the ego, is skipped), in place on the compacted arrays.
-
-    road = (solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up_time);
-    limits = (traffic_min_gap, safety_min_gap, lane_change_gain).
-    """
-    solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up = road
-    traffic_min_gap, safety_min_gap, gain_threshold = limits
-    targets_before = target.copy()
-    for i in range(1, x.size):
-        lane = lanes[i]
-        if crashed[i] or target[i] != lane or x[i] >= solid_start:
-            continue
-        low, high = (first_right, n_lanes) if destination[i] == RIGHT_TURN else (0, first_right)
-        wrong = not low <= lane < high
-        if lane != ENTRANCE_LANE and wrong and speed[i] < STUCK_SPEED and x[i] > solid_start - STUCK_DISTANCE:
-            # Stuck at the solid-line zone in a wrong lane: after a while the driver gives up its route, which
-            # also breaks the deadlock of two neighbours waiting to swap lanes.
-            waiting[i] += period
-            if waiting[i] > give_up:
-                destination[i] = STRAIGHT if destination[i] == RIGHT_TURN else RIGHT_TURN
-                continue
-        if lane == ENTRANCE_LANE:
-            if merge_start <= x[i] <= merge_end and gap_is_safe(
-                x, speed, lanes, targets_before, i, 0, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
-            ):
-                target[i] = 0
-        elif wrong:
-            toward = lane + 1 if lane < low else lane - 1
-            if gap_is_safe(
-                x, speed, lanes, targets_before, i, toward, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
-            ):
-                target[i] = toward
-        else:
-            for candidate in (lane - 1, lane + 1):
-                if not low <= candidate < high:
-                    continue
-                gain = acceleration_in_lane(x, speed, lanes, i, candidate, cruise[i]) - acceleration_in_lane(
-                    x, speed, lanes, i, lane, cruise[i]
-                )
-                if gain > gain_threshold and gap_is_safe(
-                    x, speed, lanes, targets_before, i, candidate, cruise[i], safety_min_gap, DISCRETIONARY_MAX_BRAKING
-                ):
-                    target[i] = candidate
-                    break
-
-
-@numba.njit(cache=True)
-def _simulate(x, y, speed, heading, target, destination, cruise, crashed, frames, dt, road):  # noqa: ANN001
-    """Advance the compacted vehicle arrays (index 0 the ego) by ``frames`` frames, in place.
-
-    road = (lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed,
-    gap_search_factor).
-    """
-    lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed, factor = road
-    n = x.size
-    a, b, s0, t = IDM_PARAMETERS
-    acceleration = np.empty(n)
-    steering = np.empty(n)
-    for _ in range(frames):
-        lanes = vehicle_lanes(y, lane_width, int(n_lanes))
-        for i in range(n):
-            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane.
-            gap, leader_speed = np.inf, 0.0
-            for j in range(n):
-                dx = x[j] - x[i]
-                if dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
-                    if dx - VEHICLE_LENGTH < gap:
-                        gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
-            # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
-            if destination[i] == RIGHT_TURN:
-                searching = target[i] < first_right
-            else:
-                searching = target[i] >= first_right
-            searching = searching and x[i] < solid_start and i != 0
-            # Standing obstacles: the end of the entrance lane; the solid zone for traffic not in its lanes.
-            obstacle = np.inf
-            if lanes[i] == ENTRANCE_LANE and target[i] == ENTRANCE_LANE:
-                obstacle = merge_end - x[i] - VEHICLE_LENGTH / 2
-            if searching:
-                obstacle = min(obstacle, solid_start - x[i] - VEHICLE_LENGTH / 2)
-            if obstacle < gap:
-                gap, leader_speed = obstacle, 0.0
-            desired = cruise[i]
-            if lanes[i] == ENTRANCE_LANE:
-                desired = min(desired, entrance_speed)
-            if i != 0 and destination[i] == RIGHT_TURN and x[i] > slowdown_start:
-                desired = min(desired, turn_speed)
-            if searching:
-                desired *= factor
-            if crashed[i]:
-                acceleration[i], steering[i] = -speed[i] / dt, 0.0
-            else:
-                acc = idm_acceleration(speed[i], desired, gap, leader_speed, a, b, s0, t)
-                acceleration[i] = min(max(acc, MAX_BRAKING), MAX_ACCELERATION)
-                steering[i] = steering_angle(y[i], target[i] * lane_width, heading[i], speed[i])
-        for i in range(n):
-            x[i], y[i], heading[i], speed[i] = bicycle_step(
-                x[i], y[i], heading[i], speed[i], acceleration[i], steering[i], dt
-            )
-        # Collisions of the ego only: overlapping bounding boxes on a straight road.
-        for j in range(1, n):
-            if abs(x[j] - x[0]) < VEHICLE_LENGTH and abs(y[j] - y[0]) < VEHICLE_WIDTH:
-                crashed[j] = True
-                crashed[0] = True
 
 
 class TrafficModel:
@@ -266,7 +146,7 @@ class TrafficModel:
         )
         limits = (cfg.traffic_min_gap, cfg.safety_min_gap, cfg.traffic_lane_change_gain)
         x, speed, lanes = self.x[slots], self.speed[slots], self.lanes()[slots]
-        _decide(
+        decide_lane_changes(
             x, speed, lanes, target, destination, self.cruise_speed[slots], self.crashed[slots], waiting, road, limits
         )
         self.target_lane[slots], self.destination[slots], self.waiting_time[slots] = target, destination, waiting
@@ -291,7 +171,7 @@ class TrafficModel:
             cfg.gap_search_speed_factor,
         )
         x, y, speed, heading, crashed = arrays
-        _simulate(
+        simulate(
             x,
             y,
             speed,
