@@ -1,0 +1,88 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+from sb3_adherence import AdherenceDQN
+from sb3_adherence.envs.lane_change import LaneChangeEnv
+from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv, make_sb3_vec_env
+
+# Short episodes, so that every sub-env resets several times within the test.
+CONFIG = {"time_limit_s": 12.0}
+N_ENVS, N_STEPS, SEED = 4, 40, 7
+
+
+def single_env_trajectory(seed, actions):
+    """What one LaneChangeEnv does with the given actions, resetting (unseeded) the step after an episode ends."""
+    env = LaneChangeEnv(config=CONFIG, theta=0.5)
+    obs, _ = env.reset(seed=seed)
+    rows, needs_reset = [], False
+    for action in actions:
+        if needs_reset:
+            obs, _ = env.reset()
+            rows.append((obs, 0.0, False, False))
+            needs_reset = False
+            continue
+        obs, reward, terminated, truncated, _ = env.step(action)
+        rows.append((obs, reward, terminated, truncated))
+        needs_reset = terminated or truncated
+    return rows
+
+
+def test_make_vec_builds_the_batched_env_and_each_sub_env_replays_a_single_env_bit_for_bit():
+    venv = gym.make_vec(
+        "LaneChange-v0", num_envs=N_ENVS, vectorization_mode="vector_entry_point", config=CONFIG, theta=0.5
+    )
+    assert isinstance(venv, LaneChangeVectorEnv)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    actions = np.random.default_rng(0).integers(0, 3, size=(N_STEPS, N_ENVS))
+    obs, _ = venv.reset(seed=SEED)
+    batched = [venv.step(step_actions) for step_actions in actions]
+    n_resets = 0
+    for i in range(N_ENVS):
+        expected = single_env_trajectory(SEED + i, actions[:, i])
+        for (obs, rewards, terminations, truncations, _), (e_obs, e_reward, e_term, e_trunc) in zip(
+            batched, expected, strict=True
+        ):
+            np.testing.assert_array_equal(obs[i], e_obs)
+            assert (rewards[i], terminations[i], truncations[i]) == (e_reward, e_term, e_trunc)
+            n_resets += e_trunc or e_term
+    assert n_resets >= 2 * N_ENVS
+
+
+def test_next_step_autoreset_and_batched_infos():
+    venv = LaneChangeVectorEnv(2, config={"time_limit_s": 1.0})
+    venv.reset(seed=0)
+    _, rewards, _, truncations, infos = venv.step(np.array([1, 1]))
+    assert truncations.all() and rewards.shape == (2,)
+    assert infos["executed_action"].shape == (2,) and infos["_executed_action"].all()
+    assert infos["next_baseline_probs"].shape == (2, 3)
+    obs, rewards, terminations, truncations, infos = venv.step(np.array([1, 1]))
+    assert not (terminations | truncations).any() and (rewards == 0).all() and "baseline_probs" in infos
+    with pytest.raises(ValueError, match="one action per sub-env"):
+        venv.step(np.array([1, 1, 1]))
+
+
+def test_same_step_autoreset_gives_the_final_observation():
+    venv = LaneChangeVectorEnv(2, config={"time_limit_s": 1.0}, autoreset_mode="SameStep")
+    venv.reset(seed=0)
+    obs, _, _, truncations, infos = venv.step(np.array([1, 2]))
+    assert truncations.all() and infos["final_obs"].shape == (2,) and infos["_final_obs"].all()
+    assert obs[0, 0] == 0.0  # the new episode's ego at its start
+    assert infos["final_obs"][0][0] > 0.0
+
+
+def test_adherence_dqn_trains_on_the_sb3_vec_env_with_every_sub_envs_infos():
+    venv = make_sb3_vec_env(3, seed=0, config={"time_limit_s": 20.0}, theta=0.5)
+    model = AdherenceDQN(
+        "MlpPolicy", venv, learning_starts=30, policy_kwargs={"net_arch": [16]}, buffer_size=2000, seed=0
+    )
+    model.learn(150)
+    buffer = model.replay_buffer
+    assert buffer.n_envs == 3 and buffer.pos * 3 == model.num_timesteps >= 150
+    # Every sub-env's human recorded its own baseline distribution.
+    probs = buffer.next_baseline_probs[: buffer.pos]
+    np.testing.assert_allclose(probs.sum(axis=-1), 1.0, atol=1e-6)
+    assert model.compliance_estimator.n_steps == model.num_timesteps
+    assert len(model.ep_info_buffer) > 0  # episode statistics from VecMonitor
