@@ -1,39 +1,44 @@
-"""Speed of LaneChange-v0 against highway-fast-v0, side by side on one core.
+"""Speed of LaneChange-v0: single env against highway-fast-v0, the batched vector env, and training end to end.
 
-Prints simulated seconds per wall-clock second and env steps per second of both (random actions, several
-episodes), their ratio, and writes benchmarks/results/env_speed.md.
+Measured in one run, pinned to one core: decisions/s of one LaneChange-v0 and steps/s of highway-fast-v0
+(random actions), their ratio; decisions/s of ``gym.make_vec("LaneChange-v0", N, "vector_entry_point")`` for
+N = 1, 4, 16, 64; the numba compile time of a cold first step and the cached one; AdherenceDQN training steps/s
+with the tuned zoo file on this env and, with ``--before-python``, on another checkout's env (e.g. main's, run by
+its own interpreter in a subprocess, alternating with this one). Prints a markdown report; writes it only to
+``--output``.
 
-Usage: ``python benchmarks/env_speed.py [--steps 600] [--profile]``
+Usage: ``python benchmarks/env_speed.py [--steps 3000] [--train-steps 3000] [--before-python PY] [--output F]``
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
+import json
 import os
-import pstats
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import gymnasium as gym
-import highway_env  # noqa: F401  (registers highway-fast-v0)
+import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import provenance_markdown, write_report  # noqa: E402
 
-import sb3_adherence.envs.lane_change  # noqa: F401  (the module under test)
-from sb3_adherence.envs.lane_change import LaneChangeEnv
+ROOT = Path(__file__).resolve().parent.parent
+ZOO_FILE = ROOT / "zoo_configs" / "tuned" / "adherence_dqn.yml"
+BATCH_SIZES = (1, 4, 16, 64)
+# A cold first step, timed in a fresh interpreter with an empty numba cache (or the default, warm, cache).
+FIRST_STEP = (
+    "import time; t = time.perf_counter(); import gymnasium as gym, sb3_adherence;"
+    "env = gym.make('LaneChange-v0'); env.reset(seed=0); env.step(1); print(time.perf_counter() - t)"
+)
 
 
-def measure(env: gym.Env, steps: int, seconds_per_step: float) -> tuple[float, float]:
-    """Run ``steps`` random-action steps (resetting at episode ends) and time them.
-
-    :param env: the environment
-    :param steps: number of steps
-    :param seconds_per_step: simulated time of one step [s]
-    :return: (steps per second, simulated seconds per second)
-    """
+def single_env_speed(env: gym.Env, steps: int) -> float:
+    """Steps/s of ``steps`` random-action steps (resetting at episode ends)."""
     env.reset(seed=0)
     env.action_space.seed(0)
     start = time.perf_counter()
@@ -41,48 +46,121 @@ def measure(env: gym.Env, steps: int, seconds_per_step: float) -> tuple[float, f
         _, _, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             env.reset()
-    elapsed = time.perf_counter() - start
-    return steps / elapsed, steps * seconds_per_step / elapsed
+    return steps / (time.perf_counter() - start)
+
+
+def batched_speed(num_envs: int, decisions: int) -> float:
+    """Decisions/s (sub-env steps) of the batched vector env with random actions."""
+    import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+
+    venv = gym.make_vec("LaneChange-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    n_steps = max(decisions // num_envs, 10)
+    start = time.perf_counter()
+    for _ in range(n_steps):
+        venv.step(rng.integers(0, 3, size=num_envs))
+    return n_steps * num_envs / (time.perf_counter() - start)
+
+
+def training_speed(zoo_file: str, train_steps: int) -> float:
+    """AdherenceDQN.learn steps/s with a zoo file's hyperparameters on LaneChange-v0 (one torch thread)."""
+    import torch as th
+
+    from sb3_adherence import AdherenceDQN
+    from sb3_adherence.evaluation import read_zoo_hyperparameters
+
+    th.set_num_threads(1)
+    kwargs, env_kwargs, _ = read_zoo_hyperparameters(zoo_file, "LaneChange-v0")
+    model = AdherenceDQN("MlpPolicy", gym.make("LaneChange-v0", **env_kwargs), seed=0, device="cpu", **kwargs)
+    start = time.perf_counter()
+    model.learn(train_steps)
+    return train_steps / (time.perf_counter() - start)
+
+
+def training_speed_in(python: str, train_steps: int) -> float:
+    """:func:`training_speed` run by another interpreter (another checkout's code), in a subprocess."""
+    command = [python, __file__, "--train-only", "--train-steps", str(train_steps)]
+    result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=ROOT)
+    return float(json.loads(result.stdout.strip().splitlines()[-1])["train_steps_per_s"])
+
+
+def first_step_seconds(cold: bool) -> float:
+    """Import, make, reset and one step in a fresh interpreter, with an empty numba cache when ``cold``."""
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as cache:
+        if cold:
+            env["NUMBA_CACHE_DIR"] = cache
+        result = subprocess.run([sys.executable, "-c", FIRST_STEP], capture_output=True, text=True, check=True, env=env)
+    return float(result.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=600)
-    parser.add_argument("--profile", action="store_true", help="print a cProfile of LaneChange-v0")
-    parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "env_speed.md")
+    parser.add_argument("--steps", type=int, default=3000, help="LaneChange-v0 decisions per measurement")
+    parser.add_argument("--highway-steps", type=int, default=150)
+    parser.add_argument("--train-steps", type=int, default=3000, help="AdherenceDQN.learn steps (0: skip)")
+    parser.add_argument("--before-python", help="interpreter of the checkout to compare training speed with")
+    parser.add_argument("--repeats", type=int, default=2, help="alternating repeats of the training measurements")
+    parser.add_argument("--train-only", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--output", type=Path, help="also write the report there (benchmarks/results/env_speed.md)")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as in a single-env training run
+    if args.train_only:
+        print(json.dumps({"train_steps_per_s": training_speed(str(ZOO_FILE), args.train_steps)}))
+        return
 
+    import highway_env  # noqa: F401  (registers highway-fast-v0)
+
+    from sb3_adherence.envs.lane_change import LaneChangeEnv
+
+    cold, warm = first_step_seconds(cold=True), first_step_seconds(cold=False)
     lane_change = LaneChangeEnv()
-    lane_change_step_s = 1.0 / lane_change.config["policy_frequency"]
-    highway = gym.make("highway-fast-v0").unwrapped
-    highway_step_s = 1.0 / highway.config["policy_frequency"]
-
-    lane_steps, lane_sim = measure(lane_change, args.steps, lane_change_step_s)
-    highway_steps, highway_sim = measure(highway, max(args.steps // 4, 50), highway_step_s)
-    if args.profile:
-        profiler = cProfile.Profile()
-        profiler.runcall(measure, lane_change, args.steps, lane_change_step_s)
-        pstats.Stats(profiler).sort_stats("cumulative").print_stats(15)
-
+    single_env_speed(lane_change, 50)  # compiled and warm
+    lane_steps = single_env_speed(lane_change, args.steps)
+    highway_steps = single_env_speed(gym.make("highway-fast-v0").unwrapped, args.highway_steps)
+    batched = {n: batched_speed(n, args.steps) for n in BATCH_SIZES}
+    rows = [
+        "| measurement | value |",
+        "|---|---|",
+        f"| LaneChange-v0, one env: decisions/s | {lane_steps:.0f} |",
+        f"| highway-fast-v0: steps/s | {highway_steps:.1f} |",
+        f"| ratio (LaneChange-v0 / highway-fast-v0) | {lane_steps / highway_steps:.0f}x |",
+        *(f"| vector env, N = {n}: decisions/s | {speed:.0f} |" for n, speed in batched.items()),
+        f"| first step in a fresh process, empty numba cache (compile) | {cold:.1f} s |",
+        f"| first step in a fresh process, numba cache warm | {warm:.1f} s |",
+    ]
+    if args.train_steps:
+        after, before = [], []
+        for _ in range(args.repeats):
+            after.append(training_speed_in(sys.executable, args.train_steps))
+            if args.before_python:
+                before.append(training_speed_in(args.before_python, args.train_steps))
+        rows.append(f"| AdherenceDQN.learn, tuned zoo file, this env: steps/s | {np.median(after):.0f} |")
+        if before:
+            rows.append(
+                f"| AdherenceDQN.learn, tuned zoo file, before (`--before-python`): steps/s | {np.median(before):.0f} |"
+            )
+            rows.append(f"| training speed-up (after / before) | {np.median(after) / np.median(before):.2f}x |")
     report = "\n".join(
         [
             "# Environment speed",
             "",
             provenance_markdown().rstrip(),
-            "- both envs measured one after the other in this one process, pinned to one core",
+            f"- pinned to one core; {args.steps} decisions per LaneChange-v0 measurement, random actions; "
+            f"AdherenceDQN: {args.train_steps} learn() steps (learning_starts from the zoo file), median of "
+            f"{args.repeats} alternating subprocess runs"
+            + (f", before = `{args.before_python}`" if args.before_python else ""),
             "",
-            "| env | steps/s | simulated s per s | simulated s per step |",
-            "|---|---|---|---|",
-            f"| LaneChange-v0 | {lane_steps:.0f} | {lane_sim:.0f} | {lane_change_step_s:g} |",
-            f"| highway-fast-v0 | {highway_steps:.0f} | {highway_sim:.0f} | {highway_step_s:g} |",
-            "",
-            f"Ratio of steps/s (LaneChange-v0 / highway-fast-v0): {lane_steps / highway_steps:.1f}x",
+            *rows,
             "",
         ]
     )
-    write_report(args.output, report)
+    if args.output:
+        write_report(args.output, report)
+    else:
+        print(report)
 
 
 if __name__ == "__main__":

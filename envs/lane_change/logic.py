@@ -30,6 +30,8 @@ N_ACTIONS = 3
 #: Order of the five key vehicles in :func:`key_vehicles` and in the observation.
 KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
 
+#: Below this closing speed [m/s] a key vehicle's time headway counts as infinite.
+MIN_CLOSING_SPEED = 1e-6
 #: A lane change counts as finished when the vehicle is this close to its target lane's centre [lane widths].
 LANE_CHANGE_DONE_OFFSET = 0.15
 
@@ -297,7 +299,8 @@ def lane_speeds(snapshot: TrafficSnapshot, layout: RoadLayout) -> dict[int, floa
             continue
         lane = snapshot.ego_lane + direction
         pair = [neighbour_in_lane(snapshot, lane, ahead=True), neighbour_in_lane(snapshot, lane, ahead=False)]
-        speeds[direction] = float(np.mean([snapshot.speeds[i] if i >= 0 else layout.speed_limit for i in pair]))
+        leader_speed, follower_speed = (float(snapshot.speeds[i]) if i >= 0 else layout.speed_limit for i in pair)
+        speeds[direction] = (leader_speed + follower_speed) / 2.0
     return speeds
 
 
@@ -358,13 +361,13 @@ def reward_components(
     )
     lane_change_cost = float(applied_action != KEEP and unnecessary)
 
-    indices = key_vehicles(result, layout)
-    indices = indices[indices >= 0]
-    gaps = np.maximum(np.abs(result.positions[indices] - result.ego_position) - VEHICLE_LENGTH, 0.0)
-    closing = np.abs(result.speeds[indices] - result.ego_speed)
-    with np.errstate(divide="ignore"):
-        headways = np.where(closing > 1e-6, gaps / np.maximum(closing, 1e-6), np.inf)
-    safety_cost = float(np.count_nonzero(headways < weights.safety_time_headway))
+    safety_cost = 0.0
+    for index in key_vehicles(result, layout).tolist():
+        if index < 0:
+            continue
+        gap = max(abs(float(result.positions[index]) - result.ego_position) - VEHICLE_LENGTH, 0.0)
+        closing = abs(float(result.speeds[index]) - result.ego_speed)
+        safety_cost += closing > MIN_CLOSING_SPEED and gap / closing < weights.safety_time_headway
 
     speeds = lane_speeds(decision, layout)
     can_change = any(lane_change_allowed(decision, layout))
