@@ -186,3 +186,27 @@ def test_travel_time_only_for_drives_that_reach_the_stop_line():
     env = LaneChangeEnv(config={"time_limit_s": 5.0})  # too short to reach the stop line
     *_, info = run(env, 0, [1] * 10)[-1]
     assert not info["reached_stop_line"] and np.isnan(info["travel_time"]) and info["average_speed_kmh"] > 0
+
+
+def test_api_is_gymnasiums_and_the_frame_state_is_the_current_one():
+    """No inherited highway-env API that could raise or read stale state: a plain gym.Env over the traffic model."""
+    from highway_env.envs.common.abstract import AbstractEnv
+
+    env = LaneChangeEnv(theta=1.0)
+    assert isinstance(env, gym.Env) and not isinstance(env, AbstractEnv)
+    assert not hasattr(env, "vehicle") and not hasattr(env, "get_available_actions")
+    env.reset(seed=0)
+    frame = env.frame_state()
+    assert frame.recommended_action is None and frame.theta is None and frame.time == 0.0
+    for _ in range(3):
+        _, _, _, _, info = env.step(2)
+    frame = env.frame_state()
+    np.testing.assert_array_equal(frame.x, env.snapshot().positions)
+    assert frame.x[frame.ego_index] == info["position"] > 20.0  # moved: not the start position
+    assert frame.time == info["time"] == 3.0 and frame.theta == 1.0
+    assert (frame.recommended_action, frame.executed_action, frame.applied_action) == (
+        2,
+        info["executed_action"],
+        info["applied_action"],
+    )
+    assert frame.lateral[frame.ego_index] == pytest.approx(frame.ego_lane * env.config.lane_width, abs=2.0)
