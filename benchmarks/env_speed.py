@@ -152,6 +152,8 @@ def main() -> None:
             f"AdherenceDQN: {args.train_steps} learn() steps (learning_starts from the zoo file), median of "
             f"{args.repeats} alternating subprocess runs"
             + (f", before = `{args.before_python}`" if args.before_python else ""),
+            # The machine is shared: absolute figures scale with its load, ratios within the run much less.
+            f"- load average (1, 5, 15 min) at the end: {', '.join(f'{load:.1f}' for load in os.getloadavg())}",
             "",
             *rows,
             "",

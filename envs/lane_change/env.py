@@ -60,7 +60,7 @@ class LaneChangeEnv(gym.Env):
         (overrides ``config["baseline"]``)
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
 
     def __init__(
         self,
@@ -79,7 +79,8 @@ class LaneChangeEnv(gym.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}.")
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": self.config.simulation_frequency}
+        # One rgb_array frame per decision (what a video recorder gets); "human" mode shows every simulation frame.
+        self.metadata = {**self.metadata, "render_fps": self.config.policy_frequency}
         self.observation_space = spaces.Box(
             -OBSERVATION_BOUND, OBSERVATION_BOUND, shape=(OBSERVATION_SIZE,), dtype=np.float32
         )
