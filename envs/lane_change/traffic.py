@@ -31,7 +31,8 @@ EGO = 0  # the ego's slot
 EGO_START_SPEED_FACTOR = 0.8  # ego's speed at reset, times the limit
 TRAFFIC_START_SPEED_FACTOR = 0.7  # traffic's speed at reset, times its cruise speed
 CRUISE_SPEED_RANGE = (0.9, 1.0)  # traffic cruise speeds, times the limit, uniform
-RANDOM_POSITION_RANGE = (-60.0, -20.0)  # [m] random vehicles start in [-60, road_length - 20)
+RANDOM_START_MIN = -60.0  # [m] random vehicles start in [RANDOM_START_MIN, road_length - RANDOM_START_MARGIN)
+RANDOM_START_MARGIN = 20.0  # [m]
 RANDOM_VEHICLE_SPACING = 15.0  # [m] smallest distance of a random vehicle to the others in its lane
 RANDOM_PLACEMENT_TRIES = 10  # a random vehicle that finds no room in this many draws is left out
 ENTRANCE_HEADWAY_JITTER = (0.5, 1.5)  # entrance headways are entrance_headway_s times this uniform factor
@@ -72,7 +73,7 @@ class TrafficModel:
         placed = list(cfg.fixed_vehicles)
         for _ in range(cfg.random_vehicles_count):
             for _try in range(RANDOM_PLACEMENT_TRIES):
-                x = float(self.rng.uniform(RANDOM_POSITION_RANGE[0], cfg.road_length + RANDOM_POSITION_RANGE[1]))
+                x = float(self.rng.uniform(RANDOM_START_MIN, cfg.road_length - RANDOM_START_MARGIN))
                 lane = int(self.rng.integers(cfg.lanes_count))
                 others = placed + [(0.0, 0, STRAIGHT)]  # the ego
                 if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in others if pl == lane):
