@@ -210,3 +210,33 @@ def test_api_is_gymnasiums_and_the_frame_state_is_the_current_one():
         info["applied_action"],
     )
     assert frame.lateral[frame.ego_index] == pytest.approx(frame.ego_lane * env.config.lane_width, abs=2.0)
+
+
+def test_run_driver_alone_is_the_driver_ignoring_every_recommendation():
+    from sb3_adherence.evaluation import run_driver_alone, run_episodes
+
+    seeds = range(2)
+    alone = run_driver_alone({"config": {"time_limit_s": 30.0}}, seeds, final_keys=("lane_changes", "missed_route"))
+    # theta = 0: whatever is recommended, the human drives on its own; the same seeded draws.
+    env = gym.make("LaneChange-v0", theta=0.0, config={"time_limit_s": 30.0})
+    pushed = run_episodes(lambda observation: 2, env, seeds, final_keys=("lane_changes", "missed_route"))
+    assert alone == pushed
+    assert set(alone[0]) >= {"return", "truncated", "lane_changes", "missed_route", "speed", "safety"}
+    counted = run_episodes(lambda observation: 1, env, seeds, step_metrics={"one": lambda env: 1.0})
+    assert [episode["one"] for episode in counted] == [1.0, 1.0]
+
+
+def test_scenario_check_runs_and_writes_only_when_asked(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    results = os.path.join(root, "benchmarks", "results")
+    before = {name: os.path.getmtime(os.path.join(results, name)) for name in os.listdir(results)}
+    command = [sys.executable, "benchmarks/scenario_check.py", "--episodes", "2", "--seed-start", "5"]
+    result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=root)
+    assert "| baseline only (theta=0) |" in result.stdout
+    assert before == {name: os.path.getmtime(os.path.join(results, name)) for name in os.listdir(results)}
+    subprocess.run([*command, "--output", str(tmp_path / "check.md")], capture_output=True, check=True, cwd=root)
+    assert "travel-time gain" in (tmp_path / "check.md").read_text()
