@@ -191,6 +191,8 @@ class LaneChangeEnv(gym.Env):
         if applied != KEEP:
             traffic.steer_ego(decision.ego_lane + (1 if applied == RIGHT else -1))
             self._lane_changes += 1
+        # What the frames of this step show (in "human" mode, every simulation frame below).
+        self._last_actions, self._last_theta = (recommended, executed, applied), self.driver.theta
 
         traffic.decide(self.time)
         if self.render_mode == "human":
@@ -223,7 +225,6 @@ class LaneChangeEnv(gym.Env):
             "time": self.time,
             "crashed": crashed,
         }
-        self._last_theta = self.driver.theta
         info.update(self.driver.transition_info(recommended, executed, self.baseline_probs(result)))
         if self._episode_over:
             reached = bool(result.ego_position >= cfg.road_length)
@@ -236,7 +237,6 @@ class LaneChangeEnv(gym.Env):
                 missed_route=result.ego_lane not in self._layout.destination_lanes(STRAIGHT),
                 episode_reward_components=dict(self._episode_components),
             )
-        self._last_actions = (recommended, executed, applied)
         return observation(result, self._layout, cfg.virtual_distance), reward, terminated, truncated, info
 
     def _outcome(self, action: int, decision: TrafficSnapshot, allowed: tuple[bool, bool]) -> tuple[int, bool, bool]:
