@@ -42,7 +42,7 @@ def test_every_key_has_a_default_a_unit_and_a_check_and_the_env_reads_them():
         ({"fixed_vehicles": [[500.0, 1, 0]]}, "fixed_vehicles entry"),
         ({"fixed_vehicles": "none"}, "'fixed_vehicles' must be a list"),
         ({"initial_entrance_positions": [float("inf")]}, "initial_entrance_positions\\[0\\]"),
-        ({"centering_position": [0.5]}, "'centering_position' must be a list of 2"),
+        ({"screen_width": 12.5}, "'screen_width' must be an integer"),
         ({"merge_zone_end": 290.0}, "merge must end before the solid-line zone"),
         ({"solid_zone_length": 400.0}, "solid_zone_length"),
     ],

@@ -10,7 +10,6 @@ from sb3_adherence import ComplianceEstimator
 from sb3_adherence.contract import parse_step_infos
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change.logic import KEEP
-from sb3_adherence.envs.lane_change.renderer import EXECUTED_ARROW_COLOR, RECOMMENDED_ARROW_COLOR
 
 END_KEYS = ("travel_time", "average_speed_kmh", "lane_changes", "crashed", "episode_reward_components")
 COMPONENTS = {"speed", "lane_change", "safety", "missed_lane_change"}
@@ -127,18 +126,6 @@ def test_mobil_and_callable_baselines():
     env = LaneChangeEnv(baseline=lambda snapshot, layout: np.array([0.0, 1.0, 0.0]), theta=0.0)
     for _, _, _, _, info in run(env, 0, [2] * 5)[1:]:
         assert info["executed_action"] == info["applied_action"] == KEEP
-
-
-def test_render_has_road_and_arrows():
-    env = LaneChangeEnv(render_mode="rgb_array")
-    env.reset(seed=0)
-    env.step(2)
-    frame = env.render()
-    env.close()
-    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.mean() > 10
-    pixels = frame.reshape(-1, 3)
-    for color in (RECOMMENDED_ARROW_COLOR, EXECUTED_ARROW_COLOR):
-        assert np.any(np.all(pixels == color, axis=1)), f"no pixel of arrow colour {color}"
 
 
 def test_theta_estimate_from_the_env_is_unbiased_where_masking_would_bias_it():

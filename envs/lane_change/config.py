@@ -110,15 +110,9 @@ class LaneChangeConfig:
     min_speed_advantage: float = _key(1.0, "m/s", "non_negative")
     safety_time_headway: float = _key(1.5, "s", "positive")
     crash_penalty: float = _key(10.0, "", "non_negative")
-    # Rendering (highway-env's keys)
+    # Rendering (see renderer.py)
     screen_width: int = _key(900, "px", "int", minimum=1)
     screen_height: int = _key(200, "px", "int", minimum=1)
-    scaling: float = _key(3.0, "px/m", "positive")
-    centering_position: tuple[float, float] = _key((0.4, 0.5), "screen fraction", "pair", factory=True)
-    show_trajectories: bool = _key(False, "", "bool")
-    render_agent: bool = _key(True, "", "bool")
-    offscreen_rendering: bool | None = _key(None, "", "optional_bool")
-    real_time_rendering: bool = _key(False, "", "bool")
 
     def __post_init__(self) -> None:
         for spec in dataclasses.fields(self):
@@ -275,12 +269,9 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
         if not _is_int(value) or value < minimum:
             raise ValueError(f"Config key {key!r} must be an integer >= {minimum}, got {value!r}.")
         return int(value)
-    if check in ("bool", "optional_bool"):
-        if value is None and check == "optional_bool":
-            return None
+    if check == "bool":
         if not isinstance(value, (bool, np.bool_)):
-            optional = " or None" if check == "optional_bool" else ""
-            raise ValueError(f"Config key {key!r} must be True or False{optional}, got {value!r}.")
+            raise ValueError(f"Config key {key!r} must be True or False, got {value!r}.")
         return bool(value)
     if check == "positive":
         number = _number(key, value, "a finite number > 0")
@@ -304,14 +295,10 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
                 "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
             )
         return value
-    if check in ("positions", "pair"):
-        what = "a list of 2 finite numbers" if check == "pair" else "a list of finite numbers [m]"
+    if check == "positions":
         if isinstance(value, (str, bytes)) or not np.iterable(value):
-            raise ValueError(f"Config key {key!r} must be {what}, got {value!r}.")
-        numbers = tuple(_number(f"{key}[{i}]", item) for i, item in enumerate(value))
-        if check == "pair" and len(numbers) != 2:
-            raise ValueError(f"Config key {key!r} must be {what}, got {value!r}.")
-        return numbers
+            raise ValueError(f"Config key {key!r} must be a list of finite numbers [m], got {value!r}.")
+        return tuple(_number(f"{key}[{i}]", item) for i, item in enumerate(value))
     if check == "vehicles":
         return tuple(_fixed_vehicle(key, entry) for entry in _iterable(key, value))
     raise AssertionError(f"unknown check {check!r}")
