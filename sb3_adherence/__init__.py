@@ -9,8 +9,17 @@ import gymnasium as gym
 from sb3_adherence.adherence_dqn import AdherenceDQN
 from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
 from sb3_adherence.compliance import HumanComplianceWrapper, SimulatedDriver
+from sb3_adherence.compliance_model import ComplianceNet
 from sb3_adherence.contract import AdherenceInfoError
 from sb3_adherence.estimator import ComplianceEstimator
+from sb3_adherence.human_compliance import (
+    ConstantCompliance,
+    ContextualCompliance,
+    DriftingCompliance,
+    HumanCompliance,
+    TrustCompliance,
+    linear_drift,
+)
 
 __version__ = "0.1.0"
 
@@ -23,6 +32,13 @@ __all__ = [
     "AdherenceReplayBuffer",
     "AdherenceReplayBufferSamples",
     "ComplianceEstimator",
+    "ComplianceNet",
+    "ConstantCompliance",
+    "ContextualCompliance",
+    "DriftingCompliance",
+    "HumanCompliance",
     "HumanComplianceWrapper",
     "SimulatedDriver",
+    "TrustCompliance",
+    "linear_drift",
 ]

@@ -10,6 +10,14 @@ Q is learnt on the EXECUTED action, and the value of the next state mixes the tw
 
 Acting greedily on this Q gives the best recommendation: recommending a gives theta * Q(x, a) + (1 - theta) * B(x),
 which is maximal at argmax_a Q(x, a).
+
+With ``compliance_model="contextual"`` theta depends on the state and the recommendation, theta(x, u), learnt
+online with the human's own distribution p_hat(b | x) (see :mod:`sb3_adherence.compliance_model`)::
+
+    y = r + gamma * (1 - done) * max_u' [theta_hat(x', u') * Q_target(x', u') + (1 - theta_hat(x', u')) * B(x')]
+
+and the recommendation is argmax_u theta_hat(x, u) * Q(x, u) + (1 - theta_hat(x, u)) * B_hat(x), which is no longer
+argmax_a Q(x, a): a slightly worse action that the human follows can be the better recommendation.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, Mult
 from torch.nn import functional as F
 
 from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
+from sb3_adherence.compliance_model import COMPLIANCE_MODELS, ComplianceNet, recommendation_values
 from sb3_adherence.contract import check_discrete_action_space, check_theta
 from sb3_adherence.estimator import ComplianceEstimator
 
@@ -90,6 +99,13 @@ class AdherenceDQN(DQN):
     :param exploration_decay: if given, epsilon is multiplied by this factor at the end of every episode
         (the paper: 0.995), from ``exploration_initial_eps`` down to ``exploration_final_eps``, instead of
         SB3's linear schedule.
+    :param compliance_model: ``"constant"`` (default): one theta for every state and recommendation (the paper);
+        ``"contextual"``: learn theta_hat(x, u) and the human's own distribution p_hat(b | x) online from the replay
+        buffer (a :class:`~sb3_adherence.compliance_model.ComplianceNet`, saved with the model), use them in the
+        target and recommend ``argmax_u theta_hat(x, u) Q(x, u) + (1 - theta_hat(x, u)) B_hat(x)``.
+        Its calibration is logged as ``train/compliance_log_loss`` and ``train/compliance_brier``.
+    :param compliance_model_kwargs: keyword arguments of the ComplianceNet (``learning_rate``, ``net_arch``, ...);
+        the features extractor defaults to the policy's
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
@@ -134,6 +150,8 @@ class AdherenceDQN(DQN):
         initial_theta: float = 0.5,
         baseline_target: str | None = None,
         exploration_decay: float | None = None,
+        compliance_model: str = "constant",
+        compliance_model_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         if not isinstance(env, str) and env is not None:
@@ -153,6 +171,13 @@ class AdherenceDQN(DQN):
             raise ValueError(f"baseline_target must be one of {BASELINE_TARGETS} or None, got {baseline_target!r}.")
         if exploration_decay is not None and not 0.0 < exploration_decay <= 1.0:
             raise ValueError(f"exploration_decay must be in (0, 1] (per-episode factor), got {exploration_decay!r}.")
+        if compliance_model not in COMPLIANCE_MODELS:
+            raise ValueError(f"compliance_model must be one of {COMPLIANCE_MODELS}, got {compliance_model!r}.")
+        if compliance_model == "contextual" and theta is not None:
+            raise ValueError(
+                "theta fixes one compliance level for every state, compliance_model='contextual' learns theta(x, u): "
+                "pass theta=None, or use compliance_model='constant'."
+            )
 
         super().__init__(
             policy,
@@ -191,9 +216,92 @@ class AdherenceDQN(DQN):
         if baseline_target == "expected":
             # A new dict: SB3 keeps the caller's, which may be reused for another model.
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_baseline_probs": True}
+        self.compliance_model = compliance_model
+        self.compliance_model_kwargs = {} if compliance_model_kwargs is None else dict(compliance_model_kwargs)
+        self.compliance_net: ComplianceNet | None = None
 
         if _init_setup_model:
             self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if self.compliance_model == "contextual":
+            kwargs = {
+                "initial_theta": self.compliance_estimator.initial_theta,
+                "features_extractor_class": self.policy.features_extractor_class,
+                "features_extractor_kwargs": self.policy.features_extractor_kwargs,
+                "normalize_images": self.policy.normalize_images,
+                **self.compliance_model_kwargs,
+            }
+            self.compliance_net = ComplianceNet(self.observation_space, self.action_space, **kwargs).to(self.device)
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        if self.compliance_net is not None:
+            state_dicts = [*state_dicts, "compliance_net", "compliance_net.optimizer"]
+        return state_dicts, tensors
+
+    def _contextual_net(self) -> ComplianceNet:
+        if self.compliance_net is None:
+            raise ValueError(
+                "This model has one constant compliance level (compliance_model='constant'): it learns neither "
+                "theta(x, u) nor the human's own distribution. Train with compliance_model='contextual'."
+            )
+        return self.compliance_net
+
+    def _probabilities(self, observations: np.ndarray | dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        net = self._contextual_net()
+        obs_tensor, _ = self.policy.obs_to_tensor(observations)
+        with th.no_grad():
+            theta, baseline_probs = net.probabilities(obs_tensor)
+        return theta.cpu().numpy(), baseline_probs.cpu().numpy()
+
+    def predict_compliance(self, observations: np.ndarray | dict[str, np.ndarray]) -> np.ndarray:
+        """``theta_hat(x, u)``: the estimated probability that the human executes each recommendation.
+
+        :param observations: a batch of observations
+        :return: shape (n, n_actions); with ``compliance_model="constant"`` the one ``theta_hat`` everywhere
+        """
+        if self.compliance_net is None:
+            n_observations = len(self.policy.obs_to_tensor(observations)[0])
+            return np.full((n_observations, self.action_space.n), self.theta_hat)
+        return self._probabilities(observations)[0]
+
+    def predict_baseline(self, observations: np.ndarray | dict[str, np.ndarray]) -> np.ndarray:
+        """``p_hat(b | x)``: the estimated distribution of the human's own choice (``compliance_model="contextual"``).
+
+        :param observations: a batch of observations
+        :return: probabilities of shape (n, n_actions)
+        """
+        return self._probabilities(observations)[1]
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The recommendation, epsilon-greedy like DQN's (see ``DQN.predict``).
+
+        With ``compliance_model="contextual"`` the greedy recommendation is
+        ``argmax_u theta_hat(x, u) Q(x, u) + (1 - theta_hat(x, u)) B_hat(x)``, not ``argmax_a Q(x, a)``
+        (``model.policy.predict`` still gives the latter: the best action to EXECUTE).
+        """
+        if self.compliance_net is None:
+            return super().predict(observation, state, episode_start, deterministic)
+        obs_tensor, vectorized = self.policy.obs_to_tensor(observation)
+        if not deterministic and np.random.rand() < self.exploration_rate:
+            n_batch = len(next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor)
+            actions = np.array([self.action_space.sample() for _ in range(n_batch)])
+        else:
+            self.policy.set_training_mode(False)
+            with th.no_grad():
+                theta, baseline_probs = self.compliance_net.probabilities(obs_tensor)
+                actions = recommendation_values(self.q_net(obs_tensor), theta, baseline_probs).argmax(dim=1)
+            actions = actions.cpu().numpy()
+        actions = actions.reshape((-1, *self.action_space.shape))
+        return (actions if vectorized else actions.squeeze(axis=0)), state
 
     @property
     def theta_hat(self) -> float:
@@ -236,6 +344,8 @@ class AdherenceDQN(DQN):
         :param replay_data: a minibatch from the adherence replay buffer
         :return: ``r + gamma * (1 - done) * [theta_hat * max_a Q'(x', a) + (1 - theta_hat) * B(x')]``
         """
+        if self.compliance_net is not None:
+            return self._contextual_target_q_values(replay_data)
         theta_hat = self.theta_hat
         with th.no_grad():
             next_q_values = self.q_net_target(replay_data.next_observations)
@@ -243,6 +353,21 @@ class AdherenceDQN(DQN):
             next_values = theta_hat * greedy_next_q_values
             if theta_hat < 1.0:
                 next_values = next_values + (1.0 - theta_hat) * self._baseline_next_q_values(next_q_values, replay_data)
+            return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
+
+    def _contextual_target_q_values(self, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
+        # u' is the recommendation the model would make at x' (from theta_hat and p_hat, as in predict); its value
+        # then takes B(x') from the data like the constant target. This is max_u' [...] of the module docstring
+        # when p_hat is exact, and stays unbiased with the sampled B(x') (maximizing over a sampled B would not).
+        with th.no_grad():
+            next_q_values = self.q_net_target(replay_data.next_observations)
+            theta, baseline_probs = self.compliance_net.probabilities(replay_data.next_observations)
+            values = recommendation_values(next_q_values, theta, baseline_probs)
+            recommended = values.argmax(dim=1, keepdim=True)
+            theta = th.gather(theta, dim=1, index=recommended)
+            next_values = theta * th.gather(next_q_values, dim=1, index=recommended) + (
+                1.0 - theta
+            ) * self._baseline_next_q_values(next_q_values, replay_data)
             return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
@@ -255,8 +380,11 @@ class AdherenceDQN(DQN):
         self._update_learning_rate(self.policy.optimizer)
 
         losses = []
+        compliance_metrics: list[dict[str, float]] = []
         for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            if self.compliance_net is not None:
+                compliance_metrics.append(self.compliance_net.train_step(replay_data))
             target_q_values = self.target_q_values(replay_data)
             # The value of what the human actually did, not of what was recommended.
             current_q_values = self.q_net(replay_data.observations)
@@ -273,6 +401,11 @@ class AdherenceDQN(DQN):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", np.mean(losses))
         self.logger.record("train/theta_hat", self.theta_hat)
+        for key in ("compliance_log_loss", "compliance_brier", "informative_fraction", "baseline_log_loss"):
+            # Calibration of theta_hat on the informative transitions of the batches, before each step.
+            values = [metrics[key] for metrics in compliance_metrics if key in metrics]
+            if values:
+                self.logger.record(f"train/{key}", np.mean(values))
 
     def dump_logs(self) -> None:
         """Write the adherence scalars (``adherence/...``) along with SB3's rollout and train scalars."""

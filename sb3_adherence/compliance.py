@@ -10,6 +10,7 @@ import numpy as np
 
 from sb3_adherence.contract import (
     BASELINE_ACTION,
+    COMPLIANCE_PROBABILITY,
     EXECUTED_ACTION,
     NEXT_BASELINE_ACTION,
     NEXT_BASELINE_PROBS,
@@ -17,8 +18,8 @@ from sb3_adherence.contract import (
     check_action,
     check_baseline_probs,
     check_discrete_action_space,
-    check_theta,
 )
+from sb3_adherence.human_compliance import ComplianceFunction, ConstantCompliance, HumanCompliance, make_compliance
 
 #: A baseline policy maps an observation to the human's own action distribution (one probability per action).
 BaselinePolicy = Callable[[Any], np.ndarray]
@@ -30,16 +31,33 @@ class SimulatedDriver:
     The human's own (baseline) choice at a state is drawn once, when the state is observed, so that the
     ``next_baseline_action`` reported for a state is the ``baseline_action`` of the step taken from it.
 
-    :param theta: probability of executing the recommendation
+    :param theta: probability of executing the recommendation: a number, a callable
+        ``theta(situation, recommended_action)``, or a model of :mod:`sb3_adherence.human_compliance`
+        (drifting, trust); ``situation`` is what :meth:`observe` was given
     :param n_actions: number of actions
     """
 
-    def __init__(self, theta: float, n_actions: int) -> None:
-        self.theta = check_theta(theta)
+    def __init__(self, theta: float | ComplianceFunction | HumanCompliance, n_actions: int) -> None:
+        self.compliance = make_compliance(theta)
         self.n_actions = n_actions
         self.rng = np.random.default_rng()
         self.baseline_probs: np.ndarray | None = None
         self.baseline_action: int | None = None
+        self.situation: Any = None
+        #: The probability of compliance that applied at the last ``respond``, and whether the human complied.
+        self.compliance_probability: float | None = None
+        self.complied = False
+        self.episode_steps = 0
+
+    @property
+    def theta(self) -> float:
+        """The compliance level of a constant model (other models have no single value: see ``compliance``)."""
+        if not isinstance(self.compliance, ConstantCompliance):
+            raise AttributeError(
+                f"The driver's compliance {self.compliance!r} is not constant: read driver.compliance_probability "
+                "(the value at the last step) or info['compliance_probability'] instead of driver.theta."
+            )
+        return self.compliance.theta
 
     def seed(self, seed: int | None) -> None:
         """Seed the driver's random generator (its own stream, so the env's draws are not shifted).
@@ -49,12 +67,25 @@ class SimulatedDriver:
         # A fixed spawn key separates this stream from any generator seeded with the same integer.
         self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xADE,)))
 
-    def observe(self, baseline_probs: np.ndarray) -> int:
+    def start_episode(self, baseline_probs: np.ndarray, situation: Any = None) -> int:
+        """Start an episode (the compliance model is told) and observe its first state.
+
+        :param baseline_probs: the baseline distribution at the first state
+        :param situation: what the compliance model sees there
+        :return: the baseline action
+        """
+        self.compliance.start_episode()
+        self.episode_steps = 0
+        return self.observe(baseline_probs, situation)
+
+    def observe(self, baseline_probs: np.ndarray, situation: Any = None) -> int:
         """Draw the human's own choice at a newly observed state.
 
         :param baseline_probs: the baseline distribution at that state
+        :param situation: what the compliance model sees there (the wrapper passes the observation)
         :return: the baseline action
         """
+        self.situation = situation
         self.baseline_probs = check_baseline_probs(baseline_probs, self.n_actions, where="the baseline policy's output")
         self.baseline_action = int(self.rng.choice(self.n_actions, p=self.baseline_probs))
         return self.baseline_action
@@ -67,27 +98,42 @@ class SimulatedDriver:
         """
         if self.baseline_action is None:
             raise RuntimeError("SimulatedDriver.respond() called before observe(): reset the environment first.")
-        complies = self.rng.random() < self.theta
-        return int(recommended_action) if complies else self.baseline_action
+        try:
+            theta = self.compliance.probability(self.situation, int(recommended_action))
+        except ValueError as error:
+            raise ValueError(f"At step {self.episode_steps} of the episode, {self.compliance!r}: {error}") from None
+        self.compliance_probability = theta
+        self.complied = bool(self.rng.random() < theta)
+        return int(recommended_action) if self.complied else self.baseline_action
 
     def transition_info(
-        self, recommended_action: int, executed_action: int, next_baseline_probs: np.ndarray
+        self,
+        recommended_action: int,
+        executed_action: int,
+        next_baseline_probs: np.ndarray,
+        next_situation: Any = None,
+        reward: float | None = None,
     ) -> dict[str, Any]:
         """Observe the next state and return the step's info fields of the adherence contract.
 
         :param recommended_action: the recommendation of this step
         :param executed_action: what the human did (see ``executed_action`` in :mod:`sb3_adherence.contract`)
         :param next_baseline_probs: the baseline distribution at the returned observation
+        :param next_situation: what the compliance model sees at the returned observation
+        :param reward: the step's reward, for compliance models that learn from outcomes
         :return: the contract's info fields
         """
+        self.compliance.record_step(int(recommended_action), self.complied, reward)
+        self.episode_steps += 1
         baseline_action = self.baseline_action
-        next_baseline_action = self.observe(next_baseline_probs)
+        next_baseline_action = self.observe(next_baseline_probs, next_situation)
         return {
             RECOMMENDED_ACTION: int(recommended_action),
             BASELINE_ACTION: baseline_action,
             EXECUTED_ACTION: int(executed_action),
             NEXT_BASELINE_ACTION: next_baseline_action,
             NEXT_BASELINE_PROBS: self.baseline_probs.copy(),
+            COMPLIANCE_PROBABILITY: self.compliance_probability,
         }
 
 
@@ -102,10 +148,18 @@ class HumanComplianceWrapper(gym.Wrapper):
     :param env: the environment, with a Discrete action space
     :param baseline_policy: maps an observation to the human's own action distribution
         (an array of ``n`` probabilities), or to a single action (a deterministic human)
-    :param theta: probability that the human executes the recommendation, in [0, 1]
+    :param theta: probability that the human executes the recommendation, in [0, 1]; or a callable
+        ``theta(observation, recommended_action) -> probability`` (checked at every step); or a model of
+        :mod:`sb3_adherence.human_compliance` (drifting, trust). The value that applied is in each step's
+        ``info["compliance_probability"]``.
     """
 
-    def __init__(self, env: gym.Env, baseline_policy: BaselinePolicy, theta: float = 0.5) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        baseline_policy: BaselinePolicy,
+        theta: float | ComplianceFunction | HumanCompliance = 0.5,
+    ) -> None:
         super().__init__(env)
         self.n_actions = check_discrete_action_space(env.action_space)
         if not callable(baseline_policy):
@@ -115,7 +169,7 @@ class HumanComplianceWrapper(gym.Wrapper):
 
     @property
     def theta(self) -> float:
-        """The true compliance level of the simulated human."""
+        """The true compliance level of the simulated human (constant models only; see ``SimulatedDriver.theta``)."""
         return self.driver.theta
 
     def _baseline_probs(self, observation: Any) -> np.ndarray:
@@ -131,7 +185,7 @@ class HumanComplianceWrapper(gym.Wrapper):
         observation, info = self.env.reset(seed=seed, options=options)
         if seed is not None or self.driver.baseline_action is None:
             self.driver.seed(seed)
-        self.driver.observe(self._baseline_probs(observation))
+        self.driver.start_episode(self._baseline_probs(observation), observation)
         return observation, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -140,5 +194,9 @@ class HumanComplianceWrapper(gym.Wrapper):
         executed_action = self.driver.respond(recommended_action)
         observation, reward, terminated, truncated, info = self.env.step(executed_action)
         info = dict(info)
-        info.update(self.driver.transition_info(recommended_action, executed_action, self._baseline_probs(observation)))
+        info.update(
+            self.driver.transition_info(
+                recommended_action, executed_action, self._baseline_probs(observation), observation, float(reward)
+            )
+        )
         return observation, reward, terminated, truncated, info

@@ -10,7 +10,10 @@ Every ``step`` of such an environment returns, in its ``info`` dict:
 - ``next_baseline_action``: the human's own choice at the returned observation
   (also on the last step of an episode, where it refers to the terminal observation);
 - ``next_baseline_probs`` (optional): the human's baseline distribution over the actions
-  at the returned observation.
+  at the returned observation;
+- ``compliance_probability`` (optional): the probability with which the human followed this step's
+  recommendation, theta(x, u) at this step (the simulated humans report it, so evaluations can check estimates;
+  AdherenceDQN does not read it).
 
 This module is the one place that names these keys and checks them.
 """
@@ -28,6 +31,7 @@ BASELINE_ACTION = "baseline_action"
 EXECUTED_ACTION = "executed_action"
 NEXT_BASELINE_ACTION = "next_baseline_action"
 NEXT_BASELINE_PROBS = "next_baseline_probs"
+COMPLIANCE_PROBABILITY = "compliance_probability"
 
 REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
 

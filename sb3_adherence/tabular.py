@@ -26,40 +26,138 @@ def _check_mdp(transitions: np.ndarray, rewards: np.ndarray) -> tuple[int, int]:
     return n_states, n_actions
 
 
+def _check_theta_table(theta: float | np.ndarray, n_states: int, n_actions: int) -> np.ndarray:
+    table = np.asarray(theta, dtype=np.float64)
+    if table.ndim == 0:
+        table = np.full((n_states, n_actions), table)
+    if table.shape != (n_states, n_actions):
+        raise ValueError(f"theta must be a number or an array of shape ({n_states}, {n_actions}), got {table.shape}.")
+    if not np.all((table >= 0.0) & (table <= 1.0)):
+        raise ValueError(f"theta must be in [0, 1] everywhere (probabilities of compliance), got {table.tolist()}.")
+    return table
+
+
+def recommendation_values(q_values: np.ndarray, baseline_probs: np.ndarray, theta: float | np.ndarray) -> np.ndarray:
+    """The value of recommending ``u`` at ``s``: ``theta(s, u) * Q(s, u) + (1 - theta(s, u)) * B(s)``.
+
+    ``B(s) = sum_b p_b(b | s) * Q(s, b)`` is the value of the human's own choice; whether the human complies is
+    independent of what its own choice would have been.
+
+    :param q_values: ``Q[s, a]``, the value of EXECUTING ``a`` at ``s``
+    :param baseline_probs: ``p_b[s, b]``, the human's own action distribution in each state
+    :param theta: the compliance level, a number or ``theta[s, u]``
+    :return: an array of shape (n_states, n_actions); the best recommendation at ``s`` is its argmax over ``u``
+    """
+    theta = _check_theta_table(theta, *q_values.shape)
+    baseline_values = (baseline_probs * q_values).sum(axis=1, keepdims=True)
+    return theta * q_values + (1.0 - theta) * baseline_values
+
+
 def solve_adherence_q(
     transitions: np.ndarray,
     rewards: np.ndarray,
     baseline_probs: np.ndarray,
-    theta: float,
+    theta: float | np.ndarray,
     gamma: float,
     tolerance: float = 1e-12,
     max_iterations: int = 100_000,
+    recommendations: np.ndarray | None = None,
 ) -> np.ndarray:
     """Solve the adherence-aware Bellman equation on the executed action by value iteration.
 
     ``Q(s, a) = R(s, a) + gamma * sum_s' P(s' | s, a) * V(s')`` with
-    ``V(s') = theta * max_a' Q(s', a') + (1 - theta) * sum_b p_b(b | s') * Q(s', b)``.
+    ``V(s') = max_u [theta(s', u) * Q(s', u) + (1 - theta(s', u)) * sum_b p_b(b | s') * Q(s', b)]``
+    (see :func:`recommendation_values`). With a constant theta this is
+    ``theta * max_u Q(s', u) + (1 - theta) * sum_b p_b(b | s') * Q(s', b)``.
 
-    The best recommendation at ``s`` is ``argmax_a Q(s, a)``.
+    The best recommendation at ``s`` is ``argmax_u`` of :func:`recommendation_values` (``argmax_a Q(s, a)`` when
+    theta is constant).
 
     :param transitions: ``P[s, a, s']``; a row summing to less than 1 terminates with the remaining probability
     :param rewards: ``R[s, a]``, the expected reward of executing ``a`` in ``s``
     :param baseline_probs: ``p_b[s, b]``, the human's own action distribution in each state
-    :param theta: the compliance level
+    :param theta: the compliance level: a number, or ``theta[s, u]``, the probability that the human executes
+        recommendation ``u`` in state ``s``
     :param gamma: the discount factor
     :param tolerance: stop when the largest change is below this
     :param max_iterations: give up after this many sweeps
+    :param recommendations: if given (one action per state), evaluate this recommendation policy instead of
+        optimizing: ``V(s') = theta(s', u) Q(s', u) + (1 - theta(s', u)) B(s')`` at ``u = recommendations[s']``
     :return: ``Q`` of shape (n_states, n_actions)
     """
     n_states, n_actions = _check_mdp(transitions, rewards)
+    theta = _check_theta_table(theta, n_states, n_actions)
+    if recommendations is not None:
+        recommendations = np.asarray(recommendations)
+        if recommendations.shape != (n_states,):
+            raise ValueError(
+                f"recommendations must hold one action per state ({n_states}), got {recommendations.shape}."
+            )
     q_values = np.zeros((n_states, n_actions))
     for _ in range(max_iterations):
-        state_values = theta * q_values.max(axis=1) + (1 - theta) * (baseline_probs * q_values).sum(axis=1)
+        values = recommendation_values(q_values, baseline_probs, theta)
+        if recommendations is None:
+            state_values = values.max(axis=1)
+        else:
+            state_values = values[np.arange(n_states), recommendations]
         updated = rewards + gamma * transitions @ state_values
         if np.max(np.abs(updated - q_values)) < tolerance:
             return updated
         q_values = updated
     raise RuntimeError(f"Value iteration did not converge in {max_iterations} sweeps (is gamma < 1?).")
+
+
+def best_recommendations(
+    transitions: np.ndarray, rewards: np.ndarray, baseline_probs: np.ndarray, theta: float | np.ndarray, gamma: float
+) -> np.ndarray:
+    """The optimal recommendation in each state, for a human with compliance ``theta`` (see :func:`solve_adherence_q`).
+
+    :return: one action per state
+    """
+    q_values = solve_adherence_q(transitions, rewards, baseline_probs, theta, gamma)
+    return recommendation_values(q_values, baseline_probs, theta).argmax(axis=1)
+
+
+def recommendation_policy_value(
+    transitions: np.ndarray,
+    rewards: np.ndarray,
+    baseline_probs: np.ndarray,
+    theta: float | np.ndarray,
+    gamma: float,
+    recommendations: np.ndarray,
+) -> np.ndarray:
+    """The expected discounted return from each state when ``recommendations`` are made to a human with ``theta``.
+
+    :return: ``V[s]``, shape (n_states,)
+    """
+    q_values = solve_adherence_q(transitions, rewards, baseline_probs, theta, gamma, recommendations=recommendations)
+    return recommendation_values(q_values, baseline_probs, theta)[np.arange(len(recommendations)), recommendations]
+
+
+def reachable_states(
+    transitions: np.ndarray,
+    baseline_probs: np.ndarray,
+    theta: float | np.ndarray,
+    recommendations: np.ndarray,
+    initial_state: int,
+) -> np.ndarray:
+    """The states reached with positive probability from ``initial_state`` under a recommendation policy.
+
+    :return: the sorted state indices
+    """
+    n_states, n_actions = transitions.shape[:2]
+    theta = _check_theta_table(theta, n_states, n_actions)
+    # The probability of executing each action: the recommendation when the human complies, else its own choice.
+    executed = (1.0 - theta[np.arange(n_states), recommendations])[:, None] * baseline_probs
+    executed[np.arange(n_states), recommendations] += theta[np.arange(n_states), recommendations]
+    step = np.einsum("sa,sat->st", executed, transitions) > 0
+    reached = np.zeros(n_states, dtype=bool)
+    reached[initial_state] = True
+    frontier = reached.copy()
+    while frontier.any():
+        frontier = step[frontier].any(axis=0) & ~reached
+        reached |= frontier
+    return np.flatnonzero(reached)
 
 
 class FiniteMDPEnv(gym.Env):
