@@ -128,8 +128,15 @@ class ComplianceNet(BaseModel):
             (log-loss and Brier score of theta_hat there) and ``informative_fraction``
         """
         recommended = replay_data.actions.long()
-        compliance_logits, _ = self(replay_data.observations)
-        _, next_baseline_logits = self(replay_data.next_observations)
+        if isinstance(replay_data.observations, th.Tensor):  # one pass over both halves
+            compliance_logits, baseline_logits = self(th.cat([replay_data.observations, replay_data.next_observations]))
+            compliance_logits, next_baseline_logits = (
+                compliance_logits[: len(recommended)],
+                baseline_logits[len(recommended) :],
+            )
+        else:
+            compliance_logits, _ = self(replay_data.observations)
+            _, next_baseline_logits = self(replay_data.next_observations)
         baseline_loss = -(replay_data.next_baseline_probs * F.log_softmax(next_baseline_logits, dim=1)).sum(1).mean()
         metrics = {"baseline_log_loss": baseline_loss.item()}
         loss = baseline_loss

@@ -35,20 +35,22 @@ def agreeing_env(theta: float) -> HumanComplianceWrapper:
 
 # Three lanes: 0 the left lane (reward 0.5 per step), 1 the congested middle lane (-1.0), 2 the free right lane
 # (1.0); the reward is the speed term of the lane driven in after the action, minus 0.1 for a lane change. Actions:
-# 0 left, 1 keep, 2 right; a change off the road keeps the lane. Episodes start in the congested lane and end with
-# probability 0.1 at each step. The driver follows every recommendation with probability 0.9, except "right" in the
-# congested lane (0.15: a change out of the jam towards the slow trucks on the right, say). Executed, "right" is the
-# best action there; recommended, the likely followed "left" is: the contextual optimum differs from every
-# constant-theta optimum (see test_contextual_compliance.py).
+# 0 left, 1 keep, 2 right; a change off the road keeps the lane. Episodes start in the congested lane and are cut
+# after 20 steps (a time limit, not a terminal state: the values are those of the discounted endless road, and the
+# TD targets are deterministic given the executed action, so the Huber loss does not bias them). The driver follows
+# every recommendation with probability 0.9, except "right" in the congested lane (0.15: a change out of the jam
+# towards the slow trucks on the right, say). Executed, "right" is the best action there; recommended, the likely
+# followed "left" is: the contextual optimum differs from every constant-theta optimum (test_contextual_compliance).
 LANE_SPEED_REWARDS = np.array([0.5, -1.0, 1.0])
 LANE_CHANGE_COST = 0.1
-LANE_CONTINUE = 0.9
+LANE_GAMMA = 0.8
+LANE_EPISODE_STEPS = 20
 LANE_TRANSITIONS = np.zeros((3, 3, 3))
 LANE_REWARDS = np.zeros((3, 3))
 for _lane in range(3):
     for _action in range(3):
         _next_lane = min(max(_lane + _action - 1, 0), 2)
-        LANE_TRANSITIONS[_lane, _action, _next_lane] = LANE_CONTINUE
+        LANE_TRANSITIONS[_lane, _action, _next_lane] = 1.0
         LANE_REWARDS[_lane, _action] = LANE_SPEED_REWARDS[_next_lane] - LANE_CHANGE_COST * (_next_lane != _lane)
 LANE_BASELINE = np.array([[0.0, 0.9, 0.1], [0.1, 0.8, 0.1], [0.1, 0.9, 0.0]])
 LANE_THETA = np.full((3, 3), 0.9)
@@ -62,7 +64,7 @@ def lane_state(observation: np.ndarray) -> int:
 
 def lane_env(theta=None) -> HumanComplianceWrapper:
     """The lane MDP with its contextual driver (``theta=None``) or with the given ``theta``."""
-    env = FiniteMDPEnv(LANE_TRANSITIONS, LANE_REWARDS, initial_state=LANE_START)
+    env = FiniteMDPEnv(LANE_TRANSITIONS, LANE_REWARDS, initial_state=LANE_START, max_episode_steps=LANE_EPISODE_STEPS)
     if theta is None:
         theta = lambda observation, recommended: LANE_THETA[lane_state(observation), recommended]  # noqa: E731
     return HumanComplianceWrapper(env, lambda observation: LANE_BASELINE[lane_state(observation)], theta)
