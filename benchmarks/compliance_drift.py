@@ -7,7 +7,7 @@ mean), 0.999 and 0.99, and the contextual model (a ComplianceNet trained from th
 and a small buffer. Tracking error at a time = |theta_hat - theta| (the contextual model: the mean over the nine
 (state, recommendation) pairs). Phase means per run, then mean and 95% t-interval across training seeds.
 
-    python benchmarks/compliance_drift.py [--seeds 5] [--steps 10000] [--workers 2] [--output]
+    python benchmarks/compliance_drift.py [--seeds 3] [--steps 8000] [--workers 2] [--output]
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ TRAINING = {
     "gamma": LANE_GAMMA,
     "learning_rate": 2e-3,
     "learning_starts": 200,
-    "train_freq": 2,
+    "train_freq": 4,
     "target_update_interval": 200,
     "exploration_fraction": 0.2,
     "exploration_final_eps": 0.1,
@@ -179,10 +179,10 @@ def plot(curves: pd.DataFrame, path: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Run every method on every seed, print the report, and with --output write it and the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--steps", type=int, default=10_000)
-    parser.add_argument("--drift-begin", type=int, default=3_000)
-    parser.add_argument("--drift-duration", type=int, default=2_000)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=8_000)
+    parser.add_argument("--drift-begin", type=int, default=2_500)
+    parser.add_argument("--drift-duration", type=int, default=1_500)
     parser.add_argument("--every", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--output", action="store_true", help="write benchmarks/results/compliance_drift.md/.png")

@@ -15,6 +15,18 @@ SHORTCUT_REWARDS = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.5], [-1.0, 2.0, -1.0]
 SHORTCUT_BASELINE = np.array([[1 / 3, 1 / 3, 1 / 3], [1 / 3, 1 / 3, 1 / 3], [0.8, 0.1, 0.1]])
 GAMMA = 0.9
 
+# The AdherenceDQN settings of the exact-MDP tests: a small net, learning from the first steps on, wide exploration
+# so that every state and action keeps being tried.
+EXACT_TEST_TRAINING = {
+    "learning_starts": 200,
+    "train_freq": 1,
+    "target_update_interval": 100,
+    "exploration_fraction": 0.5,
+    "exploration_final_eps": 0.3,
+    "buffer_size": 20_000,
+    "policy_kwargs": {"net_arch": [32]},
+}
+
 
 def shortcut_env(theta: float) -> HumanComplianceWrapper:
     env = FiniteMDPEnv(SHORTCUT_TRANSITIONS, SHORTCUT_REWARDS)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 from mdps import (
+    EXACT_TEST_TRAINING,
     LANE_BASELINE,
     LANE_GAMMA,
     LANE_REWARDS,
@@ -90,17 +91,11 @@ def train_on_lanes(compliance_model, tensorboard_log=None):
         lane_env(),
         gamma=LANE_GAMMA,
         learning_rate=2e-3,
-        learning_starts=200,
-        train_freq=1,
-        target_update_interval=100,
-        exploration_fraction=0.5,
-        exploration_final_eps=0.3,
-        buffer_size=20_000,
-        policy_kwargs={"net_arch": [32]},
         compliance_model=compliance_model,
         compliance_model_kwargs={"net_arch": [32]} if compliance_model == "contextual" else None,
         tensorboard_log=tensorboard_log,
         seed=0,
+        **EXACT_TEST_TRAINING,
     )
     return model.learn(3000, log_interval=20)
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch as th
 from mdps import (
+    EXACT_TEST_TRAINING,
     GAMMA,
     SHORTCUT_BASELINE,
     SHORTCUT_REWARDS,
@@ -28,14 +29,8 @@ def train_on_shortcut(theta: float | None, seed: int) -> AdherenceDQN:
         theta=theta,
         gamma=GAMMA,
         learning_rate=1e-3,
-        learning_starts=200,
-        train_freq=1,
-        target_update_interval=100,
-        exploration_fraction=0.5,
-        exploration_final_eps=0.3,
-        buffer_size=20_000,
-        policy_kwargs={"net_arch": [32]},
         seed=seed,
+        **EXACT_TEST_TRAINING,
     )
     return model.learn(6000)
 
