@@ -7,7 +7,7 @@ mean), 0.999 and 0.99, and the contextual model (a ComplianceNet trained from th
 and a small buffer. Tracking error at a time = |theta_hat - theta| (the contextual model: the mean over the nine
 (state, recommendation) pairs). Phase means per run, then mean and 95% t-interval across training seeds.
 
-    python benchmarks/compliance_drift.py [--seeds 3] [--steps 8000] [--workers 2] [--output]
+    python benchmarks/compliance_drift.py [--seeds 5] [--steps 8000] [--workers 2] [--output]
 """
 
 from __future__ import annotations
@@ -100,20 +100,15 @@ def phases(args: argparse.Namespace) -> dict[str, tuple[int, int]]:
     }
 
 
-def settling_step(curve: pd.DataFrame, ramp_end: int) -> float:
-    """The first step after the drift from which the error stays below SETTLED_ERROR (NaN: never)."""
-    after = curve[curve.step >= ramp_end]
-    above = np.flatnonzero(after.error.to_numpy() >= SETTLED_ERROR)
-    if len(above) == 0:
-        return float(after.step.iloc[0])
-    if above[-1] == len(after) - 1:
-        return float("nan")
-    return float(after.step.iloc[above[-1] + 1])
+def catch_up_step(curve: pd.DataFrame, ramp_end: int) -> float:
+    """The first step, from the end of the drift on, where the error is below SETTLED_ERROR (NaN: never)."""
+    after = curve[(curve.step >= ramp_end) & (curve.error < SETTLED_ERROR)]
+    return float(after.step.iloc[0]) if len(after) else float("nan")
 
 
-def interval(values: np.ndarray) -> str:
+def interval(values: np.ndarray, digits: int = 3) -> str:
     mean, half_width, n = mean_ci(values)
-    return f"{mean:.3f} (n=1)" if n == 1 else f"{mean:.3f} ± {half_width:.3f}"
+    return f"{mean:.{digits}f} (n=1)" if n == 1 else f"{mean:.{digits}f} ± {half_width:.{digits}f}"
 
 
 def report(curves: pd.DataFrame, args: argparse.Namespace, recorded: dict[str, str]) -> str:
@@ -126,12 +121,12 @@ def report(curves: pd.DataFrame, args: argparse.Namespace, recorded: dict[str, s
             row[f"error {name}"] = interval(
                 np.array([curve[(curve.step >= low) & (curve.step < high)].error.mean() for curve in runs])
             )
-        settled = np.array([settling_step(curve, ramp_end) for curve in runs])
-        never = int(np.isnan(settled).sum())
-        row[f"steps after the drift to stay within {SETTLED_ERROR}"] = (
+        caught_up = np.array([catch_up_step(curve, ramp_end) for curve in runs]) - ramp_end
+        never = int(np.isnan(caught_up).sum())
+        row[f"steps after the drift to come within {SETTLED_ERROR}"] = (
             f"not within the run ({never} of {len(runs)})"
             if never == len(runs)
-            else interval(settled - ramp_end) + (f" ({never} of {len(runs)} runs never)" if never else "")
+            else interval(caught_up, digits=0) + (f" ({never} of {len(runs)} runs never)" if never else "")
         )
         rows.append(row)
     header = list(rows[0])
@@ -179,7 +174,7 @@ def plot(curves: pd.DataFrame, path: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Run every method on every seed, print the report, and with --output write it and the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=8_000)
     parser.add_argument("--drift-begin", type=int, default=2_500)
     parser.add_argument("--drift-duration", type=int, default=1_500)

@@ -43,6 +43,10 @@ SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
 BASELINE_TARGETS = ("sampled", "expected")
 
 
+def _batch_size(obs_tensor: th.Tensor | dict[str, th.Tensor]) -> int:
+    return len(next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor)
+
+
 class AdherenceDQN(DQN):
     """Adherence-aware Deep Q-Network.
 
@@ -263,7 +267,7 @@ class AdherenceDQN(DQN):
         :return: shape (n, n_actions); with ``compliance_model="constant"`` the one ``theta_hat`` everywhere
         """
         if self.compliance_net is None:
-            n_observations = len(self.policy.obs_to_tensor(observations)[0])
+            n_observations = _batch_size(self.policy.obs_to_tensor(observations)[0])
             return np.full((n_observations, self.action_space.n), self.theta_hat)
         return self._probabilities(observations)[0]
 
@@ -292,8 +296,7 @@ class AdherenceDQN(DQN):
             return super().predict(observation, state, episode_start, deterministic)
         obs_tensor, vectorized = self.policy.obs_to_tensor(observation)
         if not deterministic and np.random.rand() < self.exploration_rate:
-            n_batch = len(next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor)
-            actions = np.array([self.action_space.sample() for _ in range(n_batch)])
+            actions = np.array([self.action_space.sample() for _ in range(_batch_size(obs_tensor))])
         else:
             self.policy.set_training_mode(False)
             with th.no_grad():
