@@ -8,12 +8,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from sb3_adherence import ComplianceEstimator
 from sb3_adherence.contract import parse_step_infos
-from sb3_adherence.envs.lane_change import (
-    EXECUTED_ARROW_COLOR,
-    RECOMMENDED_ARROW_COLOR,
-    LaneChangeEnv,
-)
-from sb3_adherence.envs.lane_change_logic import KEEP
+from sb3_adherence.envs.lane_change import LaneChangeEnv
+from sb3_adherence.envs.lane_change.logic import KEEP
 
 END_KEYS = ("travel_time", "average_speed_kmh", "lane_changes", "crashed", "episode_reward_components")
 COMPONENTS = {"speed", "lane_change", "safety", "missed_lane_change"}
@@ -132,18 +128,6 @@ def test_mobil_and_callable_baselines():
         assert info["executed_action"] == info["applied_action"] == KEEP
 
 
-def test_render_has_road_and_arrows():
-    env = LaneChangeEnv(render_mode="rgb_array")
-    env.reset(seed=0)
-    env.step(2)
-    frame = env.render()
-    env.close()
-    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.mean() > 10
-    pixels = frame.reshape(-1, 3)
-    for color in (RECOMMENDED_ARROW_COLOR, EXECUTED_ARROW_COLOR):
-        assert np.any(np.all(pixels == color, axis=1)), f"no pixel of arrow colour {color}"
-
-
 def test_theta_estimate_from_the_env_is_unbiased_where_masking_would_bias_it():
     """The human's action, not the road's override, is the executed one: the estimate has binomial error only."""
     theta = 0.3
@@ -169,8 +153,9 @@ def test_import_is_light_and_registration_is_by_entry_point():
     code = (
         "import sys, gymnasium as gym, sb3_adherence;"
         "assert 'highway_env' not in sys.modules and 'rl_zoo3' not in sys.modules, 'heavy import';"
-        "env = gym.make('LaneChange-v0');"
-        "assert 'highway_env' in sys.modules; print(env.unwrapped.__class__.__name__)"
+        "env = gym.make('LaneChange-v0'); env.reset(seed=0); env.step(1);"
+        "assert 'highway_env' not in sys.modules, 'highway-env is for drawing only';"
+        "print(env.unwrapped.__class__.__name__)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "LaneChangeEnv"
@@ -188,3 +173,57 @@ def test_travel_time_only_for_drives_that_reach_the_stop_line():
     env = LaneChangeEnv(config={"time_limit_s": 5.0})  # too short to reach the stop line
     *_, info = run(env, 0, [1] * 10)[-1]
     assert not info["reached_stop_line"] and np.isnan(info["travel_time"]) and info["average_speed_kmh"] > 0
+
+
+def test_api_is_gymnasiums_and_the_frame_state_is_the_current_one():
+    """No inherited highway-env API that could raise or read stale state: a plain gym.Env over the traffic model."""
+    from highway_env.envs.common.abstract import AbstractEnv
+
+    env = LaneChangeEnv(theta=1.0)
+    assert isinstance(env, gym.Env) and not isinstance(env, AbstractEnv)
+    assert not hasattr(env, "vehicle") and not hasattr(env, "get_available_actions")
+    env.reset(seed=0)
+    frame = env.frame_state()
+    assert frame.recommended_action is None and frame.theta is None and frame.time == 0.0
+    for _ in range(3):
+        _, _, _, _, info = env.step(2)
+    frame = env.frame_state()
+    np.testing.assert_array_equal(frame.x, env.snapshot().positions)
+    assert frame.x[frame.ego_index] == info["position"] > 20.0  # moved: not the start position
+    assert frame.time == info["time"] == 3.0 and frame.theta == 1.0
+    assert (frame.recommended_action, frame.executed_action, frame.applied_action) == (
+        2,
+        info["executed_action"],
+        info["applied_action"],
+    )
+    assert frame.lateral[frame.ego_index] == pytest.approx(frame.ego_lane * env.config.lane_width, abs=2.0)
+
+
+def test_run_driver_alone_is_the_driver_ignoring_every_recommendation():
+    from sb3_adherence.evaluation import run_driver_alone, run_episodes
+
+    seeds = range(2)
+    alone = run_driver_alone({"config": {"time_limit_s": 30.0}}, seeds, final_keys=("lane_changes", "missed_route"))
+    # theta = 0: whatever is recommended, the human drives on its own; the same seeded draws.
+    env = gym.make("LaneChange-v0", theta=0.0, config={"time_limit_s": 30.0})
+    pushed = run_episodes(lambda observation: 2, env, seeds, final_keys=("lane_changes", "missed_route"))
+    assert alone == pushed
+    assert set(alone[0]) >= {"return", "truncated", "lane_changes", "missed_route", "speed", "safety"}
+    counted = run_episodes(lambda observation: 1, env, seeds, step_metrics={"one": lambda env: 1.0})
+    assert [episode["one"] for episode in counted] == [1.0, 1.0]
+
+
+def test_scenario_check_runs_and_writes_only_when_asked(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    results = os.path.join(root, "benchmarks", "results")
+    before = {name: os.path.getmtime(os.path.join(results, name)) for name in os.listdir(results)}
+    command = [sys.executable, "benchmarks/scenario_check.py", "--episodes", "2", "--seed-start", "5"]
+    result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=root)
+    assert "| baseline only (theta=0) |" in result.stdout
+    assert before == {name: os.path.getmtime(os.path.join(results, name)) for name in os.listdir(results)}
+    subprocess.run([*command, "--output", str(tmp_path / "check.md")], capture_output=True, check=True, cwd=root)
+    assert "travel-time gain" in (tmp_path / "check.md").read_text()
