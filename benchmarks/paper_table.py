@@ -44,7 +44,7 @@ sys.path.insert(0, BENCHMARKS)
 import stats  # noqa: E402
 from common import provenance, provenance_markdown  # noqa: E402
 
-from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes  # noqa: E402
+from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes  # noqa: E402
 
 ROOT = os.path.dirname(BENCHMARKS)
 #: The committed results (written only with ``--output``) and the default run cache (``runs/``, git-ignored).
@@ -241,13 +241,13 @@ def run(spec: RunSpec) -> dict[str, Any]:
     started, cpu_started = time.perf_counter(), time.process_time()
     record = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed, "zoo_set": spec.zoo_set}}
     if method.algo is None:
+        import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+
         _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
-        # The driver alone: with theta = 0 every recommendation is ignored.
-        driver_alone = make_env(0.0, env_kwargs)
         record.update(
             n_timesteps=0,
-            curve=[{"timesteps": 0, "episodes": run_episodes(lambda observation: 1, driver_alone, validation_seeds)}],
-            test=run_episodes(lambda observation: 1, driver_alone, test_seeds),
+            curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, validation_seeds, ENV_ID)}],
+            test=run_driver_alone(env_kwargs, test_seeds, ENV_ID),
             n_updates=0,
             train_seconds=0.0,
             train_cpu_seconds=0.0,
