@@ -11,6 +11,7 @@ from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSa
 from sb3_adherence.compliance import HumanComplianceWrapper, SimulatedDriver
 from sb3_adherence.contract import AdherenceInfoError
 from sb3_adherence.estimator import ComplianceEstimator
+from sb3_adherence.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
 
 __version__ = "0.1.0"
 
@@ -24,5 +25,9 @@ __all__ = [
     "AdherenceReplayBufferSamples",
     "ComplianceEstimator",
     "HumanComplianceWrapper",
+    "OfflineDataset",
+    "OfflineDatasetError",
     "SimulatedDriver",
+    "learn_offline",
+    "record_driver_drives",
 ]

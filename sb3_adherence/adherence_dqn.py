@@ -14,7 +14,7 @@ which is maximal at argmax_a Q(x, a).
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -28,6 +28,9 @@ from torch.nn import functional as F
 from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
 from sb3_adherence.contract import check_discrete_action_space, check_theta
 from sb3_adherence.estimator import ComplianceEstimator
+
+if TYPE_CHECKING:
+    from sb3_adherence.offline import OfflineDataset
 
 SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
 
@@ -100,6 +103,9 @@ class AdherenceDQN(DQN):
     }
     replay_buffer: AdherenceReplayBuffer
     compliance_estimator: ComplianceEstimator
+    #: Weight of :meth:`conservative_penalty` in the loss; set by :func:`sb3_adherence.learn_offline` for its
+    #: gradient steps only (a class default, so models saved before it existed load unchanged).
+    conservative_weight: float = 0.0
 
     def __init__(
         self,
@@ -245,6 +251,21 @@ class AdherenceDQN(DQN):
                 next_values = next_values + (1.0 - theta_hat) * self._baseline_next_q_values(next_q_values, replay_data)
             return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
 
+    def conservative_penalty(self, q_values: th.Tensor, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
+        """The conservative (CQL) penalty of a minibatch: ``mean(logsumexp_a Q(x, a) - Q(x, executed_action))``.
+
+        It lowers the values of actions the data does not show at a state, which are otherwise never trained
+        (Kumar et al. 2020, "Conservative Q-Learning for Offline Reinforcement Learning", CQL(H)).
+
+        :param q_values: ``Q(x, .)`` of the minibatch's observations, shape (batch, n_actions)
+        :param replay_data: the minibatch
+        :return: the penalty, a scalar tensor
+        """
+        executed_q_values = th.gather(q_values, dim=1, index=replay_data.executed_actions)
+        penalty = (th.logsumexp(q_values, dim=1, keepdim=True) - executed_q_values).mean()
+        self.logger.record_mean("train/conservative_penalty", penalty.item())
+        return penalty
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """Do ``gradient_steps`` gradient steps on the adherence-aware target, Q indexed by the executed action.
 
@@ -259,9 +280,11 @@ class AdherenceDQN(DQN):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             target_q_values = self.target_q_values(replay_data)
             # The value of what the human actually did, not of what was recommended.
-            current_q_values = self.q_net(replay_data.observations)
-            current_q_values = th.gather(current_q_values, dim=1, index=replay_data.executed_actions)
+            q_values = self.q_net(replay_data.observations)
+            current_q_values = th.gather(q_values, dim=1, index=replay_data.executed_actions)
             loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            if self.conservative_weight > 0.0:
+                loss = loss + self.conservative_weight * self.conservative_penalty(q_values, replay_data)
             losses.append(loss.item())
 
             self.policy.optimizer.zero_grad()
@@ -302,3 +325,19 @@ class AdherenceDQN(DQN):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def learn_offline(
+        self: SelfAdherenceDQN, dataset: OfflineDataset, gradient_steps: int, **kwargs: Any
+    ) -> SelfAdherenceDQN:
+        """Train on recorded drives of the driver alone, with no env interaction.
+
+        See :func:`sb3_adherence.offline.learn_offline` for the parameters (``theta``, ``conservative_weight``, ...).
+
+        :param dataset: the recorded drives
+        :param gradient_steps: number of gradient steps
+        :param kwargs: keyword arguments of :func:`sb3_adherence.offline.learn_offline`
+        :return: the trained model
+        """
+        from sb3_adherence.offline import learn_offline
+
+        return learn_offline(self, dataset, gradient_steps, **kwargs)
