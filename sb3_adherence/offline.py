@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -30,6 +30,7 @@ from gymnasium import spaces
 from stable_baselines3.common.utils import configure_logger, polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_adherence.adherence_dqn import AdherenceDQN
 from sb3_adherence.buffers import AdherenceReplayBuffer
 from sb3_adherence.contract import (
     PROBS_SUM_ATOL,
@@ -38,9 +39,6 @@ from sb3_adherence.contract import (
     check_theta,
     parse_step_infos,
 )
-
-if TYPE_CHECKING:
-    from sb3_adherence.adherence_dqn import AdherenceDQN
 
 #: Reset-info key of the human's baseline distribution at the initial state. The contract does not require it
 #: (LaneChange-v0 gives it); without it the first row of an episode holds the one-hot of the baseline action.
@@ -124,11 +122,6 @@ class OfflineDataset:
                 raise OfflineDatasetError(
                     f"{name} has {length}, rewards has {n_rows}: every field needs one row per transition."
                 )
-        if self.next_observations.shape != self.observations.shape:
-            raise OfflineDatasetError(
-                f"next_observations has shape {self.next_observations.shape}, observations "
-                f"{self.observations.shape}: they must match."
-            )
         for name in ("rewards", "executed_actions", "terminated", "truncated", "baseline_actions",
                      "next_baseline_actions", "episode_ids"):
             if getattr(self, name).ndim != 1:
@@ -137,11 +130,10 @@ class OfflineDataset:
             raise OfflineDatasetError(
                 f"baseline_probs must have shape (N, n_actions), got {self.baseline_probs.shape}."
             )
-        if self.next_baseline_probs.shape != self.baseline_probs.shape:
-            raise OfflineDatasetError(
-                f"next_baseline_probs has shape {self.next_baseline_probs.shape}, baseline_probs "
-                f"{self.baseline_probs.shape}: both hold one probability per action."
-            )
+        for name, other in (("next_observations", "observations"), ("next_baseline_probs", "baseline_probs")):
+            shape, other_shape = getattr(self, name).shape, getattr(self, other).shape
+            if shape != other_shape:
+                raise OfflineDatasetError(f"{name} has shape {shape}, {other} {other_shape}: they must match.")
         for name in ("observations", "next_observations", "rewards", "baseline_probs", "next_baseline_probs"):
             array = getattr(self, name)
             if not np.issubdtype(array.dtype, np.number) or np.issubdtype(array.dtype, np.complexfloating):
@@ -284,7 +276,7 @@ def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None)
                 )
             if probs is None:
                 probs = np.eye(n_actions)[baseline]
-            values = {
+            row = {
                 "observations": observation,
                 "executed_actions": executed,
                 "rewards": reward,
@@ -297,7 +289,7 @@ def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None)
                 "next_baseline_probs": steps.next_baseline_probs[0],
                 "episode_ids": episode,
             }
-            for name, value in values.items():
+            for name, value in row.items():
                 rows[name].append(value)
             probs = steps.next_baseline_probs[0] if steps.has_probs[0] else None
             observation, done, step = next_observation, bool(terminated or truncated), step + 1
@@ -307,7 +299,7 @@ def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None)
         dtypes[name] = np.int64
     for name in ("observations", "next_observations"):
         dtypes[name] = env.observation_space.dtype
-    return OfflineDataset(**{name: np.asarray(values, dtype=dtypes[name]) for name, values in rows.items()})
+    return OfflineDataset(**{name: np.asarray(column, dtype=dtypes[name]) for name, column in rows.items()})
 
 
 def add_to_replay_buffer(dataset: OfflineDataset, replay_buffer: AdherenceReplayBuffer) -> None:
@@ -395,6 +387,11 @@ def learn_offline(
     :param tb_log_name: the tensorboard run name (``<tb_log_name>_N`` under the model's ``tensorboard_log``)
     :return: the model
     """
+    if not isinstance(model, AdherenceDQN):
+        raise TypeError(
+            f"learn_offline trains an AdherenceDQN, got {type(model).__name__}: a Q indexed by the recommendation "
+            "learns nothing about recommendations from drives without any."
+        )
     if theta is None:
         if model.theta is None:
             raise ValueError(

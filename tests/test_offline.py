@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3 import DQN
 
 from sb3_adherence import (
     AdherenceDQN,
@@ -43,9 +44,11 @@ CONSERVATIVE_WEIGHT = 0.01
 GRADIENT_STEPS = 1500
 # The exact Q-gaps between the best and the second-best supported action are >= 0.1 at both thetas.
 REGRET_TOLERANCE = 0.01
-# Bias of the conservative penalty on supported actions, alpha * (softmax / p_b - 1) per step, compounded over
-# ~1 / (1 - gamma * continuation) = 5 steps, plus the sampling error of ~2,600 transitions: about 0.1 at most.
-VALUE_TOLERANCE = 0.12
+# The learnt Q on supported actions against the exact one: the sampling error of the ~2,600 recorded transitions
+# (0.03: the exact solution of their empirical MDP against the true one), the penalty's bias (alpha * (softmax /
+# p_b - 1) per step, ~0.02 at the driver's rare action, compounded over the 0 -> 1 -> 0 cycle: ~0.07) and SGD
+# noise. The worst of ten training seeds was 0.13 (README).
+VALUE_TOLERANCE = 0.15
 
 
 def mdp_env(theta: float) -> HumanComplianceWrapper:
@@ -332,6 +335,8 @@ def test_offline_training_refuses_a_dataset_of_another_env(drives):
     small = offline_model(buffer_size=100, theta=0.5)
     with pytest.raises(ValueError, match="buffer_size"):
         learn_offline(small, drives, 1)
+    with pytest.raises(TypeError, match="AdherenceDQN"):
+        learn_offline(DQN("MlpPolicy", mdp_env(0.5)), drives, 1, theta=0.5)
 
 
 def test_offline_training_logs_to_tensorboard(drives, tmp_path):
@@ -386,10 +391,10 @@ def test_conservative_penalty_is_cqls_logsumexp_gap(drives):
     np.testing.assert_allclose(penalty.item(), expected.mean(), rtol=1e-5)
 
 
-@pytest.mark.parametrize("seed", [0])
 @pytest.mark.parametrize("theta", THETAS)
-def test_conservative_penalty_recommends_the_best_supported_action(drives, theta, seed):
-    result = measure(drives, theta, seed, CONSERVATIVE_WEIGHT)
+def test_conservative_penalty_recommends_the_best_supported_action(drives, theta):
+    # One training seed here; `python tests/test_offline.py --seeds 10` runs ten (README).
+    result = measure(drives, theta, seed=0, conservative_weight=CONSERVATIVE_WEIGHT)
     assert result["unsupported_recommendations"] == 0, result
     assert result["regret"] <= REGRET_TOLERANCE, result
     assert result["value_error"] <= VALUE_TOLERANCE, result
