@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import DQN
+from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_adherence import (
     AdherenceDQN,
@@ -302,6 +303,20 @@ def test_offline_training_fills_the_buffer_and_never_touches_the_env(drives):
     np.random.seed(0)
     batch = buffer._get_samples(np.flatnonzero(drives.truncated))
     assert not batch.dones.any()
+
+
+def test_offline_training_with_a_vectorized_model_lays_the_transitions_over_its_envs(drives):
+    vec_env = make_vec_env(lambda: mdp_env(0.5), n_envs=2)
+    model = AdherenceDQN("MlpPolicy", vec_env, buffer_size=len(drives), policy_kwargs={"net_arch": [16]}, seed=0)
+    even = OfflineDataset(**{name: getattr(drives, name)[:1000] for name in OfflineDataset.field_names()})
+    learn_offline(model, even, 5, theta=0.5)
+    buffer = model.replay_buffer
+    assert buffer.pos == buffer.size() == 500  # slots of n_envs transitions each
+    np.testing.assert_array_equal(buffer.executed_actions[:500].reshape(-1), even.executed_actions)
+    np.testing.assert_array_equal(buffer.next_observations[:500].reshape(1000, 3), even.next_observations)
+    odd = OfflineDataset(**{name: getattr(drives, name)[:999] for name in OfflineDataset.field_names()})
+    with pytest.raises(ValueError, match="not a multiple"):
+        learn_offline(model, odd, 5, theta=0.5)
 
 
 def test_offline_training_needs_the_compliance_level(drives):
