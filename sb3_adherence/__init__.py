@@ -9,14 +9,27 @@ import gymnasium as gym
 from sb3_adherence.adherence_dqn import AdherenceDQN
 from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
 from sb3_adherence.compliance import HumanComplianceWrapper, SimulatedDriver
+from sb3_adherence.compliance_model import ComplianceNet
 from sb3_adherence.contract import AdherenceInfoError
 from sb3_adherence.estimator import ComplianceEstimator
+from sb3_adherence.human_compliance import (
+    ConstantCompliance,
+    ContextualCompliance,
+    DriftingCompliance,
+    HumanCompliance,
+    TrustCompliance,
+    linear_drift,
+)
 from sb3_adherence.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
 
 __version__ = "0.1.0"
 
 if "LaneChange-v0" not in gym.registry:
-    gym.register(id="LaneChange-v0", entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv")
+    gym.register(
+        id="LaneChange-v0",
+        entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv",
+        vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
+    )
 
 __all__ = [
     "AdherenceDQN",
@@ -24,10 +37,17 @@ __all__ = [
     "AdherenceReplayBuffer",
     "AdherenceReplayBufferSamples",
     "ComplianceEstimator",
+    "ComplianceNet",
+    "ConstantCompliance",
+    "ContextualCompliance",
+    "DriftingCompliance",
+    "HumanCompliance",
     "HumanComplianceWrapper",
     "OfflineDataset",
     "OfflineDatasetError",
     "SimulatedDriver",
+    "TrustCompliance",
     "learn_offline",
+    "linear_drift",
     "record_driver_drives",
 ]

@@ -392,6 +392,11 @@ def learn_offline(
             f"learn_offline trains an AdherenceDQN, got {type(model).__name__}: a Q indexed by the recommendation "
             "learns nothing about recommendations from drives without any."
         )
+    if model.compliance_net is not None:
+        raise ValueError(
+            "learn_offline needs compliance_model='constant': a contextual model learns theta(x, u) from steps where "
+            "a recommendation differed from the human's own choice, and the recorded drives have none."
+        )
     if theta is None:
         if model.theta is None:
             raise ValueError(

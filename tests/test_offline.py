@@ -350,6 +350,9 @@ def test_offline_training_refuses_a_dataset_of_another_env(drives):
     small = offline_model(buffer_size=100, theta=0.5)
     with pytest.raises(ValueError, match="buffer_size"):
         learn_offline(small, drives, 1)
+    contextual = offline_model(buffer_size=len(drives), compliance_model="contextual")
+    with pytest.raises(ValueError, match="compliance_model='constant'"):
+        learn_offline(contextual, drives, 1, theta=0.5)
     with pytest.raises(TypeError, match="AdherenceDQN"):
         learn_offline(DQN("MlpPolicy", mdp_env(0.5)), drives, 1, theta=0.5)
 
