@@ -20,6 +20,7 @@ from sb3_adherence.human_compliance import (
     TrustCompliance,
     linear_drift,
 )
+from sb3_adherence.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
 
 __version__ = "0.1.0"
 
@@ -42,7 +43,11 @@ __all__ = [
     "DriftingCompliance",
     "HumanCompliance",
     "HumanComplianceWrapper",
+    "OfflineDataset",
+    "OfflineDatasetError",
     "SimulatedDriver",
     "TrustCompliance",
+    "learn_offline",
     "linear_drift",
+    "record_driver_drives",
 ]
