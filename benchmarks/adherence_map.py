@@ -64,6 +64,7 @@ class MapPreset:
     :param n_seeds: training seeds per method and theta
     :param paper_hp_thetas: thetas at which both DQNs also train with ``zoo_configs/paper/``
     :param prior_thetas: thetas at which AdherenceDQN also starts its estimate at 0.9
+    :param first_seed: the training seeds are ``first_seed .. first_seed + n_seeds - 1``
     """
 
     budget: Budget
@@ -71,15 +72,21 @@ class MapPreset:
     n_seeds: int
     paper_hp_thetas: tuple[float, ...]
     prior_thetas: tuple[float, ...]
+    first_seed: int = 0
 
 
 MAP_PRESETS = {
+    # Training seeds and test episodes that no earlier result used (the paper table: seeds 0-2, test episodes
+    # 3_000_000+), so that the map replicates rather than re-reads what was seen.
     "full": MapPreset(
-        Budget("tuned", 40_000, 100, 20, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000)),
+        Budget(
+            "tuned", 40_000, 100, 20, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000), test_seed_start=4_000_000
+        ),
         (0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0),
         10,
         (0.3, 0.5),
         (0.5,),
+        first_seed=100,
     ),
     # Every kind of run, a few hundred steps each (with gradient steps from step 50), for the test suite.
     "tiny": MapPreset(
@@ -100,7 +107,7 @@ def map_specs(
     """The runs of a map preset, or of the part of it given by ``thetas``, ``n_seeds`` and ``methods``."""
     preset = MAP_PRESETS[preset_name]
     thetas = preset.thetas if thetas is None else thetas
-    seeds = range(preset.n_seeds if n_seeds is None else n_seeds)
+    seeds = range(preset.first_seed, preset.first_seed + (preset.n_seeds if n_seeds is None else n_seeds))
     # The driver alone ignores every recommendation: one run serves every theta.
     specs = make_specs(preset_name, preset.budget, "baseline", [PAPER_THETA], [0])
     for method in (METHOD_B, METHOD_A):
@@ -396,7 +403,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Theta x budget map of AdherenceDQN against a regular DQN.")
     parser.add_argument("--preset", choices=sorted(MAP_PRESETS), default="full")
     parser.add_argument("--thetas", type=float, nargs="+", default=None, help="run only these thetas of the preset")
-    parser.add_argument("--seeds", type=int, default=None, help="run only seeds 0..N-1 (default: the preset's)")
+    parser.add_argument("--seeds", type=int, default=None, help="run only the preset's first N training seeds")
     parser.add_argument("--methods", nargs="+", default=None, choices=sorted(METHODS), help="run only these methods")
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
     parser.add_argument("--full-map-cores", type=int, default=2, help="cores of the time estimate (default 2)")

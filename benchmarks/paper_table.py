@@ -47,7 +47,7 @@ from common import provenance, provenance_markdown  # noqa: E402
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes  # noqa: E402
 
 ROOT = os.path.dirname(BENCHMARKS)
-#: The committed results (written only with ``--output``) and the default run cache (``runs/``, git-ignored).
+#: The committed results (written only with ``--output``) and the default run cache (``runs/``, committed too).
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 #: Where reports go unless ``--output`` or ``--results-dir`` is given (git-ignored).
 SCRATCH = os.path.join(ROOT, "logs", "benchmarks")
@@ -79,6 +79,8 @@ class Budget:
     :param n_curve_points: learning-curve points evenly spaced over the budget (when ``curve_timesteps`` is empty)
     :param curve_timesteps: the step counts of the learning-curve points
     :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs
+    :param test_seed_start: the test episodes are seeds ``test_seed_start + i``
+    :param validation_seed_start: the learning-curve episodes are seeds ``validation_seed_start + i``
     """
 
     zoo_set: str
@@ -88,6 +90,8 @@ class Budget:
     n_curve_points: int = 0
     curve_timesteps: tuple[int, ...] = ()
     overrides: tuple[tuple[str, Any], ...] = ()
+    test_seed_start: int = TEST_SEED_START
+    validation_seed_start: int = VALIDATION_SEED_START
 
     def curve(self, n_timesteps: int) -> tuple[int, ...]:
         """The learning-curve step counts of a run of ``n_timesteps``."""
@@ -236,8 +240,8 @@ def run(spec: RunSpec) -> dict[str, Any]:
 
     th.set_num_threads(1)  # runs go in parallel, one per core
     budget, method = spec.budget, spec.definition
-    test_seeds = range(TEST_SEED_START, TEST_SEED_START + budget.n_test_episodes)
-    validation_seeds = range(VALIDATION_SEED_START, VALIDATION_SEED_START + budget.n_validation_episodes)
+    test_seeds = range(budget.test_seed_start, budget.test_seed_start + budget.n_test_episodes)
+    validation_seeds = range(budget.validation_seed_start, budget.validation_seed_start + budget.n_validation_episodes)
     started, cpu_started = time.perf_counter(), time.process_time()
     record = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed, "zoo_set": spec.zoo_set}}
     if method.algo is None:
