@@ -14,18 +14,28 @@ which is maximal at argmax_a Q(x, a).
 
 from __future__ import annotations
 
+import io
+import pathlib
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DQN
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, MultiInputPolicy
 from torch.nn import functional as F
 
-from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
+from sb3_adherence.buffers import (
+    AdherenceDictReplayBuffer,
+    AdherenceReplayBuffer,
+    AdherenceReplayBufferSamples,
+    check_replay_buffer_class,
+)
 from sb3_adherence.contract import check_discrete_action_space, check_theta
 from sb3_adherence.estimator import ComplianceEstimator
 
@@ -58,8 +68,9 @@ class AdherenceDQN(DQN):
         like ``(5, "step")`` or ``(2, "episode")``.
     :param gradient_steps: How many gradient steps to do after each rollout (see ``train_freq``);
         ``-1`` does as many gradient steps as steps done in the environment during the rollout.
-    :param replay_buffer_class: Replay buffer class; ``None`` (default) uses :class:`AdherenceReplayBuffer`,
-        and any other class must subclass it.
+    :param replay_buffer_class: Replay buffer class; ``None`` (default) uses :class:`AdherenceReplayBuffer`
+        (:class:`AdherenceDictReplayBuffer` for a Dict observation space), and any other class must subclass it.
+        ``HerReplayBuffer`` is not supported.
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
     :param optimize_memory_usage: Not supported by the adherence buffer; must be False.
     :param n_steps: Must be 1: the adherence-aware target is a one-step target.
@@ -136,15 +147,13 @@ class AdherenceDQN(DQN):
         exploration_decay: float | None = None,
         _init_setup_model: bool = True,
     ) -> None:
-        if not isinstance(env, str) and env is not None:
+        if isinstance(env, str):
+            # Made here (as SB3 would) so that an env id gets the same error as an env for its action space.
+            env = maybe_make_env(env, verbose)
+        if env is not None:
             check_discrete_action_space(env.action_space)
-        if replay_buffer_class is None:
-            replay_buffer_class = AdherenceReplayBuffer
-        elif not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, AdherenceReplayBuffer)):
-            raise ValueError(
-                f"AdherenceDQN needs a replay buffer that stores executed and baseline actions, got "
-                f"{replay_buffer_class!r}: leave replay_buffer_class unset or pass a subclass of AdherenceReplayBuffer."
-            )
+        if replay_buffer_class is not None:
+            check_replay_buffer_class(replay_buffer_class)
         if n_steps != 1:
             raise ValueError(f"AdherenceDQN uses a one-step target: n_steps must be 1, got {n_steps}.")
         if optimize_memory_usage:
@@ -186,7 +195,8 @@ class AdherenceDQN(DQN):
         self.baseline_target = baseline_target
         self.exploration_decay = exploration_decay
         self.compliance_estimator = ComplianceEstimator(theta_estimator, theta_forgetting, initial_theta)
-        # Episodes ended so far, for the per-episode epsilon decay (SB3's _episode_num resets with each learn()).
+        # Episodes ended since learn(reset_num_timesteps=True), for the per-episode epsilon decay (SB3's own
+        # _episode_num is counted one step late, after _on_step).
         self.n_finished_episodes = 0
         if baseline_target == "expected":
             # A new dict: SB3 keeps the caller's, which may be reused for another model.
@@ -199,6 +209,40 @@ class AdherenceDQN(DQN):
     def theta_hat(self) -> float:
         """The compliance level used in the target: the fixed ``theta``, or the current online estimate."""
         return self.theta if self.theta is not None else self.compliance_estimator.theta_hat
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            dict_observations = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = AdherenceDictReplayBuffer if dict_observations else AdherenceReplayBuffer
+        # Also reached by load(), with the buffer class stored in the file.
+        check_replay_buffer_class(self.replay_buffer_class, self.observation_space)
+        super()._setup_model()
+
+    def reset_compliance_estimate(self, initial_theta: float | None = None) -> None:
+        """Forget the compliance estimate, e.g. before training or acting with another human.
+
+        The Q-network, the replay buffer and a fixed ``theta`` are kept; only the online estimate restarts
+        (from ``initial_theta``) with the next stored transition.
+
+        :param initial_theta: the estimate until an informative step is counted; ``None`` keeps the current one
+        """
+        self.compliance_estimator.reset(initial_theta)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
+        """Load a replay buffer saved by :meth:`save_replay_buffer` (an AdherenceReplayBuffer, not DQN's).
+
+        :param path: Path to the pickled replay buffer.
+        :param truncate_last_traj: see ``OffPolicyAlgorithm.load_replay_buffer``
+        """
+        previous = self.replay_buffer
+        super().load_replay_buffer(path, truncate_last_traj)
+        if not isinstance(self.replay_buffer, AdherenceReplayBuffer):
+            loaded, self.replay_buffer = type(self.replay_buffer).__name__, previous
+            raise ValueError(
+                f"The replay buffer in {path!r} is a {loaded}, without the executed and baseline actions "
+                "AdherenceDQN learns from (a buffer saved by SB3's DQN?): it was not loaded. Load a buffer "
+                "saved by AdherenceDQN.save_replay_buffer, or collect new transitions."
+            )
 
     def _store_transition(
         self,
@@ -293,7 +337,20 @@ class AdherenceDQN(DQN):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfAdherenceDQN:
-        """Train the model; tensorboard runs are named ``AdherenceDQN_N`` by default (see ``DQN.learn``)."""
+        """Train the model; tensorboard runs are named ``AdherenceDQN_N`` by default (see ``DQN.learn``).
+
+        As with SB3's schedules, ``reset_num_timesteps=True`` restarts the per-episode exploration decay; the
+        compliance estimate is kept (see :meth:`reset_compliance_estimate`).
+        """
+        if reset_num_timesteps:
+            self.n_finished_episodes = 0
+        final_timesteps = total_timesteps + (0 if reset_num_timesteps else self.num_timesteps)
+        if final_timesteps <= self.learning_starts:
+            warnings.warn(
+                f"learn() ends at {final_timesteps} steps, not after learning_starts={self.learning_starts}: "
+                "no gradient step will be taken. Train for more steps or lower learning_starts.",
+                stacklevel=2,
+            )
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,

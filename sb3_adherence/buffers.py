@@ -7,8 +7,10 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.her import HerReplayBuffer
 
 from sb3_adherence.contract import AdherenceSteps, check_discrete_action_space, parse_step_infos
 
@@ -17,11 +19,12 @@ class AdherenceReplayBufferSamples(NamedTuple):
     """A minibatch of adherence-aware transitions (tensors, first dimension = batch).
 
     ``actions`` are the recommendations (what the agent chose); ``executed_actions`` what the human did.
+    Observations are dicts of tensors when they come from :class:`AdherenceDictReplayBuffer`.
     """
 
-    observations: th.Tensor
+    observations: th.Tensor | TensorDict
     actions: th.Tensor
-    next_observations: th.Tensor
+    next_observations: th.Tensor | TensorDict
     dones: th.Tensor
     rewards: th.Tensor
     executed_actions: th.Tensor
@@ -116,15 +119,19 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.last_steps = steps
         super().add(obs, next_obs, action, reward, done, infos)
 
+    def _sample_observations(
+        self, observations: np.ndarray, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+    ) -> th.Tensor | TensorDict:
+        """The (normalized) observations of the sampled (step, env) pairs, as a tensor."""
+        return self.to_torch(self._normalize_obs(observations[batch_inds, env_indices, :], env))
+
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
         # The parent draws its env indices internally; draw them here (the same way) so that every field
         # of a sample comes from the same (step, env) pair.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
         data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
             dones.reshape(-1, 1),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
             self.executed_actions[batch_inds, env_indices].reshape(-1, 1),
@@ -132,4 +139,75 @@ class AdherenceReplayBuffer(ReplayBuffer):
             self.next_baseline_actions[batch_inds, env_indices].reshape(-1, 1),
             self.next_baseline_probs[batch_inds, env_indices, :],
         )
-        return AdherenceReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        actions, dones, rewards, *adherence_fields = map(self.to_torch, data)
+        return AdherenceReplayBufferSamples(
+            self._sample_observations(self.observations, batch_inds, env_indices, env),
+            actions,
+            self._sample_observations(self.next_observations, batch_inds, env_indices, env),
+            dones,
+            rewards,
+            *adherence_fields,
+        )
+
+
+class AdherenceDictReplayBuffer(AdherenceReplayBuffer, DictReplayBuffer):
+    """SB3's DictReplayBuffer (Dict observation spaces) plus the adherence fields of :class:`AdherenceReplayBuffer`.
+
+    AdherenceDQN chooses it by itself for a Dict observation space (with ``MultiInputPolicy``).
+
+    :param buffer_size: Max number of element in the buffer
+    :param observation_space: Observation space (a Dict space)
+    :param action_space: Action space (must be Discrete)
+    :param device: PyTorch device
+    :param n_envs: Number of parallel environments
+    :param optimize_memory_usage: Not supported; must be False
+    :param handle_timeout_termination: Handle timeout termination (due to timelimit)
+        separately and treat the task as infinite horizon task.
+    :param require_baseline_probs: raise when a step's info lacks ``next_baseline_probs``
+    """
+
+    observation_space: spaces.Dict
+    observations: dict[str, np.ndarray]  # type: ignore[assignment]
+    next_observations: dict[str, np.ndarray]  # type: ignore[assignment]
+
+    def _sample_observations(  # type: ignore[override]
+        self,
+        observations: dict[str, np.ndarray],
+        batch_inds: np.ndarray,
+        env_indices: np.ndarray,
+        env: VecNormalize | None,
+    ) -> TensorDict:
+        """The (normalized) observations of the sampled (step, env) pairs, as a dict of tensors."""
+        normalized = self._normalize_obs(
+            {key: obs[batch_inds, env_indices, :] for key, obs in observations.items()}, env
+        )
+        return {key: self.to_torch(obs) for key, obs in normalized.items()}  # type: ignore[union-attr]
+
+
+def check_replay_buffer_class(buffer_class: Any, observation_space: spaces.Space | None = None) -> None:
+    """Raise unless ``buffer_class`` stores the adherence fields (and Dict observations for a Dict space).
+
+    :param buffer_class: the ``replay_buffer_class`` given to AdherenceDQN, or read from a saved file
+    :param observation_space: the observation space, once known
+    """
+    if isinstance(buffer_class, type) and issubclass(buffer_class, HerReplayBuffer):
+        raise ValueError(
+            "AdherenceDQN does not support HerReplayBuffer: HER relabels stored transitions with its own "
+            "sampling, which does not carry the executed and baseline actions of the adherence target. "
+            "Leave replay_buffer_class unset (Dict observations work), or use SB3's DQN for HER."
+        )
+    if not (isinstance(buffer_class, type) and issubclass(buffer_class, AdherenceReplayBuffer)):
+        raise ValueError(
+            f"AdherenceDQN needs a replay buffer that stores executed and baseline actions, got {buffer_class!r}: "
+            "leave replay_buffer_class unset or pass a subclass of AdherenceReplayBuffer. A model saved by SB3's "
+            "DQN cannot be loaded with AdherenceDQN.load; to start from its weights, build an AdherenceDQN with "
+            "the same policy and call model.set_parameters(path)."
+        )
+    if observation_space is not None:
+        dict_observations = isinstance(observation_space, spaces.Dict)
+        if dict_observations != issubclass(buffer_class, DictReplayBuffer):
+            expected = AdherenceDictReplayBuffer if dict_observations else AdherenceReplayBuffer
+            raise ValueError(
+                f"{buffer_class.__name__} does not fit the observation space {observation_space}: use "
+                f"{expected.__name__} (the default when replay_buffer_class is unset)."
+            )

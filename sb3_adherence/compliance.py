@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 from typing import Any, SupportsFloat
 
@@ -32,11 +33,13 @@ class SimulatedDriver:
 
     :param theta: probability of executing the recommendation
     :param n_actions: number of actions
+    :param source: what gives the baseline distributions, named in error messages (e.g. the policy and the env)
     """
 
-    def __init__(self, theta: float, n_actions: int) -> None:
+    def __init__(self, theta: float, n_actions: int, source: str = "the baseline policy's output") -> None:
         self.theta = check_theta(theta)
         self.n_actions = n_actions
+        self.source = source
         self.rng = np.random.default_rng()
         self.baseline_probs: np.ndarray | None = None
         self.baseline_action: int | None = None
@@ -52,10 +55,11 @@ class SimulatedDriver:
     def observe(self, baseline_probs: np.ndarray) -> int:
         """Draw the human's own choice at a newly observed state.
 
-        :param baseline_probs: the baseline distribution at that state
+        :param baseline_probs: the baseline distribution at that state (renormalized when its sum is within
+            :data:`sb3_adherence.contract.PROBS_SUM_ATOL` of 1)
         :return: the baseline action
         """
-        self.baseline_probs = check_baseline_probs(baseline_probs, self.n_actions, where="the baseline policy's output")
+        self.baseline_probs = check_baseline_probs(baseline_probs, self.n_actions, where=self.source)
         self.baseline_action = int(self.rng.choice(self.n_actions, p=self.baseline_probs))
         return self.baseline_action
 
@@ -111,7 +115,9 @@ class HumanComplianceWrapper(gym.Wrapper):
         if not callable(baseline_policy):
             raise TypeError(f"baseline_policy must be callable (observation -> probabilities), got {baseline_policy!r}")
         self.baseline_policy = baseline_policy
-        self.driver = SimulatedDriver(theta, self.n_actions)
+        # Error messages name the env, so that a bad baseline is found among several.
+        self.env_name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+        self.driver = SimulatedDriver(theta, self.n_actions, f"The output of baseline_policy on {self.env_name}")
 
     @property
     def theta(self) -> float:
@@ -120,11 +126,12 @@ class HumanComplianceWrapper(gym.Wrapper):
 
     def _baseline_probs(self, observation: Any) -> np.ndarray:
         output = self.baseline_policy(observation)
-        if np.ndim(output) == 0:
+        if isinstance(output, (numbers.Number, np.generic, np.ndarray)) and np.ndim(output) == 0:
             probs = np.zeros(self.n_actions)
-            probs[check_action(output, self.n_actions, "The action returned by baseline_policy")] = 1.0
+            what = f"The action returned by baseline_policy on {self.env_name}"
+            probs[check_action(output, self.n_actions, what)] = 1.0
             return probs
-        return np.asarray(output, dtype=np.float64)
+        return output  # SimulatedDriver.observe checks it, naming the env
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Reset the env and the human; seeding the env seeds the human too."""

@@ -17,6 +17,7 @@ This module is the one place that names these keys and checks them.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -31,7 +32,8 @@ NEXT_BASELINE_PROBS = "next_baseline_probs"
 
 REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
 
-#: Tolerance on the sum of ``next_baseline_probs``.
+#: Tolerance on the sum of ``next_baseline_probs`` (a float32 softmax is off by ~1e-7). Probabilities within it are
+#: renormalized, because numpy's sampler needs the sum to about 1e-8.
 PROBS_SUM_ATOL = 1e-5
 
 
@@ -62,14 +64,15 @@ class AdherenceSteps(NamedTuple):
 def check_theta(theta: float, name: str = "theta") -> float:
     """Return ``theta`` as a float, or raise if it is not a probability.
 
-    :param theta: a compliance level
+    :param theta: a compliance level: a real number (a bool or a string is refused, not converted)
     :param name: how to call it in the error message
     :return: ``float(theta)``
     """
-    try:
-        value = float(theta)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number in [0, 1], got {theta!r}.") from None
+    if isinstance(theta, (bool, np.bool_)) or not isinstance(theta, numbers.Real):
+        raise ValueError(
+            f"{name} must be a number in [0, 1], got {theta!r} of type {type(theta).__name__}: pass a float."
+        )
+    value = float(theta)
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"{name} must be in [0, 1] (a probability of compliance), got {value}.")
     return value
@@ -92,17 +95,23 @@ def check_discrete_action_space(action_space: spaces.Space) -> int:
 def check_action(value: Any, n_actions: int, what: str = "action") -> int:
     """Return ``value`` as an action of ``Discrete(n_actions)``, or raise (a float such as 1.7 is not truncated).
 
-    :param value: an integer, a numpy integer or a one-element array
+    :param value: an integer, a numpy integer or a one-element integer array (a bool is not an action)
     :param n_actions: the number of actions
     :param what: how to call it in the error message
     :return: the action as an int
     :raises AdherenceInfoError: (a ValueError) when ``value`` is not one integer in ``[0, n_actions)``
     """
+    # Fast path for what a well-behaved env returns (a bool is an int subclass, but not an action).
+    if type(value) is int or isinstance(value, np.integer):
+        if 0 <= value < n_actions:
+            return int(value)
     try:
         number = np.asarray(value).item()
         action = int(number)
     except (TypeError, ValueError):
         raise AdherenceInfoError(f"{what} must be a single integer action, got {value!r}.") from None
+    if isinstance(number, bool):
+        raise AdherenceInfoError(f"{what} must be an integer action, got the bool {value!r}.")
     if not 0 <= action < n_actions or action != number:
         raise AdherenceInfoError(
             f"{what} is {value!r}, outside the action space Discrete({n_actions}): "
@@ -112,25 +121,42 @@ def check_action(value: Any, n_actions: int, what: str = "action") -> int:
 
 
 def check_baseline_probs(probs: Any, n_actions: int, where: str = "baseline probabilities") -> np.ndarray:
-    """Return a baseline distribution as a float array, or raise if it is not one over ``n_actions`` actions.
+    """Return a baseline distribution as a float array summing to 1, or raise if it is not one over ``n_actions``.
 
-    :param probs: the probabilities, one per action
+    Probabilities whose sum is within :data:`PROBS_SUM_ATOL` of 1 (a float32 softmax) are renormalized.
+
+    :param probs: the probabilities, one number per action (a list, tuple or array; not strings or a dict)
     :param n_actions: the number of actions
-    :param where: how to call them in the error message
+    :param where: how to call them in the error message (the key and the env)
     :return: the probabilities as a float64 array of shape (n_actions,)
+    :raises AdherenceInfoError: (a ValueError) naming ``where`` and what is wrong
     """
-    array = np.asarray(probs, dtype=np.float64)
+    try:
+        array = np.asarray(probs)
+    except ValueError:  # a ragged list
+        raise AdherenceInfoError(
+            f"{where} must be one number per action ({n_actions} values), got {probs!r}."
+        ) from None
+    if array.dtype.kind not in "fiu":
+        raise AdherenceInfoError(
+            f"{where} must be numbers, one per action ({n_actions} values), got {probs!r} "
+            f"of type {type(probs).__name__}: return a list or array of floats."
+        )
     if array.shape != (n_actions,):
         raise AdherenceInfoError(
             f"{where} must hold one probability per action ({n_actions} values), got shape {array.shape}."
         )
-    if not np.all(np.isfinite(array)) or np.any(array < 0.0):
+    array = array.astype(np.float64)
+    total = array.sum()
+    # min() and sum() are NaN when any entry is; NaN fails both comparisons.
+    if not array.min() >= 0.0 or not np.isfinite(total):
         raise AdherenceInfoError(f"{where} must be finite and non-negative, got {array.tolist()}.")
-    if abs(array.sum() - 1.0) > PROBS_SUM_ATOL:
+    if not abs(total - 1.0) <= PROBS_SUM_ATOL:
         raise AdherenceInfoError(
-            f"{where} must sum to 1, got {array.tolist()} (sum {array.sum():.6g}). Normalize them."
+            f"{where} must sum to 1 (within {PROBS_SUM_ATOL:g}), got {array.tolist()} (sum {total:.6g}). "
+            "Normalize them."
         )
-    return array
+    return array / total
 
 
 def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> AdherenceSteps:
@@ -139,23 +165,33 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
     :param infos: one info dict per environment, as returned by ``VecEnv.step``
     :param n_actions: the size of the Discrete action space
     :return: the adherence fields
-    :raises AdherenceInfoError: naming the first field that breaks the contract and what to do
+    :raises AdherenceInfoError: naming the first field that breaks the contract, the env, and what to do
     """
     n_envs = len(infos)
     actions = np.zeros((4, n_envs), dtype=np.int64)
     probs = np.zeros((n_envs, n_actions), dtype=np.float32)
     has_probs = np.zeros(n_envs, dtype=bool)
     for env_index, info in enumerate(infos):
-        missing = [key for key in REQUIRED_KEYS if key not in info]
-        if missing:
+        try:
+            values = [info[key] for key in REQUIRED_KEYS]
+        except KeyError:
+            missing = [key for key in REQUIRED_KEYS if key not in info]
             raise AdherenceInfoError(
                 f"The step info of env {env_index} lacks {missing}: AdherenceDQN needs "
                 f"{list(REQUIRED_KEYS)} (and optionally {NEXT_BASELINE_PROBS!r}) in every step's info. "
                 "Wrap the environment in sb3_adherence.HumanComplianceWrapper(env, baseline_policy, theta) "
                 "or add these keys in its step()."
+            ) from None
+        for row, (key, value) in enumerate(zip(REQUIRED_KEYS, values, strict=True)):
+            actions[row, env_index] = check_action(value, n_actions, f"info[{key!r}] of env {env_index}")
+        recommended, baseline, executed = actions[:3, env_index]
+        if executed != recommended and executed != baseline:
+            raise AdherenceInfoError(
+                f"info[{EXECUTED_ACTION!r}] of env {env_index} is {executed}, neither the recommendation "
+                f"({recommended}) nor the human's own choice ({baseline}): the human executes one of the two. "
+                f"Report what the vehicle did after an override under another key, and keep {EXECUTED_ACTION!r} "
+                "for what the human did."
             )
-        for row, key in enumerate(REQUIRED_KEYS):
-            actions[row, env_index] = check_action(info[key], n_actions, f"info[{key!r}] of env {env_index}")
         if info.get(NEXT_BASELINE_PROBS) is not None:
             probs[env_index] = check_baseline_probs(
                 info[NEXT_BASELINE_PROBS], n_actions, where=f"info[{NEXT_BASELINE_PROBS!r}] of env {env_index}"

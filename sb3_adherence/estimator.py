@@ -37,6 +37,15 @@ class ComplianceEstimator:
         self.mode = mode
         self.forgetting = float(forgetting)
         self.initial_theta = check_theta(initial_theta, "initial_theta")
+        self.reset()
+
+    def reset(self, initial_theta: float | None = None) -> None:
+        """Forget every counted step (e.g. for another human), keeping the mode and the forgetting factor.
+
+        :param initial_theta: the new estimate before any step is counted; ``None`` keeps the current one
+        """
+        if initial_theta is not None:
+            self.initial_theta = check_theta(initial_theta, "initial_theta")
         # Weighted counts of complied and counted steps (weights decay with ``forgetting``).
         self.complied_weight = 0.0
         self.counted_weight = 0.0
@@ -73,10 +82,14 @@ class ComplianceEstimator:
         followed = executed == recommended
         informative = recommended != baseline
         counted = informative if self.mode == "informative" else np.ones_like(informative)
-        for is_counted, is_followed in zip(counted, followed, strict=True):
-            if is_counted:
-                self.complied_weight = self.forgetting * self.complied_weight + float(is_followed)
-                self.counted_weight = self.forgetting * self.counted_weight + 1.0
+        if self.forgetting == 1.0:  # the common case, without the per-step loop (the same sums, exactly)
+            self.complied_weight += float(np.count_nonzero(followed & counted))
+            self.counted_weight += float(np.count_nonzero(counted))
+        else:
+            for is_counted, is_followed in zip(counted, followed, strict=True):
+                if is_counted:
+                    self.complied_weight = self.forgetting * self.complied_weight + float(is_followed)
+                    self.counted_weight = self.forgetting * self.counted_weight + 1.0
         self.n_steps += len(recommended)
         self.n_informative += int(informative.sum())
         self.n_executed_recommended += int(followed.sum())
