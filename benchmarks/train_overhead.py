@@ -1,10 +1,16 @@
-"""Overhead of AdherenceDQN.train over DQN.train: time per gradient step on the same data, side by side.
+"""Overhead of AdherenceDQN over DQN: ``train()`` per gradient step, and ``learn()`` per env step on a fast env.
 
-Both algorithms get identical replay data (a LaneChange-sized observation, 3 actions) and identical networks;
-gradient steps are timed in alternating blocks so that machine noise hits both alike, and the ratio of medians
-is reported. Target: ratio <= 1.10.
+``train()``: both algorithms get identical replay data (a LaneChange-sized observation, 3 actions) and identical
+networks. ``learn()``: both learn, with the same hyperparameters, on the same fast env (a random finite MDP with
+a LaneChange-sized one-hot observation) with a simulated human in the loop (``HumanComplianceWrapper``), so that
+the env costs both the same and the ratio shows the algorithm's own cost (the per-step info parsing, the
+estimator, the target). Both are timed in alternating blocks so that machine noise hits both alike; the ratio of
+medians is reported. Target: ratio <= 1.10.
 
-    python benchmarks/train_overhead.py [--rounds 15] [--block 200] [--batch-size 32]
+    python benchmarks/train_overhead.py [--rounds 15] [--block 200] [--learn-rounds 9] [--learn-block 2000]
+    python benchmarks/train_overhead.py --output benchmarks/results/train_overhead.md   # the committed figures
+
+The report is printed; it is written to a file only with ``--output``.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from stable_baselines3 import DQN
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import provenance_markdown, write_report  # noqa: E402
 
-from sb3_adherence import AdherenceDQN  # noqa: E402
+from sb3_adherence import AdherenceDQN, HumanComplianceWrapper  # noqa: E402
 from sb3_adherence.tabular import FiniteMDPEnv  # noqa: E402
 
 OBS_DIM, N_ACTIONS, N_TRANSITIONS = 20, 3, 20_000
@@ -46,7 +52,8 @@ def build(algorithm_class: type, net_arch: list[int], batch_size: int) -> DQN:
 def fill(adherence: AdherenceDQN, dqn: DQN, rng: np.random.Generator) -> None:
     for _ in range(N_TRANSITIONS):
         observation, next_observation = rng.uniform(-1, 1, (2, 1, OBS_DIM)).astype(np.float32)
-        recommended, baseline, executed, next_baseline = rng.integers(N_ACTIONS, size=4)
+        recommended, baseline, next_baseline = rng.integers(N_ACTIONS, size=3)
+        executed = recommended if rng.random() < 0.5 else baseline
         probs = rng.dirichlet(np.ones(N_ACTIONS))
         reward, done = np.array([rng.normal()]), np.array([rng.random() < 0.03])
         info = {
@@ -66,13 +73,44 @@ def seconds_per_step(model: DQN, block: int, batch_size: int) -> float:
     return (time.perf_counter() - start) / block
 
 
+def fast_env(seed: int) -> HumanComplianceWrapper:
+    """A random finite MDP (episodes of ~30 steps) with a human who complies with probability 0.7."""
+    rng = np.random.default_rng(seed)
+    transitions = rng.dirichlet(np.ones(OBS_DIM), size=(OBS_DIM, N_ACTIONS)) * 0.97
+    rewards = rng.normal(size=(OBS_DIM, N_ACTIONS))
+    uniform = np.full(N_ACTIONS, 1 / N_ACTIONS)
+    return HumanComplianceWrapper(FiniteMDPEnv(transitions, rewards), lambda observation: uniform, theta=0.7)
+
+
+def time_learn(rounds: int, block: int, net_arch: list[int]) -> tuple[dict[str, float], float]:
+    """Median seconds per env step of ``learn()`` for both algorithms, and their ratio."""
+    kwargs = {"learning_starts": 1000, "policy_kwargs": {"net_arch": net_arch}, "seed": 0, "device": "cpu"}
+    models = {
+        "AdherenceDQN": AdherenceDQN("MlpPolicy", fast_env(0), **kwargs),
+        "DQN": DQN("MlpPolicy", fast_env(0), **kwargs),
+    }
+    for model in models.values():  # warm-up, past learning_starts
+        model.learn(2 * kwargs["learning_starts"])
+    times: dict[str, list[float]] = {name: [] for name in models}
+    for round_index in range(rounds):
+        names = list(models) if round_index % 2 == 0 else list(models)[::-1]
+        for name in names:
+            start = time.perf_counter()
+            models[name].learn(block, reset_num_timesteps=False)
+            times[name].append((time.perf_counter() - start) / block)
+    medians = {name: float(np.median(values)) for name, values in times.items()}
+    return medians, medians["AdherenceDQN"] / medians["DQN"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--block", type=int, default=200, help="gradient steps per timed block")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--net-arch", type=int, nargs="+", default=[128])
-    parser.add_argument("--output", default="benchmarks/results/train_overhead.md")
+    parser.add_argument("--learn-rounds", type=int, default=9)
+    parser.add_argument("--learn-block", type=int, default=2000, help="env steps per timed learn() block")
+    parser.add_argument("--output", help="write the report there (e.g. benchmarks/results/train_overhead.md)")
     args = parser.parse_args()
     th.set_num_threads(1)
 
@@ -94,19 +132,40 @@ def main() -> None:
         medians = {name: float(np.median(values)) for name, values in times.items()}
         results[label] = (medians, medians["AdherenceDQN"] / medians["DQN"])
 
+    learn_medians, learn_ratio = time_learn(args.learn_rounds, args.learn_block, args.net_arch)
+
     lines = [
-        "# AdherenceDQN.train overhead against DQN.train",
+        "# AdherenceDQN overhead against DQN: train() and learn()",
         "",
         provenance_markdown(),
         f"Batch {args.batch_size}, MLP {args.net_arch}, observation {OBS_DIM}, {N_ACTIONS} actions, one torch "
         f"thread; {args.rounds} alternating rounds of {args.block} gradient steps; medians.",
+        "",
+        "## train(), per gradient step",
         "",
         "| baseline target | AdherenceDQN (ms/step) | DQN (ms/step) | ratio |",
         "|---|---|---|---|",
     ]
     for label, (medians, ratio) in results.items():
         lines.append(f"| {label} | {medians['AdherenceDQN'] * 1e3:.3f} | {medians['DQN'] * 1e3:.3f} | {ratio:.3f} |")
-    write_report(args.output, "\n".join(lines) + "\n")
+    lines += [
+        "",
+        "## learn(), per env step",
+        "",
+        f"A random finite MDP ({OBS_DIM} states, one-hot observation, {N_ACTIONS} actions) behind "
+        "HumanComplianceWrapper (uniform baseline, theta 0.7), the same for both; SB3's default DQN settings "
+        f"(train_freq 4, batch 32) but learning_starts 1000, MLP {args.net_arch}; {args.learn_rounds} alternating "
+        f"rounds of learn({args.learn_block}, reset_num_timesteps=False) after a warm-up of 2000 steps; medians.",
+        "",
+        "| AdherenceDQN (ms/step) | DQN (ms/step) | ratio |",
+        "|---|---|---|",
+        f"| {learn_medians['AdherenceDQN'] * 1e3:.3f} | {learn_medians['DQN'] * 1e3:.3f} | {learn_ratio:.3f} |",
+    ]
+    report = "\n".join(lines) + "\n"
+    if args.output:
+        write_report(args.output, report)
+    else:
+        print(report)
 
 
 if __name__ == "__main__":

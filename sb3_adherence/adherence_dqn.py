@@ -257,7 +257,7 @@ class AdherenceDQN(DQN):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
         steps = replay_buffer.last_steps  # type: ignore[attr-defined]  (an AdherenceReplayBuffer, see __init__)
         self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
-        self.n_finished_episodes += int(np.sum(dones))
+        self.n_finished_episodes += int(np.count_nonzero(dones))
 
     def _on_step(self) -> None:
         super()._on_step()

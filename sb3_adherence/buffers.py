@@ -106,7 +106,7 @@ class AdherenceReplayBuffer(ReplayBuffer):
                 "or add the probabilities."
             )
         recommended = np.asarray(action).reshape(self.n_envs)
-        if not np.array_equal(recommended, steps.recommended_actions):
+        if (recommended != steps.recommended_actions).any():
             raise ValueError(
                 f"info['recommended_action'] {steps.recommended_actions.tolist()} differs from the action given to "
                 f"the env {recommended.tolist()}: the compliance wrapper must be the outermost wrapper that "

@@ -131,6 +131,25 @@ def check_baseline_probs(probs: Any, n_actions: int, where: str = "baseline prob
     :return: the probabilities as a float64 array of shape (n_actions,)
     :raises AdherenceInfoError: (a ValueError) naming ``where`` and what is wrong
     """
+    # Fast path (what the compliance wrapper and LaneChange-v0 give): skip the conversions and checks of the type.
+    if type(probs) is np.ndarray and probs.dtype == np.float64 and probs.shape == (n_actions,):
+        array = probs
+    else:
+        array = _as_probability_array(probs, n_actions, where)
+    values = array.tolist()  # Python's sum and min are faster than numpy's on a few values
+    total = sum(values)
+    # A NaN or an infinity makes the sum fail the comparison.
+    if min(values) >= 0.0 and abs(total - 1.0) <= PROBS_SUM_ATOL:
+        return array if total == 1.0 else array / total
+    if not np.all(np.isfinite(array)) or np.any(array < 0.0):
+        raise AdherenceInfoError(f"{where} must be finite and non-negative, got {values}.")
+    raise AdherenceInfoError(
+        f"{where} must sum to 1 (within {PROBS_SUM_ATOL:g}), got {values} (sum {total:.6g}). Normalize them."
+    )
+
+
+def _as_probability_array(probs: Any, n_actions: int, where: str) -> np.ndarray:
+    """``probs`` as a float64 array of shape (n_actions,), or an error that names ``where`` and what it got."""
     try:
         array = np.asarray(probs)
     except ValueError:  # a ragged list
@@ -146,17 +165,7 @@ def check_baseline_probs(probs: Any, n_actions: int, where: str = "baseline prob
         raise AdherenceInfoError(
             f"{where} must hold one probability per action ({n_actions} values), got shape {array.shape}."
         )
-    array = array.astype(np.float64)
-    total = array.sum()
-    # min() and sum() are NaN when any entry is; NaN fails both comparisons.
-    if not array.min() >= 0.0 or not np.isfinite(total):
-        raise AdherenceInfoError(f"{where} must be finite and non-negative, got {array.tolist()}.")
-    if not abs(total - 1.0) <= PROBS_SUM_ATOL:
-        raise AdherenceInfoError(
-            f"{where} must sum to 1 (within {PROBS_SUM_ATOL:g}), got {array.tolist()} (sum {total:.6g}). "
-            "Normalize them."
-        )
-    return array / total
+    return array.astype(np.float64)
 
 
 def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> AdherenceSteps:
@@ -167,10 +176,10 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
     :return: the adherence fields
     :raises AdherenceInfoError: naming the first field that breaks the contract, the env, and what to do
     """
-    n_envs = len(infos)
-    actions = np.zeros((4, n_envs), dtype=np.int64)
-    probs = np.zeros((n_envs, n_actions), dtype=np.float32)
-    has_probs = np.zeros(n_envs, dtype=bool)
+    # Called at every step of training: plain Python on the few values of each env, numpy once at the end.
+    actions = []
+    probs = []
+    has_probs = []
     for env_index, info in enumerate(infos):
         try:
             values = [info[key] for key in REQUIRED_KEYS]
@@ -182,9 +191,10 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
                 "Wrap the environment in sb3_adherence.HumanComplianceWrapper(env, baseline_policy, theta) "
                 "or add these keys in its step()."
             ) from None
-        for row, (key, value) in enumerate(zip(REQUIRED_KEYS, values, strict=True)):
-            actions[row, env_index] = check_action(value, n_actions, f"info[{key!r}] of env {env_index}")
-        recommended, baseline, executed = actions[:3, env_index]
+        for row, value in enumerate(values):
+            if not (type(value) is int and 0 <= value < n_actions):
+                values[row] = check_action(value, n_actions, f"info[{REQUIRED_KEYS[row]!r}] of env {env_index}")
+        recommended, baseline, executed, next_baseline = values
         if executed != recommended and executed != baseline:
             raise AdherenceInfoError(
                 f"info[{EXECUTED_ACTION!r}] of env {env_index} is {executed}, neither the recommendation "
@@ -192,11 +202,19 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
                 f"Report what the vehicle did after an override under another key, and keep {EXECUTED_ACTION!r} "
                 "for what the human did."
             )
-        if info.get(NEXT_BASELINE_PROBS) is not None:
-            probs[env_index] = check_baseline_probs(
-                info[NEXT_BASELINE_PROBS], n_actions, where=f"info[{NEXT_BASELINE_PROBS!r}] of env {env_index}"
-            )
-            has_probs[env_index] = True
+        actions.append(values)
+        given_probs = info.get(NEXT_BASELINE_PROBS)
+        if given_probs is not None:
+            where = f"info[{NEXT_BASELINE_PROBS!r}] of env {env_index}"
+            probs.append(check_baseline_probs(given_probs, n_actions, where))
         else:
-            probs[env_index, actions[3, env_index]] = 1.0
-    return AdherenceSteps(*actions, next_baseline_probs=probs, has_probs=has_probs)
+            one_hot = np.zeros(n_actions)
+            one_hot[next_baseline] = 1.0
+            probs.append(one_hot)
+        has_probs.append(given_probs is not None)
+    columns = np.array(actions, dtype=np.int64).reshape(len(infos), 4).T
+    return AdherenceSteps(
+        *columns,
+        next_baseline_probs=np.array(probs, dtype=np.float32).reshape(len(infos), n_actions),
+        has_probs=np.array(has_probs, dtype=bool),
+    )

@@ -78,18 +78,15 @@ class ComplianceEstimator:
         :param baseline: the human's own choices at the same states
         :param executed: the executed actions
         """
-        recommended, baseline, executed = (np.asarray(a).reshape(-1) for a in (recommended, baseline, executed))
-        followed = executed == recommended
-        informative = recommended != baseline
-        counted = informative if self.mode == "informative" else np.ones_like(informative)
-        if self.forgetting == 1.0:  # the common case, without the per-step loop (the same sums, exactly)
-            self.complied_weight += float(np.count_nonzero(followed & counted))
-            self.counted_weight += float(np.count_nonzero(counted))
-        else:
-            for is_counted, is_followed in zip(counted, followed, strict=True):
-                if is_counted:
-                    self.complied_weight = self.forgetting * self.complied_weight + float(is_followed)
-                    self.counted_weight = self.forgetting * self.counted_weight + 1.0
-        self.n_steps += len(recommended)
-        self.n_informative += int(informative.sum())
-        self.n_executed_recommended += int(followed.sum())
+        # Called at every training step with a few envs: a loop over Python ints is faster than numpy here.
+        steps = zip(*(np.asarray(a).reshape(-1).tolist() for a in (recommended, baseline, executed)), strict=True)
+        count_all = self.mode == "paper"
+        for recommended_action, baseline_action, executed_action in steps:
+            followed = executed_action == recommended_action
+            informative = recommended_action != baseline_action
+            if informative or count_all:
+                self.complied_weight = self.forgetting * self.complied_weight + float(followed)
+                self.counted_weight = self.forgetting * self.counted_weight + 1.0
+            self.n_steps += 1
+            self.n_informative += informative
+            self.n_executed_recommended += followed
