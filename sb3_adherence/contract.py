@@ -107,11 +107,11 @@ def check_action(value: Any, n_actions: int, what: str = "action") -> int:
             return int(value)
     try:
         number = np.asarray(value).item()
-        action = int(number)
-    except (TypeError, ValueError):
-        raise AdherenceInfoError(f"{what} must be a single integer action, got {value!r}.") from None
-    if isinstance(number, bool):
-        raise AdherenceInfoError(f"{what} must be an integer action, got the bool {value!r}.")
+    except (TypeError, ValueError):  # not one element
+        number = None
+    if isinstance(number, bool) or not isinstance(number, (int, float)) or not np.isfinite(number):
+        raise AdherenceInfoError(f"{what} must be a single integer action, got {value!r}.")
+    action = int(number)
     if not 0 <= action < n_actions or action != number:
         raise AdherenceInfoError(
             f"{what} is {value!r}, outside the action space Discrete({n_actions}): "

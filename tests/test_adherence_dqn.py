@@ -1,6 +1,7 @@
 """AdherenceDQN as an SB3 algorithm: the target, save/load, the buffer, vectorized envs, logging, exploration."""
 
 import glob
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -239,3 +240,44 @@ def test_exact_solver_matches_hand_computation():
     q = solve_adherence_q(SHORTCUT_TRANSITIONS, SHORTCUT_REWARDS, SHORTCUT_BASELINE, 0.5, 0.9)
     # V(shortcut) = 0.5 * 2 + 0.5 * (0.8 * -1 + 0.1 * 2 + 0.1 * -1) = 0.65; Q(start, shortcut) = 0.9 * 0.65
     assert q[0, 1] == pytest.approx(0.585)
+
+
+def test_decay_counter_restarts_with_reset_num_timesteps_like_sb3_schedules():
+    """Issue 10, item 8: SB3's schedules restart with learn(reset_num_timesteps=True); so does the decay."""
+    model = AdherenceDQN("MlpPolicy", shortcut_env(0.5), exploration_decay=0.9, exploration_final_eps=0.01, **SMALL)
+    model.learn(100)
+    first = model.n_finished_episodes
+    model.learn(60, reset_num_timesteps=False)
+    assert model.n_finished_episodes > first  # continued
+    continued = model.n_finished_episodes
+    model.learn(60)  # reset_num_timesteps=True: a new run, epsilon decays from exploration_initial_eps again
+    assert 0 < model.n_finished_episodes < continued
+    assert model.exploration_rate == pytest.approx(max(0.01, 0.9**model.n_finished_episodes))
+    # The compliance estimate describes the human, not the run: it is kept.
+    assert model.compliance_estimator.n_steps == 220
+
+
+def test_reset_compliance_estimate_for_another_driver():
+    """Issue 10, item 8: a model moved to another driver forgets the old driver's theta_hat."""
+    model = AdherenceDQN("MlpPolicy", shortcut_env(0.95), **SMALL).learn(400)
+    assert model.theta_hat > 0.8
+    model.reset_compliance_estimate()
+    assert model.theta_hat == 0.5 and model.compliance_estimator.n_steps == 0
+    model.reset_compliance_estimate(initial_theta=0.3)
+    assert model.theta_hat == 0.3
+    model.set_env(shortcut_env(0.05))
+    model.learn(400, reset_num_timesteps=False)
+    assert model.theta_hat < 0.2  # the new driver's level alone, not a mix with the old one
+    with pytest.raises(ValueError, match="initial_theta"):
+        model.reset_compliance_estimate(initial_theta=1.5)
+
+
+def test_warning_when_no_gradient_step_will_be_taken():
+    model = AdherenceDQN("MlpPolicy", shortcut_env(0.5), **{**SMALL, "learning_starts": 100})
+    with pytest.warns(UserWarning, match="ends at 100 steps.*no gradient step will be taken"):
+        model.learn(100)
+    assert model._n_updates == 0  # the warning told the truth
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.learn(60, reset_num_timesteps=False)  # continues to 160 > learning_starts: no warning
+    assert model._n_updates > 0
