@@ -12,10 +12,24 @@ of the command line unchanged::
 
 Importing this module imports ``sb3_adherence``, which registers ``LaneChange-v0``: that matters for
 ``record_video``, which has no ``--gym-packages`` option.
+
+Two things rl_zoo3 does that look wrong but are not:
+
+- Without a display server, SDL (behind pygame) probes Wayland first and prints
+  ``error: XDG_RUNTIME_DIR is invalid or not set in the environment.`` before falling back to its offscreen driver,
+  which renders correctly. ``record_video`` here asks for the offscreen driver directly when there is no display
+  (and ``SDL_VIDEODRIVER`` is unset), so the message does not appear; the frames are the same.
+- ``-optimize`` writes its report to ``<log folder>/<algo>/report_<env>_..._<unix second>.csv`` (and ``.pkl``)
+  when the worker ends, so workers of one study that end in the same second write the same file. Nothing is lost:
+  each report is a snapshot of the whole shared study (every worker's trials) read from ``--storage``, so the one
+  written last holds every trial finished by then. The study in ``--storage`` is the record
+  (``optuna.load_study(study_name=..., storage=...).trials_dataframe()``); give each worker its own ``-f`` to keep
+  one report per worker.
 """
 
 from __future__ import annotations
 
+import os
 import runpy
 import sys
 from collections.abc import Callable, Sequence
@@ -42,8 +56,20 @@ def register_with_rl_zoo3() -> None:
         converters[ALGO_NAME] = convert_adherence_dqn_params
 
 
+def use_offscreen_video_without_display() -> None:
+    """Select SDL's offscreen video driver when there is no display server and no driver was chosen.
+
+    SDL would pick it anyway, after printing a misleading XDG_RUNTIME_DIR error while probing Wayland. Not
+    ``dummy``: that driver renders black frames.
+    """
+    has_display = any(os.environ.get(name) for name in ("DISPLAY", "WAYLAND_DISPLAY"))
+    if not has_display and "SDL_VIDEODRIVER" not in os.environ:
+        os.environ["SDL_VIDEODRIVER"] = "offscreen"
+
+
 def record_video() -> None:
     """Run rl_zoo3's ``record_video`` script, whose code lives under ``if __name__ == "__main__"``."""
+    use_offscreen_video_without_display()
     runpy.run_module("rl_zoo3.record_video", run_name="__main__")
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import optuna
+import pandas as pd
 import pytest
 import rl_zoo3.exp_manager
 import yaml
@@ -73,18 +74,29 @@ def lane_change_problem() -> str | None:
     return None
 
 
-def run_zoo(*args: str) -> subprocess.CompletedProcess:
-    """Run ``python -m sb3_adherence.zoo *args`` and fail with its output when it fails."""
+def start_zoo(*args: str, unset: tuple[str, ...] = ()) -> subprocess.Popen:
+    """Start ``python -m sb3_adherence.zoo *args`` (without the environment variables ``unset``)."""
     pythonpath = os.pathsep.join(filter(None, [str(TESTS_DIR), os.environ.get("PYTHONPATH")]))
-    result = subprocess.run(
+    environment = {name: value for name, value in os.environ.items() if name not in unset}
+    return subprocess.Popen(
         [sys.executable, "-m", "sb3_adherence.zoo", *args],
-        env={**os.environ, "PYTHONPATH": pythonpath},
-        capture_output=True,
+        env={**environment, "PYTHONPATH": pythonpath},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=SUBPROCESS_TIMEOUT_S,
     )
-    assert result.returncode == 0, f"zoo {args[0]} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
-    return result
+
+
+def finish_zoo(process: subprocess.Popen) -> subprocess.CompletedProcess:
+    """Wait for a started launcher and fail with its output when it fails."""
+    stdout, stderr = process.communicate(timeout=SUBPROCESS_TIMEOUT_S)
+    assert process.returncode == 0, f"zoo {process.args[3]} failed:\n{stdout[-3000:]}\n{stderr[-3000:]}"
+    return subprocess.CompletedProcess(process.args, process.returncode, stdout, stderr)
+
+
+def run_zoo(*args: str, unset: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    """Run ``python -m sb3_adherence.zoo *args`` and fail with its output when it fails."""
+    return finish_zoo(start_zoo(*args, unset=unset))
 
 
 def small_env_args(log_folder: Path) -> list[str]:
@@ -140,18 +152,27 @@ def test_enjoy_runs_the_trained_model(small_env_run: Path) -> None:
     assert "Episode Reward" in result.stdout
 
 
-def test_optimize_stores_trials_in_a_shared_journal_study(tmp_path: Path) -> None:
+def test_optimize_workers_share_a_journal_study_and_its_report(tmp_path: Path) -> None:
+    """Two workers started together share one study; the report written last holds both workers' trials.
+
+    Issue 10: workers that end in the same second write the same report file (rl_zoo3 names it by the second);
+    this shows that nothing is lost (see the sb3_adherence.zoo docstring).
+    """
     storage_path = tmp_path / "study.log"
     study_args = ["--storage", str(storage_path), "--study-name", "s"]
-    run_zoo(
-        "train", *small_env_args(tmp_path), "-optimize", "--n-trials", "2", "--n-jobs", "1", *study_args,
+    worker_args = (
+        "train", *small_env_args(tmp_path), "-optimize", "--n-trials", "1", "--n-jobs", "1", *study_args,
         "--eval-episodes", "2", "--no-optim-plots",
     )  # fmt: skip
+    for worker in [start_zoo(*worker_args) for _ in range(2)]:
+        finish_zoo(worker)
     storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(storage_path)))
     study = optuna.load_study(study_name="s", storage=storage)
     assert len(study.trials) == 2
     finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     assert all(trial.state in finished for trial in study.trials)
+    latest_report = max((tmp_path / "adherence_dqn").glob("report_*.csv"), key=lambda path: path.stat().st_mtime)
+    assert sorted(pd.read_csv(latest_report)["number"]) == [0, 1]
 
     # --trial-id retrains with a stored trial's params through the registered converter (rl_zoo3 ignores id 0).
     run_zoo("train", *small_env_args(tmp_path), *study_args, "--trial-id", "1", "--eval-freq", "-1", "-n", "100")
@@ -283,10 +304,33 @@ def test_paper_config_trains_and_records_a_video_on_lane_change(tmp_path: Path) 
     assert {"adherence/theta_hat", "episode/travel_time", "episode/reward_speed"} <= tags
 
     # record_video has no --gym-packages: LaneChange-v0 is registered by the launcher's `import sb3_adherence`.
-    run_zoo("record_video", *common, "-n", "20", "-o", str(tmp_path / "videos"))
+    headless = ("DISPLAY", "WAYLAND_DISPLAY", "XDG_RUNTIME_DIR", "SDL_VIDEODRIVER")
+    recording = run_zoo("record_video", *common, "-n", "20", "-o", str(tmp_path / "videos"), unset=headless)
+    # Issue 10: SDL's misleading "error: XDG_RUNTIME_DIR is invalid or not set" without a display server.
+    assert "XDG_RUNTIME_DIR" not in recording.stdout + recording.stderr
     import imageio.v3 as iio
 
     (video_path,) = (tmp_path / "videos").glob("*.mp4")
     frames = iio.imread(video_path)
     assert frames.shape[0] >= 20
     assert frames.mean() > 10  # not the black frames of SDL_VIDEODRIVER=dummy
+
+
+@pytest.mark.parametrize(
+    "environment, driver",
+    [
+        ({}, "offscreen"),
+        ({"DISPLAY": ":0"}, None),
+        ({"WAYLAND_DISPLAY": "wayland-0"}, None),
+        ({"SDL_VIDEODRIVER": "x11"}, "x11"),
+    ],
+)
+def test_offscreen_video_only_without_a_display(environment, driver, monkeypatch: pytest.MonkeyPatch) -> None:
+    from sb3_adherence.zoo import use_offscreen_video_without_display
+
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in environment.items():
+        monkeypatch.setenv(name, value)
+    use_offscreen_video_without_display()
+    assert os.environ.get("SDL_VIDEODRIVER") == driver
