@@ -3,7 +3,7 @@
     python -m sb3_adherence.demo [--timesteps 20000] [--theta 0.5] [--tensorboard-log logs/tb]
 
 Trains with the ``zoo_configs/tuned`` hyperparameters (fewer steps), leaves tensorboard logs
-(``tensorboard --logdir logs/tb``), then compares on seeded test episodes the driver alone with the driver
+(``.venv/bin/tensorboard --logdir logs/tb``), then compares on seeded test episodes the driver alone with the driver
 receiving the learnt recommendations, and prints theta_hat against the true compliance level.
 """
 
@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_adherence import AdherenceDQN
-from sb3_adherence.callbacks import EpisodeMetricsCallback
+from sb3_adherence.callbacks import EpisodeMetricsCallback, ProgressLineCallback
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_episodes
 
 ENV_ID = "LaneChange-v0"
@@ -57,8 +57,9 @@ def main(argv: list[str] | None = None) -> None:
     model = AdherenceDQN(
         "MlpPolicy", gym.make(ENV_ID, **env_kwargs), tensorboard_log=args.tensorboard_log, seed=args.seed, **kwargs
     )
-    # Per-episode travel time, speed and reward components go to tensorboard next to theta_hat.
-    model.learn(args.timesteps, callback=EpisodeMetricsCallback(), tb_log_name="AdherenceDQN")
+    # Per-episode travel time, speed and reward components go to tensorboard next to theta_hat; a progress
+    # line every 10% of the steps goes to the terminal.
+    model.learn(args.timesteps, callback=[EpisodeMetricsCallback(), ProgressLineCallback()], tb_log_name="AdherenceDQN")
     model.save(args.save)
     print(f"... done in {time.perf_counter() - started:.0f} s; model saved to {args.save}")
 
@@ -75,16 +76,16 @@ def main(argv: list[str] | None = None) -> None:
         recommendations.append(action)
         return action
 
+    print(f"\nEvaluating on {args.test_episodes} seeded test episodes, the driver alone and with recommendations ...")
     alone = run_episodes(lambda observation: 1, gym.make(ENV_ID, **{**env_kwargs, "theta": 0.0}), seeds)
     assisted = run_episodes(recommend, gym.make(ENV_ID, **env_kwargs), seeds)
-    print(f"\nOn {args.test_episodes} seeded test episodes:")
     print(f"  driver alone        : {summarize(alone)}")
     print(f"  with recommendations: {summarize(assisted)}")
     change = summary_mean(assisted, "travel_time") / summary_mean(alone, "travel_time") - 1
     counts = np.bincount(recommendations, minlength=3) / len(recommendations)
     shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(ACTION_NAMES, counts, strict=True))
     print(f"  travel time {change:+.1%} with recommendations; recommended: {shares}")
-    print(f"\nTensorboard logs: tensorboard --logdir {args.tensorboard_log}")
+    print(f"\nTensorboard logs: .venv/bin/tensorboard --logdir {args.tensorboard_log}")
 
 
 if __name__ == "__main__":
