@@ -30,16 +30,16 @@ from common import provenance_markdown, write_report  # noqa: E402
 from sb3_adherence import AdherenceDQN, HumanComplianceWrapper  # noqa: E402
 from sb3_adherence.tabular import FiniteMDPEnv  # noqa: E402
 
-OBS_DIM, N_ACTIONS, N_TRANSITIONS = 20, 3, 20_000
+OBS_DIM, N_ACTIONS = 20, 3
 
 
-def build(algorithm_class: type, net_arch: list[int], batch_size: int) -> DQN:
+def build(algorithm_class: type, net_arch: list[int], batch_size: int, n_transitions: int) -> DQN:
     # Only the spaces matter here: a finite MDP with OBS_DIM states has a one-hot observation of that size.
     env = FiniteMDPEnv(np.zeros((OBS_DIM, N_ACTIONS, OBS_DIM)), np.zeros((OBS_DIM, N_ACTIONS)))
     model = algorithm_class(
         "MlpPolicy",
         env,
-        buffer_size=N_TRANSITIONS,
+        buffer_size=n_transitions,
         batch_size=batch_size,
         policy_kwargs={"net_arch": net_arch},
         seed=0,
@@ -50,7 +50,7 @@ def build(algorithm_class: type, net_arch: list[int], batch_size: int) -> DQN:
 
 
 def fill(adherence: AdherenceDQN, dqn: DQN, rng: np.random.Generator) -> None:
-    for _ in range(N_TRANSITIONS):
+    for _ in range(adherence.buffer_size):
         observation, next_observation = rng.uniform(-1, 1, (2, 1, OBS_DIM)).astype(np.float32)
         recommended, baseline, next_baseline = rng.integers(N_ACTIONS, size=3)
         executed = recommended if rng.random() < 0.5 else baseline
@@ -82,9 +82,9 @@ def fast_env(seed: int) -> HumanComplianceWrapper:
     return HumanComplianceWrapper(FiniteMDPEnv(transitions, rewards), lambda observation: uniform, theta=0.7)
 
 
-def time_learn(rounds: int, block: int, net_arch: list[int]) -> tuple[dict[str, float], float]:
+def time_learn(rounds: int, block: int, net_arch: list[int], learning_starts: int) -> tuple[dict[str, float], float]:
     """Median seconds per env step of ``learn()`` for both algorithms, and their ratio."""
-    kwargs = {"learning_starts": 1000, "policy_kwargs": {"net_arch": net_arch}, "seed": 0, "device": "cpu"}
+    kwargs = {"learning_starts": learning_starts, "policy_kwargs": {"net_arch": net_arch}, "seed": 0, "device": "cpu"}
     models = {
         "AdherenceDQN": AdherenceDQN("MlpPolicy", fast_env(0), **kwargs),
         "DQN": DQN("MlpPolicy", fast_env(0), **kwargs),
@@ -108,17 +108,19 @@ def main() -> None:
     parser.add_argument("--block", type=int, default=200, help="gradient steps per timed block")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--net-arch", type=int, nargs="+", default=[128])
+    parser.add_argument("--transitions", type=int, default=20_000, help="replay data for the train() timing")
     parser.add_argument("--learn-rounds", type=int, default=9)
     parser.add_argument("--learn-block", type=int, default=2000, help="env steps per timed learn() block")
+    parser.add_argument("--learning-starts", type=int, default=1000, help="of learn(); warm-up: twice this")
     parser.add_argument("--output", help="write the report there (e.g. benchmarks/results/train_overhead.md)")
     args = parser.parse_args()
     th.set_num_threads(1)
 
     rng = np.random.default_rng(0)
-    dqn = build(DQN, args.net_arch, args.batch_size)
+    dqn = build(DQN, args.net_arch, args.batch_size, args.transitions)
     results = {}
     for label, options in (("expected", None), ("sampled", "sampled")):
-        adherence = build(AdherenceDQN, args.net_arch, args.batch_size)
+        adherence = build(AdherenceDQN, args.net_arch, args.batch_size, args.transitions)
         adherence.baseline_target = options
         dqn.replay_buffer.reset()
         fill(adherence, dqn, rng)
@@ -132,7 +134,7 @@ def main() -> None:
         medians = {name: float(np.median(values)) for name, values in times.items()}
         results[label] = (medians, medians["AdherenceDQN"] / medians["DQN"])
 
-    learn_medians, learn_ratio = time_learn(args.learn_rounds, args.learn_block, args.net_arch)
+    learn_medians, learn_ratio = time_learn(args.learn_rounds, args.learn_block, args.net_arch, args.learning_starts)
 
     lines = [
         "# AdherenceDQN overhead against DQN: train() and learn()",
@@ -154,8 +156,9 @@ def main() -> None:
         "",
         f"A random finite MDP ({OBS_DIM} states, one-hot observation, {N_ACTIONS} actions) behind "
         "HumanComplianceWrapper (uniform baseline, theta 0.7), the same for both; SB3's default DQN settings "
-        f"(train_freq 4, batch 32) but learning_starts 1000, MLP {args.net_arch}; {args.learn_rounds} alternating "
-        f"rounds of learn({args.learn_block}, reset_num_timesteps=False) after a warm-up of 2000 steps; medians.",
+        f"(train_freq 4, batch 32) but learning_starts {args.learning_starts}, MLP {args.net_arch}; "
+        f"{args.learn_rounds} alternating rounds of learn({args.learn_block}, reset_num_timesteps=False) after a "
+        f"warm-up of {2 * args.learning_starts} steps; medians.",
         "",
         "| AdherenceDQN (ms/step) | DQN (ms/step) | ratio |",
         "|---|---|---|",

@@ -255,7 +255,7 @@ class AdherenceDQN(DQN):
     ) -> None:
         # The buffer checks the infos against the contract and keeps the parsed fields of this step.
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-        steps = replay_buffer.last_steps  # type: ignore[attr-defined]  (an AdherenceReplayBuffer, see __init__)
+        steps = replay_buffer.last_steps  # type: ignore[attr-defined]  (an AdherenceReplayBuffer, see _setup_model)
         self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
         self.n_finished_episodes += int(np.count_nonzero(dones))
 

@@ -26,6 +26,8 @@ ALGORITHMS = [DQN, AdherenceDQN]
 SMALL = {"learning_starts": 50, "buffer_size": 1000, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
 THETA = 0.7
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def human(env: gym.Env) -> HumanComplianceWrapper:
     """The simulated human of the issue: uniform baseline, theta 0.7."""
@@ -49,15 +51,6 @@ def vec_env_for(algorithm: type, make_env, n_envs: int):
 
 def parameters_equal(first, second) -> bool:
     return all(th.equal(a, b) for a, b in zip(first.parameters(), second.parameters(), strict=True))
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """The image networks here are small: several torch threads only fight over a shared CPU (100x slower)."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 @pytest.fixture(params=ALGORITHMS, ids=lambda algorithm: algorithm.__name__)

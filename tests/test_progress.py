@@ -10,6 +10,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.callbacks import ProgressLineCallback
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 SMALL = {"learning_starts": 20, "policy_kwargs": {"net_arch": [8]}, "buffer_size": 500, "seed": 0}
 
 
@@ -35,3 +37,18 @@ def test_continued_runs_vectorized_envs_and_any_sb3_algorithm():
     assert "theta_hat" not in output.getvalue()
     with pytest.raises(ValueError, match="n_lines"):
         ProgressLineCallback(n_lines=0)
+
+
+def test_demo_prints_progress_and_a_tensorboard_command_that_exists(tmp_path, capsys):
+    """Issue 10: `make demo` printed nothing while training, and a `tensorboard` that was not on PATH."""
+    from sb3_adherence import demo
+
+    demo.main(
+        ["--timesteps", "300", "--test-episodes", "1", "--save", str(tmp_path / "model.zip")]
+        + ["--tensorboard-log", str(tmp_path / "tb")]
+    )
+    output = capsys.readouterr().out
+    progress = [line for line in output.splitlines() if " steps (" in line]
+    assert [line.split(" steps")[0].strip() for line in progress] == [f"{step}/300" for step in range(30, 301, 30)]
+    assert "Evaluating on 1 seeded test episodes" in output
+    assert f"Tensorboard logs: .venv/bin/tensorboard --logdir {tmp_path / 'tb'}" in output

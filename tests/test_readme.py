@@ -11,7 +11,6 @@ import shlex
 from pathlib import Path
 
 import pytest
-import torch as th
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
@@ -29,14 +28,10 @@ def test_the_readme_has_python_blocks():
 
 
 @pytest.mark.parametrize("index", range(len(PYTHON_BLOCKS)))
+@pytest.mark.usefixtures("one_torch_thread")
 def test_python_block_runs_on_its_own(index, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    threads = th.get_num_threads()
-    th.set_num_threads(1)  # small networks: one thread is much faster on a shared CPU
-    try:
-        exec(compile(PYTHON_BLOCKS[index], f"README.md python block {index}", "exec"), {"__name__": "__readme__"})
-    finally:
-        th.set_num_threads(threads)
+    exec(compile(PYTHON_BLOCKS[index], f"README.md python block {index}", "exec"), {"__name__": "__readme__"})
 
 
 def shell_commands() -> list[list[str]]:
