@@ -7,7 +7,7 @@ when the environment is made).
 import gymnasium as gym
 
 from sb3_adherence.adherence_dqn import AdherenceDQN
-from sb3_adherence.buffers import AdherenceReplayBuffer, AdherenceReplayBufferSamples
+from sb3_adherence.buffers import AdherenceDictReplayBuffer, AdherenceReplayBuffer, AdherenceReplayBufferSamples
 from sb3_adherence.compliance import HumanComplianceWrapper, SimulatedDriver
 from sb3_adherence.contract import AdherenceInfoError
 from sb3_adherence.estimator import ComplianceEstimator
@@ -19,6 +19,7 @@ if "LaneChange-v0" not in gym.registry:
 
 __all__ = [
     "AdherenceDQN",
+    "AdherenceDictReplayBuffer",
     "AdherenceInfoError",
     "AdherenceReplayBuffer",
     "AdherenceReplayBufferSamples",

@@ -266,3 +266,15 @@ def test_a_dqn_replay_buffer_is_refused_and_the_own_buffer_kept(tmp_path):
         model.load_replay_buffer(tmp_path / "dqn_buffer.pkl")
     assert model.replay_buffer is own
     model.learn(10, reset_num_timesteps=False)
+
+
+def test_a_buffer_that_does_not_fit_the_observation_space_is_refused():
+    from stable_baselines3.common.envs import SimpleMultiObsEnv
+
+    from sb3_adherence import AdherenceDictReplayBuffer, AdherenceReplayBuffer
+
+    dict_env = HumanComplianceWrapper(SimpleMultiObsEnv(), lambda observation: [0.25] * 4, 0.5)
+    with pytest.raises(ValueError, match="does not fit the observation space.*use AdherenceDictReplayBuffer"):
+        AdherenceDQN("MultiInputPolicy", dict_env, replay_buffer_class=AdherenceReplayBuffer)
+    with pytest.raises(ValueError, match="does not fit the observation space.*use AdherenceReplayBuffer"):
+        AdherenceDQN("MlpPolicy", shortcut_env(0.5), replay_buffer_class=AdherenceDictReplayBuffer)
