@@ -82,8 +82,10 @@ def fast_env(seed: int) -> HumanComplianceWrapper:
     return HumanComplianceWrapper(FiniteMDPEnv(transitions, rewards), lambda observation: uniform, theta=0.7)
 
 
-def time_learn(rounds: int, block: int, net_arch: list[int], learning_starts: int) -> tuple[dict[str, float], float]:
-    """Median seconds per env step of ``learn()`` for both algorithms, and their ratio."""
+def time_learn(
+    rounds: int, block: int, net_arch: list[int], learning_starts: int
+) -> tuple[dict[str, float], float, np.ndarray]:
+    """Median seconds per env step of ``learn()`` for both algorithms, their ratio, the quartiles of round ratios."""
     kwargs = {"learning_starts": learning_starts, "policy_kwargs": {"net_arch": net_arch}, "seed": 0, "device": "cpu"}
     models = {
         "AdherenceDQN": AdherenceDQN("MlpPolicy", fast_env(0), **kwargs),
@@ -99,7 +101,8 @@ def time_learn(rounds: int, block: int, net_arch: list[int], learning_starts: in
             models[name].learn(block, reset_num_timesteps=False)
             times[name].append((time.perf_counter() - start) / block)
     medians = {name: float(np.median(values)) for name, values in times.items()}
-    return medians, medians["AdherenceDQN"] / medians["DQN"]
+    round_ratios = np.array(times["AdherenceDQN"]) / np.array(times["DQN"])
+    return medians, medians["AdherenceDQN"] / medians["DQN"], np.percentile(round_ratios, [25, 75])
 
 
 def main() -> None:
@@ -115,6 +118,7 @@ def main() -> None:
     parser.add_argument("--output", help="write the report there (e.g. benchmarks/results/train_overhead.md)")
     args = parser.parse_args()
     th.set_num_threads(1)
+    load_at_start = os.getloadavg()[0]
 
     rng = np.random.default_rng(0)
     dqn = build(DQN, args.net_arch, args.batch_size, args.transitions)
@@ -134,12 +138,18 @@ def main() -> None:
         medians = {name: float(np.median(values)) for name, values in times.items()}
         results[label] = (medians, medians["AdherenceDQN"] / medians["DQN"])
 
-    learn_medians, learn_ratio = time_learn(args.learn_rounds, args.learn_block, args.net_arch, args.learning_starts)
+    learn_medians, learn_ratio, learn_quartiles = time_learn(
+        args.learn_rounds, args.learn_block, args.net_arch, args.learning_starts
+    )
 
     lines = [
         "# AdherenceDQN overhead against DQN: train() and learn()",
         "",
         provenance_markdown(),
+        # Other processes share the cores: the ratios hold, the absolute times do not.
+        f"1-minute load average: {load_at_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
+        f"({os.cpu_count()} cores).",
+        "",
         f"Batch {args.batch_size}, MLP {args.net_arch}, observation {OBS_DIM}, {N_ACTIONS} actions, one torch "
         f"thread; {args.rounds} alternating rounds of {args.block} gradient steps; medians.",
         "",
@@ -160,9 +170,10 @@ def main() -> None:
         f"{args.learn_rounds} alternating rounds of learn({args.learn_block}, reset_num_timesteps=False) after a "
         f"warm-up of {2 * args.learning_starts} steps; medians.",
         "",
-        "| AdherenceDQN (ms/step) | DQN (ms/step) | ratio |",
-        "|---|---|---|",
-        f"| {learn_medians['AdherenceDQN'] * 1e3:.3f} | {learn_medians['DQN'] * 1e3:.3f} | {learn_ratio:.3f} |",
+        "| AdherenceDQN (ms/step) | DQN (ms/step) | ratio | quartiles of the rounds' ratios |",
+        "|---|---|---|---|",
+        f"| {learn_medians['AdherenceDQN'] * 1e3:.3f} | {learn_medians['DQN'] * 1e3:.3f} | {learn_ratio:.3f} | "
+        f"{learn_quartiles[0]:.3f} - {learn_quartiles[1]:.3f} |",
     ]
     report = "\n".join(lines) + "\n"
     if args.output:
