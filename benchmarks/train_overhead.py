@@ -4,8 +4,9 @@
 networks. ``learn()``: both learn, with the same hyperparameters, on the same fast env (a random finite MDP with
 a LaneChange-sized one-hot observation) with a simulated human in the loop (``HumanComplianceWrapper``), so that
 the env costs both the same and the ratio shows the algorithm's own cost (the per-step info parsing, the
-estimator, the target). Both are timed in alternating blocks so that machine noise hits both alike; the ratio of
-medians is reported. Target: ratio <= 1.10.
+estimator, the target). Both are timed in alternating blocks so that machine noise hits both alike, by the CPU
+time of this single-threaded process (wall time on shared cores mostly measures the other processes); the ratio
+of medians is reported. Target: ratio <= 1.10.
 
     python benchmarks/train_overhead.py [--rounds 15] [--block 200] [--learn-rounds 9] [--learn-block 2000]
     python benchmarks/train_overhead.py --output benchmarks/results/train_overhead.md   # the committed figures
@@ -68,9 +69,9 @@ def fill(adherence: AdherenceDQN, dqn: DQN, rng: np.random.Generator) -> None:
 
 
 def seconds_per_step(model: DQN, block: int, batch_size: int) -> float:
-    start = time.perf_counter()
+    start = time.process_time()
     model.train(gradient_steps=block, batch_size=batch_size)
-    return (time.perf_counter() - start) / block
+    return (time.process_time() - start) / block
 
 
 def fast_env(seed: int) -> HumanComplianceWrapper:
@@ -97,9 +98,9 @@ def time_learn(
     for round_index in range(rounds):
         names = list(models) if round_index % 2 == 0 else list(models)[::-1]
         for name in names:
-            start = time.perf_counter()
+            start = time.process_time()
             models[name].learn(block, reset_num_timesteps=False)
-            times[name].append((time.perf_counter() - start) / block)
+            times[name].append((time.process_time() - start) / block)
     medians = {name: float(np.median(values)) for name, values in times.items()}
     round_ratios = np.array(times["AdherenceDQN"]) / np.array(times["DQN"])
     return medians, medians["AdherenceDQN"] / medians["DQN"], np.percentile(round_ratios, [25, 75])
@@ -146,12 +147,13 @@ def main() -> None:
         "# AdherenceDQN overhead against DQN: train() and learn()",
         "",
         provenance_markdown(),
-        # Other processes share the cores: the ratios hold, the absolute times do not.
+        # Other processes share the cores: CPU time of this process (one thread) is far less disturbed by them
+        # than wall time; still, compare the ratios, not the absolute times.
         f"1-minute load average: {load_at_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
         f"({os.cpu_count()} cores).",
         "",
         f"Batch {args.batch_size}, MLP {args.net_arch}, observation {OBS_DIM}, {N_ACTIONS} actions, one torch "
-        f"thread; {args.rounds} alternating rounds of {args.block} gradient steps; medians.",
+        f"thread; {args.rounds} alternating rounds of {args.block} gradient steps; medians of CPU time.",
         "",
         "## train(), per gradient step",
         "",
@@ -168,7 +170,7 @@ def main() -> None:
         "HumanComplianceWrapper (uniform baseline, theta 0.7), the same for both; SB3's default DQN settings "
         f"(train_freq 4, batch 32) but learning_starts {args.learning_starts}, MLP {args.net_arch}; "
         f"{args.learn_rounds} alternating rounds of learn({args.learn_block}, reset_num_timesteps=False) after a "
-        f"warm-up of {2 * args.learning_starts} steps; medians.",
+        f"warm-up of {2 * args.learning_starts} steps; medians of CPU time.",
         "",
         "| AdherenceDQN (ms/step) | DQN (ms/step) | ratio | quartiles of the rounds' ratios |",
         "|---|---|---|---|",
