@@ -329,7 +329,8 @@ def test_offscreen_video_only_without_a_display(environment, driver, monkeypatch
     from sb3_adherence.zoo import use_offscreen_video_without_display
 
     for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
-        monkeypatch.delenv(name, raising=False)
+        monkeypatch.setenv(name, "")  # so that monkeypatch restores the variable however the launcher sets it
+        monkeypatch.delenv(name)
     for name, value in environment.items():
         monkeypatch.setenv(name, value)
     use_offscreen_video_without_display()
