@@ -43,10 +43,9 @@ def test_demo_prints_progress_and_a_tensorboard_command_that_exists(tmp_path, ca
     """Issue 10: `make demo` printed nothing while training, and a `tensorboard` that was not on PATH."""
     from sb3_adherence import demo
 
-    demo.main(
-        ["--timesteps", "300", "--test-episodes", "1", "--save", str(tmp_path / "model.zip")]
-        + ["--tensorboard-log", str(tmp_path / "tb")]
-    )
+    arguments = ["--timesteps", "300", "--test-episodes", "1", "--save", str(tmp_path / "model.zip")]
+    with pytest.warns(UserWarning, match="no gradient step"):  # 300 steps <= learning_starts of the tuned config
+        demo.main([*arguments, "--tensorboard-log", str(tmp_path / "tb")])
     output = capsys.readouterr().out
     progress = [line for line in output.splitlines() if " steps (" in line]
     assert [line.split(" steps")[0].strip() for line in progress] == [f"{step}/300" for step in range(30, 301, 30)]
