@@ -37,6 +37,15 @@ class ComplianceEstimator:
         self.mode = mode
         self.forgetting = float(forgetting)
         self.initial_theta = check_theta(initial_theta, "initial_theta")
+        self.reset()
+
+    def reset(self, initial_theta: float | None = None) -> None:
+        """Forget every counted step (e.g. for another human), keeping the mode and the forgetting factor.
+
+        :param initial_theta: the new estimate before any step is counted; ``None`` keeps the current one
+        """
+        if initial_theta is not None:
+            self.initial_theta = check_theta(initial_theta, "initial_theta")
         # Weighted counts of complied and counted steps (weights decay with ``forgetting``).
         self.complied_weight = 0.0
         self.counted_weight = 0.0
@@ -69,14 +78,15 @@ class ComplianceEstimator:
         :param baseline: the human's own choices at the same states
         :param executed: the executed actions
         """
-        recommended, baseline, executed = (np.asarray(a).reshape(-1) for a in (recommended, baseline, executed))
-        followed = executed == recommended
-        informative = recommended != baseline
-        counted = informative if self.mode == "informative" else np.ones_like(informative)
-        for is_counted, is_followed in zip(counted, followed, strict=True):
-            if is_counted:
-                self.complied_weight = self.forgetting * self.complied_weight + float(is_followed)
+        # Called at every training step with a few envs: a loop over Python ints is faster than numpy here.
+        steps = zip(*(np.asarray(a).reshape(-1).tolist() for a in (recommended, baseline, executed)), strict=True)
+        count_all = self.mode == "paper"
+        for recommended_action, baseline_action, executed_action in steps:
+            followed = executed_action == recommended_action
+            informative = recommended_action != baseline_action
+            if informative or count_all:
+                self.complied_weight = self.forgetting * self.complied_weight + float(followed)
                 self.counted_weight = self.forgetting * self.counted_weight + 1.0
-        self.n_steps += len(recommended)
-        self.n_informative += int(informative.sum())
-        self.n_executed_recommended += int(followed.sum())
+            self.n_steps += 1
+            self.n_informative += informative
+            self.n_executed_recommended += followed

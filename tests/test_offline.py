@@ -381,7 +381,8 @@ def test_save_load_and_online_fine_tuning_continue_from_the_offline_start(drives
     assert loaded._n_updates == 200
     # Without gradient steps, learn() keeps the offline network: it starts from it, not from scratch.
     model.learning_starts = 10_000
-    model.learn(50)
+    with pytest.warns(UserWarning, match="no gradient step"):
+        model.learn(50)
     np.testing.assert_array_equal(q_table(model), offline_q)
     # Fine-tuning: the online steps join the recorded drives in the buffer and train from the offline start.
     model.learning_starts = 0
