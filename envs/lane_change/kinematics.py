@@ -29,6 +29,7 @@ import numpy as np
 VEHICLE_LENGTH = 5.0  # [m], highway-env's Vehicle.LENGTH
 VEHICLE_WIDTH = 2.0  # [m], highway-env's Vehicle.WIDTH
 ENTRANCE_LANE = -1
+INACTIVE_LANE = -1000  # lane of an empty slot of the padded arrays: no lane search ever matches it
 STRAIGHT, RIGHT_TURN = 0, 1  # destinations
 
 #: IDM (a [m/s^2], b [m/s^2], s0 [m], T [s]) of the traffic and of the safety checks: city traffic, softer than
@@ -198,18 +199,28 @@ def closest_in_lane(positions: np.ndarray, lanes: np.ndarray, subject: int, lane
 
 
 @numba.njit(cache=True)
-def decide_lane_changes(x, speed, lanes, target, destination, cruise, crashed, waiting, road, limits):
-    """Lane-change decisions of the traffic (slot 0, the ego, is skipped), in place on the compacted arrays.
+def scene_lanes(lateral: np.ndarray, active: np.ndarray, lane_width: float, n_lanes: int) -> np.ndarray:
+    """:func:`vehicle_lanes` of one scene's slots, :data:`INACTIVE_LANE` for the empty ones."""
+    lanes = vehicle_lanes(lateral, lane_width, n_lanes)
+    for i in range(lanes.size):
+        if not active[i]:
+            lanes[i] = INACTIVE_LANE
+    return lanes
 
-    road = (solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up_time);
-    limits = (traffic_min_gap, safety_min_gap, lane_change_gain).
+
+@numba.njit(cache=True)
+def decide_lane_changes(x, speed, lanes, target, destination, cruise, crashed, waiting, active, road, limits):
+    """Lane-change decisions of one scene's traffic (slot 0, the ego, is skipped), in place on its slot arrays.
+
+    ``lanes`` from :func:`scene_lanes`; road = (solid_start, merge_start, merge_end, first_right, n_lanes, period,
+    give_up_time); limits = (traffic_min_gap, safety_min_gap, lane_change_gain).
     """
     solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up = road
     traffic_min_gap, safety_min_gap, gain_threshold = limits
-    targets_before = target.copy()
+    targets_before = np.where(active, target, INACTIVE_LANE)
     for i in range(1, x.size):
         lane = lanes[i]
-        if crashed[i] or target[i] != lane or x[i] >= solid_start:
+        if not active[i] or crashed[i] or target[i] != lane or x[i] >= solid_start:
             continue
         low, high = (first_right, n_lanes) if destination[i] == RIGHT_TURN else (0, first_right)
         wrong = not low <= lane < high
@@ -246,8 +257,8 @@ def decide_lane_changes(x, speed, lanes, target, destination, cruise, crashed, w
 
 
 @numba.njit(cache=True)
-def simulate(x, y, speed, heading, target, destination, cruise, crashed, frames, dt, road):
-    """Advance the compacted vehicle arrays (index 0 the ego) by ``frames`` frames, in place.
+def simulate(x, y, speed, heading, target, destination, cruise, crashed, active, frames, dt, road):
+    """Advance one scene's active slots (slot 0 the ego) by ``frames`` frames, in place.
 
     road = (lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed,
     gap_search_factor).
@@ -260,11 +271,13 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, frames,
     for _ in range(frames):
         lanes = vehicle_lanes(y, lane_width, int(n_lanes))
         for i in range(n):
+            if not active[i]:
+                continue
             # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane.
             gap, leader_speed = np.inf, 0.0
             for j in range(n):
                 dx = x[j] - x[i]
-                if dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
+                if active[j] and dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
                     if dx - VEHICLE_LENGTH < gap:
                         gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
             # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
@@ -295,11 +308,293 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, frames,
                 acceleration[i] = min(max(acc, MAX_BRAKING), MAX_ACCELERATION)
                 steering[i] = steering_angle(y[i], target[i] * lane_width, heading[i], speed[i])
         for i in range(n):
-            x[i], y[i], heading[i], speed[i] = bicycle_step(
-                x[i], y[i], heading[i], speed[i], acceleration[i], steering[i], dt
-            )
+            if active[i]:
+                x[i], y[i], heading[i], speed[i] = bicycle_step(
+                    x[i], y[i], heading[i], speed[i], acceleration[i], steering[i], dt
+                )
         # Collisions of the ego only: overlapping bounding boxes on a straight road.
         for j in range(1, n):
-            if abs(x[j] - x[0]) < VEHICLE_LENGTH and abs(y[j] - y[0]) < VEHICLE_WIDTH:
+            if active[j] and abs(x[j] - x[0]) < VEHICLE_LENGTH and abs(y[j] - y[0]) < VEHICLE_WIDTH:
                 crashed[j] = True
                 crashed[0] = True
+
+
+# ----------------------------------------------------------------- decision logic (wrapped by :mod:`.logic`)
+LEFT, KEEP, RIGHT = 0, 1, 2
+MIN_CLOSING_SPEED = 1e-6  # [m/s] below this closing speed a key vehicle's time headway counts as infinite
+LANE_CHANGE_DONE_OFFSET = 0.15  # [lane widths] a lane change is finished this close to the target lane's centre
+KEY_IS_LEADER = (True, True, False, True, False)  # leader, left leader, left follower, right leader, right follower
+KEY_LANE_OFFSET = (0, -1, -1, 1, 1)
+
+
+@numba.njit(cache=True)
+def key_vehicles(positions: np.ndarray, lanes: np.ndarray, ego: int, n_lanes: int) -> np.ndarray:
+    """Indices of the five key vehicles around ``ego`` (-1 where missing or the side lane does not exist)."""
+    keys = np.full(5, -1, dtype=np.int64)
+    lane = lanes[ego]
+    for row in range(5):
+        other = lane + KEY_LANE_OFFSET[row]
+        if row == 0 or 0 <= other < n_lanes:
+            keys[row] = closest_in_lane(positions, lanes, ego, other, KEY_IS_LEADER[row])
+    return keys
+
+
+@numba.njit(cache=True)
+def key_vehicle_states(positions, speeds, lanes, ego, n_lanes, virtual_distance):
+    """[position, speed, lane] of the five key vehicles, the paper's virtual vehicles filling the gaps."""
+    keys = key_vehicles(positions, lanes, ego, n_lanes)
+    states = np.empty((5, 3))
+    for row in range(5):
+        index = keys[row]
+        if index >= 0:
+            states[row, 0], states[row, 1], states[row, 2] = positions[index], speeds[index], lanes[index]
+        else:
+            sign = 1.0 if KEY_IS_LEADER[row] else -1.0
+            states[row, 0] = positions[ego] + sign * virtual_distance
+            states[row, 1], states[row, 2] = speeds[ego], lanes[ego] + KEY_LANE_OFFSET[row]
+    return states
+
+
+@numba.njit(cache=True)
+def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out):
+    """The paper's normalized state into ``out`` (float32); road = (n_lanes, road_length, solid_start,
+    speed_limit, virtual_distance)."""
+    n_lanes, road_length, solid_start, speed_limit, virtual_distance = road
+    lane_scale = max(int(n_lanes) - 1, 1)
+    keys = key_vehicle_states(positions, speeds, lanes, ego, int(n_lanes), virtual_distance)
+    vector = np.empty(out.size)
+    vector[0], vector[1], vector[2] = positions[ego] / road_length, speeds[ego] / speed_limit, lanes[ego] / lane_scale
+    for row in range(5):
+        vector[3 + 3 * row] = (keys[row, 0] - positions[ego]) / virtual_distance
+        vector[4 + 3 * row] = keys[row, 1] / speed_limit
+        vector[5 + 3 * row] = keys[row, 2] / lane_scale
+    vector[18], vector[19] = lateral_offset, max(solid_start - positions[ego], 0.0) / road_length
+    for k in range(out.size):
+        out[k] = min(max(vector[k], -bound), bound)
+
+
+@numba.njit(cache=True)
+def lane_change_allowed(position, speed, lane, changing, n_lanes, solid_start, duration):
+    """(left, right) allowed by the road: no change under way, none into the solid zone, to freeway lanes only."""
+    if changing or position + speed * duration >= solid_start:
+        return False, False
+    return 0 <= lane - 1 < n_lanes, 0 <= lane + 1 < n_lanes
+
+
+@numba.njit(cache=True)
+def mask_action(action: int, allowed_left: bool, allowed_right: bool) -> tuple[int, bool]:
+    """(the action, False), or (KEEP, True) for a change the road does not allow."""
+    if (action == LEFT and not allowed_left) or (action == RIGHT and not allowed_right):
+        return KEEP, True
+    return action, False
+
+
+@numba.njit(cache=True)
+def lane_speeds(positions, speeds, lanes, ego, n_lanes, speed_limit):
+    """Speeds of the left, own and right lanes (mean of leader and follower, a missing one at the limit); NaN
+    for a side lane that does not exist."""
+    out = np.full(3, np.nan)
+    for side in range(3):
+        lane = lanes[ego] + side - 1
+        if side != 1 and not 0 <= lane < n_lanes:
+            continue
+        leader = closest_in_lane(positions, lanes, ego, lane, True)
+        follower = closest_in_lane(positions, lanes, ego, lane, False)
+        leader_speed = speeds[leader] if leader >= 0 else speed_limit
+        follower_speed = speeds[follower] if follower >= 0 else speed_limit
+        out[side] = (leader_speed + follower_speed) / 2.0
+    return out
+
+
+@numba.njit(cache=True)
+def decision_costs(positions, speeds, lanes, ego, allowed_left, allowed_right, applied, road):
+    """(unnecessary lane change, missed lane change), judged at the decision; road = (n_lanes, speed_limit,
+    no_congestion_speed, min_speed_advantage)."""
+    n_lanes, speed_limit, no_congestion, min_advantage = road
+    leader = closest_in_lane(positions, lanes, ego, lanes[ego], True)
+    leader_speed = speeds[leader] if leader >= 0 else speed_limit
+    unnecessary = speeds[ego] > no_congestion or speeds[ego] - leader_speed < min_advantage
+    side_speeds = lane_speeds(positions, speeds, lanes, ego, int(n_lanes), speed_limit)
+    slowest = np.inf
+    for side in range(3):
+        if not np.isnan(side_speeds[side]):
+            slowest = min(slowest, side_speeds[side])
+    missed = applied == KEEP and (allowed_left or allowed_right) and speeds[ego] < slowest
+    return (1.0 if applied != KEEP and unnecessary else 0.0), (1.0 if missed else 0.0)
+
+
+@numba.njit(cache=True)
+def safety_cost(positions, speeds, lanes, ego, n_lanes, time_headway):
+    """Number of key vehicles within ``time_headway`` of the ego (bumper gap over closing speed)."""
+    cost = 0.0
+    for index in key_vehicles(positions, lanes, ego, n_lanes):
+        if index < 0:
+            continue
+        gap = max(abs(positions[index] - positions[ego]) - VEHICLE_LENGTH, 0.0)
+        closing = abs(speeds[index] - speeds[ego])
+        if closing > MIN_CLOSING_SPEED and gap / closing < time_headway:
+            cost += 1.0
+    return cost
+
+
+@numba.njit(cache=True)
+def reward_terms(positions, speeds, lanes, ego, n_lanes, crashed, lane_change_cost, missed, weights):
+    """The paper's reward terms (speed, lane change, safety, missed lane change) at the resulting state, the
+    decision's costs from :func:`decision_costs`; weights = (speed_weight, desired_speed, lane_change_weight,
+    safety_weight, safety_time_headway, crash_penalty, missed_lane_change_weight)."""
+    speed_weight, desired_speed, change_weight, safety_weight, headway, crash_penalty, missed_weight = weights
+    safety = safety_cost(positions, speeds, lanes, ego, n_lanes, headway)
+    return (
+        -speed_weight * abs(speeds[ego] - desired_speed),
+        -change_weight * lane_change_cost,
+        -safety_weight * safety - crash_penalty * (1.0 if crashed else 0.0),
+        -missed_weight * missed,
+    )
+
+
+@numba.njit(cache=True)
+def paper_baseline(speed, allowed_left, allowed_right, congestion_speed):
+    """The paper's human: keep, or below ``congestion_speed`` an allowed change, 50/50."""
+    probs = np.zeros(3)
+    if speed >= congestion_speed or not (allowed_left or allowed_right):
+        probs[KEEP] = 1.0
+        return probs
+    probs[LEFT], probs[RIGHT] = (1.0 if allowed_left else 0.0), (1.0 if allowed_right else 0.0)
+    return probs / probs.sum()
+
+
+@numba.njit(cache=True)
+def mobil_baseline(side_speeds, allowed_left, allowed_right, gain_threshold):
+    """A MOBIL-style human: the allowed side lane of largest speed gain (the left on a tie), above a threshold."""
+    probs = np.zeros(3)
+    best, best_gain = KEEP, -np.inf
+    for action, allowed in ((LEFT, allowed_left), (RIGHT, allowed_right)):
+        gain = side_speeds[action] - side_speeds[1]
+        if allowed and gain > best_gain:
+            best, best_gain = action, gain
+    probs[best if best != KEEP and best_gain > gain_threshold else KEEP] = 1.0
+    return probs
+
+
+# ----------------------------------------------------------------- batches: scene ``e`` is row ``e`` of (N, slots)
+#: Indices in the parameter vector of the batch kernels (built by ``ScenarioBatch`` from the config).
+(P_LANE_WIDTH, P_N_LANES, P_ROAD_LENGTH, P_SOLID_START, P_SPEED_LIMIT, P_VIRTUAL_DISTANCE, P_CHANGE_DURATION,
+ P_SAFETY_CHECK, P_SAFETY_MIN_GAP, P_SAFETY_MAX_DECELERATION, P_NO_CONGESTION, P_MIN_ADVANTAGE, P_HEADWAY,
+ P_SPEED_WEIGHT, P_CHANGE_WEIGHT, P_SAFETY_WEIGHT, P_MISSED_WEIGHT, P_CRASH_PENALTY, P_BASELINE_THRESHOLD,
+ P_OBSERVATION_BOUND, N_PARAMETERS) = range(21)  # fmt: skip
+PAPER_BASELINE, MOBIL_BASELINE = 0, 1  # baseline kinds of the kernels (any other: a Python callable)
+
+
+@numba.njit(cache=True)
+def ego_lane_state(y, target, lanes, lane_width):
+    """(ego's lateral offset from its lane centre [lane widths], whether a lane change is under way)."""
+    offset = (y[0] - lanes[0] * lane_width) / lane_width
+    return offset, target[0] != lanes[0] or abs(offset) > LANE_CHANGE_DONE_OFFSET
+
+
+@numba.njit(cache=True)
+def decide_egos(x, y, speed, target, active, rows, executed, p, outcome, costs):
+    """Per scene in ``rows``: what the ego does with the human's ``executed`` action (masking, safety check),
+    steering it; outcome[e] = (applied, masked, refused, left allowed, right allowed), costs[e] from
+    :func:`decision_costs`."""
+    n_lanes = int(p[P_N_LANES])
+    for e in range(rows.size):
+        if not rows[e]:
+            continue
+        lanes = scene_lanes(y[e], active[e], p[P_LANE_WIDTH], n_lanes)
+        changing = ego_lane_state(y[e], target[e], lanes, p[P_LANE_WIDTH])[1]
+        left, right = lane_change_allowed(
+            x[e, 0], speed[e, 0], lanes[0], changing, n_lanes, p[P_SOLID_START], p[P_CHANGE_DURATION]
+        )
+        applied, masked = mask_action(executed[e], left, right)
+        refused, lane = False, lanes[0] + (1 if applied == RIGHT else -1)
+        if applied != KEEP and p[P_SAFETY_CHECK] > 0.0:
+            targets = np.where(active[e], target[e], INACTIVE_LANE)
+            limits = p[P_SPEED_LIMIT], p[P_SAFETY_MIN_GAP], p[P_SAFETY_MAX_DECELERATION]
+            if not gap_is_safe(x[e], speed[e], lanes, targets, 0, lane, *limits):
+                applied, refused = KEEP, True
+        if applied != KEEP:
+            target[e, 0] = lane
+        outcome[e, 0], outcome[e, 1], outcome[e, 2], outcome[e, 3], outcome[e, 4] = applied, masked, refused, left, right
+        road = float(n_lanes), p[P_SPEED_LIMIT], p[P_NO_CONGESTION], p[P_MIN_ADVANTAGE]
+        costs[e, 0], costs[e, 1] = decision_costs(x[e], speed[e], lanes, 0, left, right, applied, road)
+
+
+@numba.njit(cache=True)
+def prepare_entrances(x, y, active, rows, time, next_entrance_time, exit_x, clear_x, lane_width, n_lanes):
+    """Per scene in ``rows``: remove traffic past ``exit_x``; whether an entrance vehicle is due and the
+    entrance is clear (none of its vehicles before ``clear_x``)."""
+    due = np.zeros(rows.size, dtype=np.bool_)
+    for e in range(rows.size):
+        if not rows[e]:
+            continue
+        for i in range(1, x.shape[1]):
+            if active[e, i] and x[e, i] > exit_x:
+                active[e, i] = False
+        if time[e] >= next_entrance_time[e]:
+            lanes = scene_lanes(y[e], active[e], lane_width, n_lanes)
+            due[e] = not np.any((lanes == ENTRANCE_LANE) & (x[e] < clear_x))
+    return due
+
+
+@numba.njit(cache=True)
+def decide_traffic(x, y, speed, target, destination, cruise, crashed, waiting, active, rows, road, limits):
+    """:func:`decide_lane_changes` of every scene in ``rows`` (road starts with lane_width, n_lanes)."""
+    for e in range(rows.size):
+        if rows[e]:
+            lanes = scene_lanes(y[e], active[e], road[0], int(road[1]))
+            decide_lane_changes(
+                x[e], speed[e], lanes, target[e], destination[e], cruise[e], crashed[e], waiting[e], active[e],
+                road[2:], limits,
+            )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def simulate_rows(x, y, speed, heading, target, destination, cruise, crashed, active, rows, frames, dt, road):
+    """:func:`simulate` of every scene in ``rows``."""
+    for e in range(rows.size):
+        if rows[e]:
+            simulate(
+                x[e], y[e], speed[e], heading[e], target[e], destination[e], cruise[e], crashed[e], active[e],
+                frames, dt, road,
+            )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def score_rows(x, y, speed, active, crashed, rows, p, costs, components):
+    """Per scene in ``rows``: :func:`reward_terms` and, last, their sum."""
+    weights = (
+        p[P_SPEED_WEIGHT], p[P_SPEED_LIMIT], p[P_CHANGE_WEIGHT], p[P_SAFETY_WEIGHT], p[P_HEADWAY],
+        p[P_CRASH_PENALTY], p[P_MISSED_WEIGHT],
+    )  # fmt: skip
+    for e in range(rows.size):
+        if not rows[e]:
+            continue
+        lanes = scene_lanes(y[e], active[e], p[P_LANE_WIDTH], int(p[P_N_LANES]))
+        terms = reward_terms(x[e], speed[e], lanes, 0, int(p[P_N_LANES]), crashed[e, 0], costs[e, 0], costs[e, 1], weights)
+        components[e, 4] = 0.0  # summed from 0, as Python's sum()
+        for term in range(4):
+            components[e, term] = terms[term]
+            components[e, 4] += terms[term]
+
+
+@numba.njit(cache=True)
+def observe_rows(x, y, speed, target, active, rows, p, baseline_kind, observations, probs, ego_lanes):
+    """Per scene in ``rows``: the observation, the baseline's probabilities (kernel baselines only), the ego's lane."""
+    n_lanes = int(p[P_N_LANES])
+    road = p[P_N_LANES], p[P_ROAD_LENGTH], p[P_SOLID_START], p[P_SPEED_LIMIT], p[P_VIRTUAL_DISTANCE]
+    for e in range(rows.size):
+        if not rows[e]:
+            continue
+        lanes = scene_lanes(y[e], active[e], p[P_LANE_WIDTH], n_lanes)
+        offset, changing = ego_lane_state(y[e], target[e], lanes, p[P_LANE_WIDTH])
+        observation(x[e], speed[e], lanes, 0, offset, road, p[P_OBSERVATION_BOUND], observations[e])
+        ego_lanes[e] = lanes[0]
+        left, right = lane_change_allowed(
+            x[e, 0], speed[e, 0], lanes[0], changing, n_lanes, p[P_SOLID_START], p[P_CHANGE_DURATION]
+        )
+        if baseline_kind == PAPER_BASELINE:
+            probs[e] = paper_baseline(speed[e, 0], left, right, p[P_BASELINE_THRESHOLD])
+        elif baseline_kind == MOBIL_BASELINE:
+            side_speeds = lane_speeds(x[e], speed[e], lanes, 0, n_lanes, p[P_SPEED_LIMIT])
+            probs[e] = mobil_baseline(side_speeds, left, right, p[P_BASELINE_THRESHOLD])

@@ -3,7 +3,9 @@
 Everything here is computed from a :class:`TrafficSnapshot` (plain numpy arrays of the vehicles' states) and a
 :class:`RoadLayout`: the key vehicles and the paper's virtual vehicles, the observation, the action masking, the
 safety check of a gap, the reward terms and the baseline drivers. The traffic model
-(:mod:`sb3_adherence.envs.lane_change.traffic`) builds the snapshots.
+(:mod:`sb3_adherence.envs.lane_change.traffic`) builds the snapshots. Each function here wraps the one definition
+of its rule, a numba kernel of :mod:`~sb3_adherence.envs.lane_change.kinematics` that the batched env
+(:mod:`~sb3_adherence.envs.lane_change.batch`) runs on all its scenes at once.
 
 Lanes are numbered as the freeway's lanes from the left: 0 is the leftmost freeway lane, ``n_lanes - 1`` the
 rightmost, and :data:`ENTRANCE_LANE` (-1) the entrance lane merging from the left.
@@ -17,23 +19,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_adherence.envs.lane_change import kinematics
-from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the lane and destination numbering)
+from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the numbering of lanes and actions)
     ENTRANCE_LANE,
+    KEEP,
+    LANE_CHANGE_DONE_OFFSET,
+    LEFT,
+    MIN_CLOSING_SPEED,
+    RIGHT,
     RIGHT_TURN,
     STRAIGHT,
     VEHICLE_LENGTH,
 )
 
-LEFT, KEEP, RIGHT = 0, 1, 2
 N_ACTIONS = 3
 
 #: Order of the five key vehicles in :func:`key_vehicles` and in the observation.
 KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
-
-#: Below this closing speed [m/s] a key vehicle's time headway counts as infinite.
-MIN_CLOSING_SPEED = 1e-6
-#: A lane change counts as finished when the vehicle is this close to its target lane's centre [lane widths].
-LANE_CHANGE_DONE_OFFSET = 0.15
 
 
 @dataclass(frozen=True)
@@ -145,17 +146,7 @@ def key_vehicles(snapshot: TrafficSnapshot, layout: RoadLayout) -> np.ndarray:
     :param layout: the road
     :return: int array of shape (5,)
     """
-    lane = snapshot.ego_lane
-    indices = [neighbour_in_lane(snapshot, lane, ahead=True)]
-    for direction in (-1, 1):
-        if side_lane_exists(snapshot, layout, direction):
-            indices += [
-                neighbour_in_lane(snapshot, lane + direction, ahead=True),
-                neighbour_in_lane(snapshot, lane + direction, ahead=False),
-            ]
-        else:
-            indices += [-1, -1]
-    return np.asarray(indices, dtype=np.int64)
+    return kinematics.key_vehicles(*_arrays(snapshot)[::2], snapshot.ego_index, layout.n_lanes)
 
 
 def key_vehicle_states(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance: float) -> np.ndarray:
@@ -169,18 +160,8 @@ def key_vehicle_states(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_di
     :param virtual_distance: distance of the virtual vehicles from the ego [m]
     :return: float array of shape (5, 3), absolute positions
     """
-    indices = key_vehicles(snapshot, layout)
-    lane = snapshot.ego_lane
-    key_lanes = (lane, lane - 1, lane - 1, lane + 1, lane + 1)
-    is_leader = (True, True, False, True, False)
-    states = np.empty((5, 3))
-    for row, index in enumerate(indices):
-        if index >= 0:
-            states[row] = snapshot.positions[index], snapshot.speeds[index], snapshot.lanes[index]
-        else:
-            sign = 1.0 if is_leader[row] else -1.0
-            states[row] = snapshot.ego_position + sign * virtual_distance, snapshot.ego_speed, key_lanes[row]
-    return states
+    positions, speeds, lanes = _arrays(snapshot)
+    return kinematics.key_vehicle_states(positions, speeds, lanes, snapshot.ego_index, layout.n_lanes, virtual_distance)
 
 
 #: Length of the observation vector of :func:`observation`.
@@ -202,19 +183,12 @@ def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance:
     :param virtual_distance: distance of the virtual vehicles [m], also the relative-position scale
     :return: float32 array of shape (:data:`OBSERVATION_SIZE`,)
     """
-    lane_scale = max(layout.n_lanes - 1, 1)
-    keys = key_vehicle_states(snapshot, layout, virtual_distance)
-    keys[:, 0] = (keys[:, 0] - snapshot.ego_position) / virtual_distance
-    keys[:, 1] /= layout.speed_limit
-    keys[:, 2] /= lane_scale
-    ego = [
-        snapshot.ego_position / layout.road_length,
-        snapshot.ego_speed / layout.speed_limit,
-        snapshot.ego_lane / lane_scale,
-    ]
-    to_solid_zone = max(layout.solid_zone_start - snapshot.ego_position, 0.0) / layout.road_length
-    vector = np.concatenate([ego, keys.ravel(), [snapshot.ego_lateral_offset, to_solid_zone]])
-    return np.clip(vector, -OBSERVATION_BOUND, OBSERVATION_BOUND).astype(np.float32)
+    out = np.empty(OBSERVATION_SIZE, dtype=np.float32)
+    road = (float(layout.n_lanes), layout.road_length, layout.solid_zone_start, layout.speed_limit, virtual_distance)
+    positions, speeds, lanes = _arrays(snapshot)
+    offset = float(snapshot.ego_lateral_offset)
+    kinematics.observation(positions, speeds, lanes, snapshot.ego_index, offset, road, OBSERVATION_BOUND, out)
+    return out
 
 
 def lane_change_allowed(snapshot: TrafficSnapshot, layout: RoadLayout) -> tuple[bool, bool]:
@@ -228,10 +202,11 @@ def lane_change_allowed(snapshot: TrafficSnapshot, layout: RoadLayout) -> tuple[
     :param layout: the road
     :return: (left allowed, right allowed)
     """
-    end_of_manoeuvre = snapshot.ego_position + snapshot.ego_speed * layout.lane_change_duration
-    if snapshot.ego_changing_lane or end_of_manoeuvre >= layout.solid_zone_start:
-        return False, False
-    return side_lane_exists(snapshot, layout, -1), side_lane_exists(snapshot, layout, 1)
+    left, right = kinematics.lane_change_allowed(
+        snapshot.ego_position, snapshot.ego_speed, snapshot.ego_lane, bool(snapshot.ego_changing_lane),
+        layout.n_lanes, layout.solid_zone_start, layout.lane_change_duration,
+    )  # fmt: skip
+    return bool(left), bool(right)
 
 
 def mask_action(action: int, allowed: tuple[bool, bool]) -> tuple[int, bool]:
@@ -241,9 +216,8 @@ def mask_action(action: int, allowed: tuple[bool, bool]) -> tuple[int, bool]:
     :param allowed: (left allowed, right allowed), from :func:`lane_change_allowed`
     :return: (the action to execute, whether it was masked)
     """
-    if (action == LEFT and not allowed[0]) or (action == RIGHT and not allowed[1]):
-        return KEEP, True
-    return action, False
+    applied, masked = kinematics.mask_action(int(action), bool(allowed[0]), bool(allowed[1]))
+    return int(applied), bool(masked)
 
 
 def gap_is_safe(
@@ -293,15 +267,13 @@ def lane_speeds(snapshot: TrafficSnapshot, layout: RoadLayout) -> dict[int, floa
     :param layout: the road
     :return: {direction: speed} with direction -1 (left), 0 (ego lane), +1 (right), existing lanes only
     """
-    speeds = {}
-    for direction in (-1, 0, 1):
-        if direction and not side_lane_exists(snapshot, layout, direction):
-            continue
-        lane = snapshot.ego_lane + direction
-        pair = [neighbour_in_lane(snapshot, lane, ahead=True), neighbour_in_lane(snapshot, lane, ahead=False)]
-        leader_speed, follower_speed = (float(snapshot.speeds[i]) if i >= 0 else layout.speed_limit for i in pair)
-        speeds[direction] = (leader_speed + follower_speed) / 2.0
-    return speeds
+    positions, speeds, lanes = _arrays(snapshot)
+    side_speeds = kinematics.lane_speeds(positions, speeds, lanes, snapshot.ego_index, layout.n_lanes, layout.speed_limit)
+    return {direction: float(speed) for direction, speed in zip((-1, 0, 1), side_speeds) if not np.isnan(speed)}
+
+
+#: The reward's terms, in the order of the kernels.
+REWARD_TERMS = ("speed", "lane_change", "safety", "missed_lane_change")
 
 
 @dataclass(frozen=True)
@@ -329,6 +301,13 @@ class RewardWeights:
     safety_time_headway: float
     crash_penalty: float
 
+    def kernel_weights(self) -> tuple[float, ...]:
+        """The weights as :func:`kinematics.reward_terms` takes them."""
+        return (
+            self.speed_weight, self.desired_speed, self.lane_change_weight, self.safety_weight,
+            self.safety_time_headway, self.crash_penalty, self.missed_lane_change_weight,
+        )  # fmt: skip
+
 
 def reward_components(
     decision: TrafficSnapshot,
@@ -352,32 +331,16 @@ def reward_components(
     :param crashed: whether the ego crashed during the step
     :return: {"speed", "lane_change", "safety", "missed_lane_change"}, summing to the step reward
     """
-    speed_cost = abs(result.ego_speed - weights.desired_speed)
-
-    leader = neighbour_in_lane(decision, decision.ego_lane, ahead=True)
-    leader_speed = decision.speeds[leader] if leader >= 0 else layout.speed_limit
-    unnecessary = decision.ego_speed > weights.no_congestion_speed or (
-        decision.ego_speed - leader_speed < weights.min_speed_advantage
+    allowed = lane_change_allowed(decision, layout)
+    road = (float(layout.n_lanes), layout.speed_limit, weights.no_congestion_speed, weights.min_speed_advantage)
+    lane_change_cost, missed = kinematics.decision_costs(
+        *_arrays(decision), decision.ego_index, allowed[0], allowed[1], int(applied_action), road
     )
-    lane_change_cost = float(applied_action != KEEP and unnecessary)
-
-    safety_cost = 0.0
-    for index in key_vehicles(result, layout).tolist():
-        if index < 0:
-            continue
-        gap = max(abs(float(result.positions[index]) - result.ego_position) - VEHICLE_LENGTH, 0.0)
-        closing = abs(float(result.speeds[index]) - result.ego_speed)
-        safety_cost += closing > MIN_CLOSING_SPEED and gap / closing < weights.safety_time_headway
-
-    speeds = lane_speeds(decision, layout)
-    can_change = any(lane_change_allowed(decision, layout))
-    missed = applied_action == KEEP and can_change and decision.ego_speed < min(speeds.values())
-    return {
-        "speed": -weights.speed_weight * speed_cost,
-        "lane_change": -weights.lane_change_weight * lane_change_cost,
-        "safety": -weights.safety_weight * safety_cost - weights.crash_penalty * float(crashed),
-        "missed_lane_change": -weights.missed_lane_change_weight * float(missed),
-    }
+    terms = kinematics.reward_terms(
+        *_arrays(result), result.ego_index, layout.n_lanes, bool(crashed), lane_change_cost, missed,
+        weights.kernel_weights(),
+    )  # fmt: skip
+    return dict(zip(REWARD_TERMS, map(float, terms), strict=True))
 
 
 #: A baseline driver maps a snapshot (and the road) to probabilities over (LEFT, KEEP, RIGHT).
@@ -392,13 +355,7 @@ def paper_baseline(snapshot: TrafficSnapshot, layout: RoadLayout, congestion_spe
     :param congestion_speed: speed below which the driver changes lanes [m/s]
     :return: probabilities over (LEFT, KEEP, RIGHT)
     """
-    probs = np.zeros(N_ACTIONS)
-    allowed = lane_change_allowed(snapshot, layout)
-    if snapshot.ego_speed >= congestion_speed or not any(allowed):
-        probs[KEEP] = 1.0
-        return probs
-    probs[LEFT], probs[RIGHT] = float(allowed[0]), float(allowed[1])
-    return probs / probs.sum()
+    return kinematics.paper_baseline(snapshot.ego_speed, *lane_change_allowed(snapshot, layout), congestion_speed)
 
 
 def mobil_baseline(snapshot: TrafficSnapshot, layout: RoadLayout, gain_threshold: float) -> np.ndarray:
@@ -412,14 +369,15 @@ def mobil_baseline(snapshot: TrafficSnapshot, layout: RoadLayout, gain_threshold
     :param gain_threshold: smallest lane-speed gain worth a change [m/s]
     :return: one-hot probabilities over (LEFT, KEEP, RIGHT)
     """
-    probs = np.zeros(N_ACTIONS)
-    allowed = lane_change_allowed(snapshot, layout)
-    speeds = lane_speeds(snapshot, layout)
-    gains = {
-        action: speeds[direction] - speeds[0]
-        for action, direction, ok in ((LEFT, -1, allowed[0]), (RIGHT, 1, allowed[1]))
-        if ok
-    }
-    best = max(gains, key=lambda action: (gains[action], -action), default=KEEP)
-    probs[best if best != KEEP and gains[best] > gain_threshold else KEEP] = 1.0
-    return probs
+    positions, speeds, lanes = _arrays(snapshot)
+    side_speeds = kinematics.lane_speeds(positions, speeds, lanes, snapshot.ego_index, layout.n_lanes, layout.speed_limit)
+    return kinematics.mobil_baseline(side_speeds, *lane_change_allowed(snapshot, layout), gain_threshold)
+
+
+def _arrays(snapshot: TrafficSnapshot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions, speeds, lanes) in the kernels' dtypes."""
+    return (
+        np.asarray(snapshot.positions, dtype=np.float64),
+        np.asarray(snapshot.speeds, dtype=np.float64),
+        np.asarray(snapshot.lanes, dtype=np.int64),
+    )

@@ -1,7 +1,8 @@
 """The traffic of LaneChange-v0: spawning, lane-change decisions and motion of all vehicles, the ego included.
 
-:class:`TrafficModel` keeps the vehicles as arrays (slot 0 is the ego) and steps them with the numba kernels of
-:mod:`~sb3_adherence.envs.lane_change.kinematics` (highway-env's IDM, lateral controller and bicycle model).
+:class:`TrafficBatch` keeps the vehicles of N scenes as padded arrays (one row per scene, slot 0 the ego) and steps
+them with the numba kernels of :mod:`~sb3_adherence.envs.lane_change.kinematics` (highway-env's IDM, lateral
+controller and bicycle model), all scenes in one kernel call; :class:`TrafficModel` is one scene of it.
 Traffic behaviour: IDM at a cruise speed; mandatory lane changes toward the destination lanes with a relaxed
 gap acceptance, discretionary ones within them for an acceleration gain; drivers still looking for their lanes
 slow down and stop before the solid-line zone; after a while stopped there they give up their route. Only
@@ -15,13 +16,15 @@ import numpy as np
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.kinematics import (
     ENTRANCE_LANE,
+    INACTIVE_LANE,
     VEHICLE_LENGTH,
-    decide_lane_changes,
-    simulate,
-    vehicle_lanes,
+    decide_traffic,
+    ego_lane_state,
+    prepare_entrances,
+    scene_lanes,
+    simulate_rows,
 )
 from sb3_adherence.envs.lane_change.logic import (
-    LANE_CHANGE_DONE_OFFSET,
     RIGHT_TURN,
     STRAIGHT,
     TrafficSnapshot,
@@ -40,56 +43,82 @@ ENTRANCE_CLEARANCE = 2 * VEHICLE_LENGTH + 5.0  # [m] free length needed at the e
 EXIT_DISTANCE = 40.0  # [m] past the stop line traffic is removed (it has turned or crossed the intersection)
 
 
-class TrafficModel:
-    """All vehicles of one LaneChange-v0 scene as arrays; slot 0 is the ego.
+class TrafficBatch:
+    """The vehicles of ``n_scenes`` LaneChange-v0 scenes as arrays of shape (n_scenes, slots); slot 0 is the ego.
+
+    Empty slots have ``active`` False and count in no lane. Scene ``e`` draws from ``rngs[e]`` only (set by
+    :meth:`populate`), so it evolves as it would alone.
 
     :param config: the env's config
-    :param rng: the random generator of the traffic (positions, destinations, cruise speeds, entrance times)
+    :param n_scenes: number of scenes
     """
 
-    def __init__(self, config: LaneChangeConfig, rng: np.random.Generator) -> None:
+    STATE = ("active", "x", "y", "speed", "heading", "target_lane", "destination", "cruise_speed", "crashed",
+             "waiting_time")  # fmt: skip
+
+    def __init__(self, config: LaneChangeConfig, n_scenes: int) -> None:
         self.config = config
         self.layout = config.layout()
-        self.rng = rng
-        capacity = config.max_vehicles + 1
-        self.active = np.zeros(capacity, dtype=bool)
-        self.x = np.zeros(capacity)
-        self.y = np.zeros(capacity)
-        self.speed = np.zeros(capacity)
-        self.heading = np.zeros(capacity)
-        self.target_lane = np.zeros(capacity, dtype=np.int64)
-        self.destination = np.zeros(capacity, dtype=np.int64)
-        self.cruise_speed = np.zeros(capacity)
-        self.crashed = np.zeros(capacity, dtype=bool)
-        self.waiting_time = np.zeros(capacity)
-        self.next_entrance_time = 0.0
+        self.n_scenes = n_scenes
+        shape = (n_scenes, config.max_vehicles + 1)
+        self.active = np.zeros(shape, dtype=bool)
+        self.crashed = np.zeros(shape, dtype=bool)
+        self.x, self.y, self.speed, self.heading, self.cruise_speed, self.waiting_time = np.zeros((6, *shape))
+        self.target_lane = np.full(shape, INACTIVE_LANE, dtype=np.int64)
+        self.destination = np.zeros(shape, dtype=np.int64)
+        self.next_entrance_time = np.zeros(n_scenes)
+        self.rngs: list[np.random.Generator | None] = [None] * n_scenes
+        self._all = np.ones(n_scenes, dtype=bool)
+        lane_width, n_lanes, first_right = self.layout.lane_width, self.layout.n_lanes, self._first_right
+        cfg = config
+        self._decide_road = (
+            lane_width, float(n_lanes), self.layout.solid_zone_start, cfg.merge_zone_start, cfg.merge_zone_end,
+            first_right, n_lanes, cfg.decision_period, cfg.traffic_give_up_time_s,
+        )  # fmt: skip
+        self._limits = (cfg.traffic_min_gap, cfg.safety_min_gap, cfg.traffic_lane_change_gain)
+        self._motion_road = (
+            lane_width, float(n_lanes), first_right, self.layout.solid_zone_start, cfg.merge_zone_end,
+            cfg.road_length - cfg.turn_slowdown_distance, cfg.turn_speed_kmh * KMH, cfg.entrance_speed_kmh * KMH,
+            cfg.gap_search_speed_factor,
+        )  # fmt: skip
+
+    @property
+    def _first_right(self) -> int:
+        return self.layout.n_lanes - self.layout.right_turn_lanes
 
     # ----------------------------------------------------------------- spawning and removal
-    def populate(self) -> None:
-        """Place the ego, the fixed, random and entrance vehicles of a new episode."""
+    def populate(self, scene: int, rng: np.random.Generator) -> None:
+        """Place the ego, the fixed, random and entrance vehicles of a new episode of ``scene``.
+
+        :param scene: the row
+        :param rng: the scene's random generator from now on
+        """
         cfg, limit = self.config, self.config.speed_limit
-        self.active[:] = False
-        self.spawn(0.0, 0, STRAIGHT, EGO_START_SPEED_FACTOR * limit, limit)
+        self.rngs[scene] = rng
+        self.active[scene] = False
+        self.target_lane[scene] = INACTIVE_LANE
+        self.spawn(scene, 0.0, 0, STRAIGHT, EGO_START_SPEED_FACTOR * limit, limit)
         placed = list(cfg.fixed_vehicles)
         for _ in range(cfg.random_vehicles_count):
             for _try in range(RANDOM_PLACEMENT_TRIES):
-                x = float(self.rng.uniform(RANDOM_START_MIN, cfg.road_length - RANDOM_START_MARGIN))
-                lane = int(self.rng.integers(cfg.lanes_count))
+                x = float(rng.uniform(RANDOM_START_MIN, cfg.road_length - RANDOM_START_MARGIN))
+                lane = int(rng.integers(cfg.lanes_count))
                 others = placed + [(0.0, 0, STRAIGHT)]  # the ego
                 if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in others if pl == lane):
-                    destination = RIGHT_TURN if self.rng.random() < cfg.freeway_right_turn_probability else STRAIGHT
+                    destination = RIGHT_TURN if rng.random() < cfg.freeway_right_turn_probability else STRAIGHT
                     placed.append((x, lane, destination))
                     break
         for x, lane, destination in placed:
-            cruise = limit * float(self.rng.uniform(*CRUISE_SPEED_RANGE))
-            self.spawn(x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise)
+            cruise = limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
+            self.spawn(scene, x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise)
         for x in cfg.initial_entrance_positions:
-            self.spawn_entrance(float(x))
-        self.next_entrance_time = float(cfg.entrance_headway_s * self.rng.uniform(*ENTRANCE_HEADWAY_JITTER))
+            self.spawn_entrance(scene, float(x))
+        self.next_entrance_time[scene] = float(cfg.entrance_headway_s * rng.uniform(*ENTRANCE_HEADWAY_JITTER))
 
-    def spawn(self, x: float, lane: int, destination: int, speed: float, cruise: float) -> bool:
-        """Add a vehicle in the first free slot, on its lane's centre, heading along the road.
+    def spawn(self, scene: int, x: float, lane: int, destination: int, speed: float, cruise: float) -> bool:
+        """Add a vehicle to ``scene`` in its first free slot, on its lane's centre, heading along the road.
 
+        :param scene: the row
         :param x: longitudinal position [m]
         :param lane: lane (-1 the entrance)
         :param destination: STRAIGHT or RIGHT_TURN
@@ -97,97 +126,143 @@ class TrafficModel:
         :param cruise: cruise speed [m/s]
         :return: whether there was a free slot
         """
-        free = np.flatnonzero(~self.active)
+        free = np.flatnonzero(~self.active[scene])
         if free.size == 0:
             return False
-        slot = int(free[0])
+        slot = scene, int(free[0])
         self.active[slot] = True
         self.x[slot], self.y[slot], self.speed[slot], self.heading[slot] = x, lane * self.layout.lane_width, speed, 0.0
         self.target_lane[slot], self.destination[slot] = lane, destination
         self.cruise_speed[slot], self.crashed[slot], self.waiting_time[slot] = cruise, False, 0.0
         return True
 
-    def spawn_entrance(self, x: float) -> bool:
-        """Add an entrance vehicle at ``x`` with a random destination and cruise speed."""
-        cfg = self.config
-        destination = RIGHT_TURN if self.rng.random() < cfg.entrance_right_turn_probability else STRAIGHT
-        cruise = cfg.speed_limit * float(self.rng.uniform(*CRUISE_SPEED_RANGE))
-        return self.spawn(x, ENTRANCE_LANE, destination, cfg.entrance_speed_kmh * KMH, cruise)
+    def spawn_entrance(self, scene: int, x: float) -> bool:
+        """Add an entrance vehicle to ``scene`` at ``x`` with a random destination and cruise speed."""
+        cfg, rng = self.config, self.rngs[scene]
+        destination = RIGHT_TURN if rng.random() < cfg.entrance_right_turn_probability else STRAIGHT
+        cruise = cfg.speed_limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
+        return self.spawn(scene, x, ENTRANCE_LANE, destination, cfg.entrance_speed_kmh * KMH, cruise)
 
     # ----------------------------------------------------------------- decisions and motion
     def lanes(self) -> np.ndarray:
-        """Lane of every slot, by lateral position."""
-        return vehicle_lanes(self.y, self.layout.lane_width, self.layout.n_lanes)
+        """Lane of every slot, by lateral position (``INACTIVE_LANE`` for empty slots)."""
+        lanes = np.empty(self.active.shape, dtype=np.int64)
+        for scene in range(self.n_scenes):
+            lanes[scene] = scene_lanes(self.y[scene], self.active[scene], self.layout.lane_width, self.layout.n_lanes)
+        return lanes
+
+    def decide(self, times: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Once per decision: remove exited traffic, inject entrance traffic, decide traffic lane changes.
+
+        :param times: the time since reset of every scene [s]
+        :param rows: the scenes to update (all by default)
+        """
+        cfg, rows = self.config, self._all if rows is None else rows
+        start = -cfg.entrance_upstream_length
+        due = prepare_entrances(
+            self.x, self.y, self.active, rows, times, self.next_entrance_time, cfg.road_length + EXIT_DISTANCE,
+            start + ENTRANCE_CLEARANCE, self.layout.lane_width, self.layout.n_lanes,
+        )  # fmt: skip
+        for scene in np.flatnonzero(due).tolist():
+            if self.spawn_entrance(scene, start):
+                jitter = float(self.rngs[scene].uniform(*ENTRANCE_HEADWAY_JITTER))
+                self.next_entrance_time[scene] = times[scene] + cfg.entrance_headway_s * jitter
+        decide_traffic(
+            self.x, self.y, self.speed, self.target_lane, self.destination, self.cruise_speed, self.crashed,
+            self.waiting_time, self.active, rows, self._decide_road, self._limits,
+        )  # fmt: skip
+
+    def step(self, frames: int, rows: np.ndarray | None = None) -> None:
+        """Move all vehicles over ``frames`` simulation frames (IDM, lateral control, bicycle model, ego crashes).
+
+        :param frames: number of frames of 1 / simulation_frequency s
+        :param rows: the scenes to move (all by default)
+        """
+        simulate_rows(
+            self.x, self.y, self.speed, self.heading, self.target_lane, self.destination, self.cruise_speed,
+            self.crashed, self.active, self._all if rows is None else rows, frames,
+            1.0 / self.config.simulation_frequency, self._motion_road,
+        )  # fmt: skip
+
+    # ----------------------------------------------------------------- state
+    def snapshot(self, scene: int) -> TrafficSnapshot:
+        """The plain state of the active vehicles of ``scene``, the ego first.
+
+        :param scene: the row
+        :return: the snapshot the decision logic works on
+        """
+        slots = np.flatnonzero(self.active[scene])
+        lane_width = self.layout.lane_width
+        lanes = scene_lanes(self.y[scene], self.active[scene], lane_width, self.layout.n_lanes)[slots]
+        offset, changing = ego_lane_state(self.y[scene], self.target_lane[scene], lanes, lane_width)
+        return TrafficSnapshot(
+            positions=self.x[scene, slots],
+            speeds=self.speed[scene, slots],
+            lanes=lanes,
+            destinations=self.destination[scene, slots],
+            ego_lateral_offset=float(offset),
+            ego_changing_lane=bool(changing),
+            target_lanes=self.target_lane[scene, slots],
+        )
+
+
+class TrafficModel:
+    """The vehicles of one LaneChange-v0 scene (spawn, decide, step, snapshot): one row of a :class:`TrafficBatch`.
+
+    The arrays (``x``, ``speed``, ``active``, ...; slot 0 is the ego) are views of the batch's row.
+
+    :param config: the env's config
+    :param rng: the random generator of the traffic (positions, destinations, cruise speeds, entrance times)
+    :param batch: the batch holding the scene (a new one-scene batch by default)
+    :param scene: the scene's row in ``batch``
+    """
+
+    def __init__(
+        self,
+        config: LaneChangeConfig,
+        rng: np.random.Generator,
+        batch: TrafficBatch | None = None,
+        scene: int = 0,
+    ) -> None:
+        self.batch = batch or TrafficBatch(config, 1)
+        self.config, self.layout, self.scene = config, self.batch.layout, scene
+        self.rng = self.batch.rngs[scene] = rng
+        for name in TrafficBatch.STATE:
+            setattr(self, name, getattr(self.batch, name)[scene])
+        self._row = np.arange(self.batch.n_scenes) == scene
+
+    @property
+    def next_entrance_time(self) -> float:
+        """When the next entrance vehicle is due [s since reset]."""
+        return float(self.batch.next_entrance_time[self.scene])
+
+    @next_entrance_time.setter
+    def next_entrance_time(self, value: float) -> None:
+        self.batch.next_entrance_time[self.scene] = value
+
+    def populate(self) -> None:
+        """Place the ego, the fixed, random and entrance vehicles of a new episode."""
+        self.batch.populate(self.scene, self.rng)
+
+    def spawn(self, x: float, lane: int, destination: int, speed: float, cruise: float) -> bool:
+        """Add a vehicle (see :meth:`TrafficBatch.spawn`)."""
+        return self.batch.spawn(self.scene, x, lane, destination, speed, cruise)
+
+    def lanes(self) -> np.ndarray:
+        """Lane of every slot, by lateral position (``INACTIVE_LANE`` for empty slots)."""
+        return scene_lanes(self.y, self.active, self.layout.lane_width, self.layout.n_lanes)
 
     def decide(self, time: float) -> None:
         """Once per decision: remove exited traffic, inject entrance traffic, decide traffic lane changes.
 
         :param time: the time since reset [s]
         """
-        cfg = self.config
-        exited = self.active & (self.x > cfg.road_length + EXIT_DISTANCE)
-        exited[EGO] = False
-        self.active &= ~exited
-        if time >= self.next_entrance_time:
-            start = -cfg.entrance_upstream_length
-            blocked = self.active & (self.lanes() == ENTRANCE_LANE) & (self.x < start + ENTRANCE_CLEARANCE)
-            if not blocked.any() and self.spawn_entrance(start):
-                jitter = float(self.rng.uniform(*ENTRANCE_HEADWAY_JITTER))
-                self.next_entrance_time = time + cfg.entrance_headway_s * jitter
-        slots = np.flatnonzero(self.active)
-        target, destination, waiting = self.target_lane[slots], self.destination[slots], self.waiting_time[slots]
-        road = (
-            self.layout.solid_zone_start,
-            cfg.merge_zone_start,
-            cfg.merge_zone_end,
-            self.layout.n_lanes - self.layout.right_turn_lanes,
-            self.layout.n_lanes,
-            cfg.decision_period,
-            cfg.traffic_give_up_time_s,
-        )
-        limits = (cfg.traffic_min_gap, cfg.safety_min_gap, cfg.traffic_lane_change_gain)
-        x, speed, lanes = self.x[slots], self.speed[slots], self.lanes()[slots]
-        decide_lane_changes(
-            x, speed, lanes, target, destination, self.cruise_speed[slots], self.crashed[slots], waiting, road, limits
-        )
-        self.target_lane[slots], self.destination[slots], self.waiting_time[slots] = target, destination, waiting
+        self.batch.decide(np.full(self.batch.n_scenes, time), self._row)
 
     def step(self, frames: int) -> None:
-        """Move all vehicles over ``frames`` simulation frames (IDM, lateral control, bicycle model, ego crashes).
+        """Move the vehicles over ``frames`` simulation frames."""
+        self.batch.step(frames, self._row)
 
-        :param frames: number of frames of 1 / simulation_frequency s
-        """
-        cfg, layout = self.config, self.layout
-        slots = np.flatnonzero(self.active)
-        arrays = [array[slots] for array in (self.x, self.y, self.speed, self.heading, self.crashed)]
-        road = (
-            layout.lane_width,
-            float(layout.n_lanes),
-            layout.n_lanes - layout.right_turn_lanes,
-            layout.solid_zone_start,
-            cfg.merge_zone_end,
-            cfg.road_length - cfg.turn_slowdown_distance,
-            cfg.turn_speed_kmh * KMH,
-            cfg.entrance_speed_kmh * KMH,
-            cfg.gap_search_speed_factor,
-        )
-        x, y, speed, heading, crashed = arrays
-        simulate(
-            x,
-            y,
-            speed,
-            heading,
-            self.target_lane[slots],
-            self.destination[slots],
-            self.cruise_speed[slots],
-            crashed,
-            frames,
-            1.0 / cfg.simulation_frequency,
-            road,
-        )
-        self.x[slots], self.y[slots], self.speed[slots], self.heading[slots], self.crashed[slots] = arrays
-
-    # ----------------------------------------------------------------- state
     @property
     def ego_crashed(self) -> bool:
         """Whether the ego has crashed."""
@@ -198,20 +273,5 @@ class TrafficModel:
         self.target_lane[EGO] = lane
 
     def snapshot(self) -> TrafficSnapshot:
-        """The plain state of the active vehicles, the ego first.
-
-        :return: the snapshot the decision logic works on
-        """
-        slots = np.flatnonzero(self.active)
-        lanes = self.lanes()[slots]
-        offset = (self.y[EGO] - lanes[EGO] * self.layout.lane_width) / self.layout.lane_width
-        changing = bool(self.target_lane[EGO] != lanes[EGO] or abs(offset) > LANE_CHANGE_DONE_OFFSET)
-        return TrafficSnapshot(
-            positions=self.x[slots],
-            speeds=self.speed[slots],
-            lanes=lanes,
-            destinations=self.destination[slots],
-            ego_lateral_offset=float(offset),
-            ego_changing_lane=changing,
-            target_lanes=self.target_lane[slots],
-        )
+        """The plain state of the active vehicles, the ego first (see :meth:`TrafficBatch.snapshot`)."""
+        return self.batch.snapshot(self.scene)
