@@ -25,6 +25,35 @@ from sb3_adherence.human_compliance import ComplianceFunction, ConstantComplianc
 BaselinePolicy = Callable[[Any], np.ndarray]
 
 
+def comply(recommended: Any, baseline_actions: Any, uniforms: Any, theta: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Whether the human complies (its uniform draw is below ``theta``) and what it executes (the recommendation
+    if so, else its own choice).
+
+    :param recommended: the recommendations (one per human)
+    :param baseline_actions: the humans' own choices
+    :param uniforms: one draw in [0, 1) per human
+    :param theta: the probability of compliance (one per human, or one for all)
+    :return: (complied, executed actions)
+    """
+    complied = np.asarray(uniforms) < theta
+    return complied, np.where(complied, recommended, baseline_actions)
+
+
+def sample_actions(probs: np.ndarray, uniforms: Any) -> np.ndarray:
+    """One action per row of ``probs`` from one uniform draw each, as ``Generator.choice(n, p=row)`` draws it.
+
+    numpy's ``choice`` with ``p`` takes one ``random()`` and searches it in the normalized cumulative sum (side
+    "right"); doing the same here lets many humans be sampled at once, each from its own generator's draw.
+
+    :param probs: probabilities, shape (..., n)
+    :param uniforms: draws in [0, 1), shape (...)
+    :return: the actions, shape (...)
+    """
+    cdf = np.cumsum(np.asarray(probs, dtype=np.float64), axis=-1)
+    cdf /= cdf[..., -1:]
+    return np.count_nonzero(cdf <= np.asarray(uniforms)[..., None], axis=-1)
+
+
 class SimulatedDriver:
     """The partially compliant human: executes the recommendation with probability ``theta``, else its own choice.
 
@@ -87,7 +116,7 @@ class SimulatedDriver:
         """
         self.situation = situation
         self.baseline_probs = check_baseline_probs(baseline_probs, self.n_actions, where="the baseline policy's output")
-        self.baseline_action = int(self.rng.choice(self.n_actions, p=self.baseline_probs))
+        self.baseline_action = int(sample_actions(self.baseline_probs, self.rng.random()))
         return self.baseline_action
 
     def respond(self, recommended_action: int) -> int:
@@ -103,8 +132,9 @@ class SimulatedDriver:
         except ValueError as error:
             raise ValueError(f"At step {self.episode_steps} of the episode, {self.compliance!r}: {error}") from None
         self.compliance_probability = theta
-        self.complied = bool(self.rng.random() < theta)
-        return int(recommended_action) if self.complied else self.baseline_action
+        complied, executed = comply(int(recommended_action), self.baseline_action, self.rng.random(), theta)
+        self.complied = bool(complied)
+        return int(executed)
 
     def transition_info(
         self,

@@ -16,31 +16,35 @@ from gymnasium import spaces
 
 from sb3_adherence.compliance import SimulatedDriver
 from sb3_adherence.contract import check_action, check_baseline_probs
-from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
+from sb3_adherence.envs.lane_change.batch import ScenarioBatch
+from sb3_adherence.envs.lane_change.config import LaneChangeConfig
 from sb3_adherence.envs.lane_change.logic import (
-    KEEP,
     N_ACTIONS,
     OBSERVATION_BOUND,
     OBSERVATION_SIZE,
-    RIGHT,
-    STRAIGHT,
     BaselineDriver,
     RoadLayout,
     TrafficSnapshot,
-    gap_is_safe,
-    lane_change_allowed,
-    mask_action,
-    mobil_baseline,
-    observation,
-    paper_baseline,
-    reward_components,
 )
 from sb3_adherence.envs.lane_change.traffic import EGO, TrafficModel
 
-# Float tolerance on the time limit, so that 120 steps of 1 s end an episode of 120 s.
-TIME_LIMIT_TOLERANCE = 1e-9  # [s]
-MS_TO_KMH = 3.6
-EPISODE_COMPONENTS = ("speed", "lane_change", "safety", "missed_lane_change")
+
+def env_config(
+    config: dict | LaneChangeConfig | None, theta: float | None, baseline: str | BaselineDriver | None
+) -> LaneChangeConfig:
+    """The checked config of a LaneChange-v0 env from its constructor's arguments (``theta`` and ``baseline``
+    override the config's)."""
+    overrides = config.as_dict() if isinstance(config, LaneChangeConfig) else dict(config or {})
+    if theta is not None:
+        overrides["theta"] = theta
+    if baseline is not None:
+        overrides["baseline"] = baseline
+    return LaneChangeConfig.from_dict(overrides)
+
+
+def observation_space() -> spaces.Box:
+    """The observation space of LaneChange-v0 (see :func:`~.logic.observation`)."""
+    return spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, shape=(OBSERVATION_SIZE,), dtype=np.float32)
 
 
 class LaneChangeEnv(gym.Env):
@@ -50,7 +54,8 @@ class LaneChangeEnv(gym.Env):
     ``theta``, otherwise its baseline choice (``executed_action``); the vehicle keeps its lane instead of an
     impossible change (``action_masked``) or one the safety module refuses (``safety_refused``), reported as
     ``applied_action``. See the README (LaneChange-v0) for the scenario, the observation, the reward and the
-    info keys. highway-env is used to draw the road only: the traffic is :attr:`traffic`.
+    info keys. highway-env is used to draw the road only: the traffic is :attr:`traffic`. A step is that of a
+    one-scene :class:`~.batch.ScenarioBatch`, the code the batched vector env runs on all its scenes.
 
     :param config: overrides of the defaults of :class:`LaneChangeConfig` (a dict or a config)
     :param render_mode: None, "rgb_array" or "human"
@@ -70,24 +75,17 @@ class LaneChangeEnv(gym.Env):
         baseline: str | BaselineDriver | None = None,
     ) -> None:
         super().__init__()
-        overrides = config.as_dict() if isinstance(config, LaneChangeConfig) else dict(config or {})
-        if theta is not None:
-            overrides["theta"] = theta
-        if baseline is not None:
-            overrides["baseline"] = baseline
-        self.config = LaneChangeConfig.from_dict(overrides)
+        self.config = env_config(config, theta, baseline)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}.")
         self.render_mode = render_mode
         # One rgb_array frame per decision (what a video recorder gets); "human" mode shows every simulation frame.
         self.metadata = {**self.metadata, "render_fps": self.config.policy_frequency}
-        self.observation_space = spaces.Box(
-            -OBSERVATION_BOUND, OBSERVATION_BOUND, shape=(OBSERVATION_SIZE,), dtype=np.float32
-        )
+        self.observation_space = observation_space()
         self.action_space = spaces.Discrete(N_ACTIONS)
-        self.driver = SimulatedDriver(self.config.theta, N_ACTIONS)
+        self._batch = ScenarioBatch(self.config, 1)
+        self._row = np.ones(1, dtype=bool)
         self.traffic: TrafficModel | None = None
-        self.time = 0.0
         self._episode_over = True
         self._renderer: Any = None
         self._last_actions: tuple[int, int, int] | None = None
@@ -111,6 +109,16 @@ class LaneChangeEnv(gym.Env):
         """The road as the decision logic sees it."""
         return self.config.layout()
 
+    @property
+    def driver(self) -> SimulatedDriver:
+        """The simulated human (its compliance ``theta`` and random generator)."""
+        return self._batch.drivers[0]
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the reset [s]."""
+        return float(self._batch.time[0])
+
     # ----------------------------------------------------------------- state
     def snapshot(self) -> TrafficSnapshot:
         """The plain state of the active vehicles, the ego first (see :meth:`TrafficModel.snapshot`)."""
@@ -127,7 +135,7 @@ class LaneChangeEnv(gym.Env):
         """
         snapshot = snapshot or self.snapshot()
         probs = check_baseline_probs(
-            self._baseline(snapshot, self._layout),
+            self._batch.baseline(snapshot, self._batch.layout),
             N_ACTIONS,
             where="the baseline of LaneChangeEnv (config key 'baseline')",
         )
@@ -149,26 +157,23 @@ class LaneChangeEnv(gym.Env):
         super().reset(seed=seed)
         if options and "config" in options:
             self.configure(options["config"])
-        self._layout, self._weights = self.config.layout(), self.config.reward_weights()
-        self._baseline = _baseline_driver(self.config)
-        self.traffic = TrafficModel(self.config, self.np_random)
-        self.traffic.populate()
-        self.time, self._lane_changes, self._episode_over = 0.0, 0, False
-        self._episode_components = dict.fromkeys(EPISODE_COMPONENTS, 0.0)
-        self._last_actions = self._last_theta = None
-        if self.driver.theta != self.config.theta:
-            self.driver = SimulatedDriver(self.config.theta, N_ACTIONS)
-        if seed is not None or self.driver.baseline_action is None:
-            self.driver.seed(seed)
-        snapshot = self.snapshot()
-        self.driver.observe(self.baseline_probs(snapshot))
-        info = {"baseline_probs": self.driver.baseline_probs.copy(), "baseline_action": self.driver.baseline_action}
+        if self._batch.config is not self.config:
+            old = self._batch
+            keep = old.config.theta == self.config.theta  # the human's stream goes on unless theta changed
+            self._batch = ScenarioBatch(self.config, 1, old.drivers if keep else None)
+            self._batch.observed[:] = keep and old.observed
+        self.traffic = TrafficModel(self.config, self.np_random, self._batch.traffic)
+        self._batch.reset([0], [self.np_random], [seed])
+        self._episode_over, self._last_actions, self._last_theta = False, None, None
         if self.render_mode == "human":
             self.render()
-        return observation(snapshot, self._layout, self.config.virtual_distance), info
+        return self._batch.observations[0].copy(), self._batch.reset_info(0)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Let the human respond to the recommended lane change and simulate one decision period.
+
+        The human's action is ``executed_action``; the road or the safety module may turn a change into keep,
+        which makes that override part of the dynamics of the executed action (so Q is learnt for every action).
 
         :param action: the recommendation, 0 = left, 1 = keep, 2 = right
         :return: observation, reward, terminated, truncated, info (see the README)
@@ -181,81 +186,15 @@ class LaneChangeEnv(gym.Env):
                 + ": call reset() to start an episode."
             )
         recommended = check_action(action, N_ACTIONS, "The recommended lane change (0 left, 1 keep, 2 right)")
-        cfg, traffic = self.config, self._traffic()
-        # The human's action is ``executed``; the road or the safety module may turn a change into keep, which
-        # makes that override part of the dynamics of the executed action (so Q is learnt for every action).
-        executed = self.driver.respond(recommended)
-        decision = traffic.snapshot()
-        allowed = lane_change_allowed(decision, self._layout)
-        applied, masked, refused = self._outcome(executed, decision, allowed)
-        if applied != KEEP:
-            traffic.steer_ego(decision.ego_lane + (1 if applied == RIGHT else -1))
-            self._lane_changes += 1
-        # What the frames of this step show (in "human" mode, every simulation frame below).
-        self._last_actions, self._last_theta = (recommended, executed, applied), self.driver.theta
-
-        traffic.decide(self.time)
-        if self.render_mode == "human":
-            for _ in range(cfg.frames_per_decision):
-                traffic.step(1)
-                self.render()
-        else:
-            traffic.step(cfg.frames_per_decision)
-        self.time += cfg.decision_period
-
-        result = traffic.snapshot()
-        crashed = traffic.ego_crashed
-        components = reward_components(decision, applied, result, self._layout, self._weights, crashed)
-        for key, value in components.items():
-            self._episode_components[key] += value
-        reward = float(sum(components.values()))
-        terminated = crashed or result.ego_position >= cfg.road_length
-        truncated = not terminated and self.time >= cfg.time_limit_s - TIME_LIMIT_TOLERANCE
+        batch = self._batch
+        batch.decide(np.full(1, recommended), self._row)
+        # What the frames of this step show (in "human" mode, every simulation frame).
+        self._last_actions = (recommended, int(batch.executed[0]), int(batch.outcome[0, 0]))
+        self._last_theta = self.config.theta
+        batch.advance(self._row, self.render if self.render_mode == "human" else None)
+        terminated, truncated = bool(batch.terminated[0]), bool(batch.truncated[0])
         self._episode_over = terminated or truncated
-
-        info: dict[str, Any] = {
-            "applied_action": applied,
-            "action_masked": masked,
-            "allowed_actions": np.array([allowed[0], True, allowed[1]]),
-            "safety_refused": refused,
-            "reward_components": components,
-            "speed_kmh": result.ego_speed * MS_TO_KMH,
-            "lane": result.ego_lane,
-            "position": result.ego_position,
-            "time": self.time,
-            "crashed": crashed,
-        }
-        info.update(self.driver.transition_info(recommended, executed, self.baseline_probs(result)))
-        if self._episode_over:
-            reached = bool(result.ego_position >= cfg.road_length)
-            info.update(
-                # A crashed or timed-out drive has no travel time: a short crash must not count as a fast trip.
-                travel_time=self.time if reached else float("nan"),
-                average_speed_kmh=MS_TO_KMH * result.ego_position / self.time,
-                lane_changes=self._lane_changes,
-                reached_stop_line=reached,
-                missed_route=result.ego_lane not in self._layout.destination_lanes(STRAIGHT),
-                episode_reward_components=dict(self._episode_components),
-            )
-        return observation(result, self._layout, cfg.virtual_distance), reward, terminated, truncated, info
-
-    def _outcome(self, action: int, decision: TrafficSnapshot, allowed: tuple[bool, bool]) -> tuple[int, bool, bool]:
-        """What the vehicle does when the human executes ``action``: keep instead of a masked or refused change.
-
-        :param action: the human's executed action
-        :param decision: the state at the decision
-        :param allowed: (left allowed, right allowed) by the road
-        :return: (applied action, masked, refused by the safety module)
-        """
-        applied, masked = mask_action(action, allowed)
-        if applied == KEEP or not self.config.safety_check:
-            return applied, masked, False
-        target = decision.ego_lane + (1 if applied == RIGHT else -1)
-        cfg = self.config
-        safe = gap_is_safe(
-            decision, EGO, target, self._layout.speed_limit, cfg.safety_min_gap, cfg.safety_max_follower_deceleration
-        )
-        return (applied, False, False) if safe else (KEEP, False, True)
+        return batch.observations[0].copy(), float(batch.components[0, -1]), terminated, truncated, batch.step_info(0)
 
     # ----------------------------------------------------------------- rendering
     def frame_state(self) -> Any:
@@ -302,14 +241,3 @@ class LaneChangeEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
-
-def _baseline_driver(config: LaneChangeConfig) -> BaselineDriver:
-    """The configured baseline as a function of (snapshot, layout)."""
-    baseline = config.baseline
-    if callable(baseline):
-        return baseline
-    if baseline == "paper":
-        congestion = config.baseline_congestion_speed_kmh * KMH
-        return lambda snapshot, layout: paper_baseline(snapshot, layout, congestion)
-    threshold = config.mobil_gain_threshold_kmh * KMH
-    return lambda snapshot, layout: mobil_baseline(snapshot, layout, threshold)

@@ -1,8 +1,10 @@
 """N LaneChange-v0 scenarios stepped together: a gymnasium ``VectorEnv`` and an SB3 ``VecEnv`` on top of it.
 
 ``gym.make_vec("LaneChange-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds a
-:class:`LaneChangeVectorEnv`. Sub-env ``i`` is a :class:`LaneChangeEnv`; reset with seed ``s`` it is reset with
-``s + i``, so each sub-env replays exactly a single env reset with that seed and given the same actions.
+:class:`LaneChangeVectorEnv`: its N scenes are the rows of one :class:`~.batch.ScenarioBatch`, each stage of a
+step one numba call for all of them. Reset with seed ``s``, sub-env ``i`` is reset with ``s + i`` and replays
+exactly a single :class:`LaneChangeEnv` reset with that seed and given the same actions (the single env is the
+one-scene case of the same code).
 Gymnasium 1.x autoreset: next step by default (the step after an episode's end resets that sub-env and returns
 reward 0), or same step (``autoreset_mode="SameStep"``, the final observation and info in ``info["final_obs"]``
 and ``info["final_info"]``).
@@ -19,11 +21,16 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from sb3_adherence.envs.lane_change.env import LaneChangeEnv
+from sb3_adherence.contract import check_action
+from sb3_adherence.envs.lane_change.batch import ScenarioBatch
+from sb3_adherence.envs.lane_change.env import env_config, observation_space
+from sb3_adherence.envs.lane_change.logic import N_ACTIONS
 
 
 class LaneChangeVectorEnv(VectorEnv):
@@ -52,15 +59,21 @@ class LaneChangeVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.DISABLED:
             raise ValueError("LaneChangeVectorEnv resets its sub-envs itself: use 'NextStep' or 'SameStep'.")
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        self.envs = [LaneChangeEnv(config=config, theta=theta, baseline=baseline) for _ in range(num_envs)]
         self.num_envs = int(num_envs)
-        self.single_observation_space = self.envs[0].observation_space
-        self.single_action_space = self.envs[0].action_space
+        self.batch = ScenarioBatch(env_config(config, theta, baseline), self.num_envs)
+        self.single_observation_space = observation_space()
+        self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.render_mode = None
-        self._observations = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+
+    @property
+    def config(self) -> Any:
+        """The config shared by the sub-envs (a ``LaneChangeConfig``)."""
+        return self.batch.config
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None
@@ -68,7 +81,7 @@ class LaneChangeVectorEnv(VectorEnv):
         """Reset every sub-env: seed ``s`` resets sub-env ``i`` with ``s + i`` (a list gives one seed each).
 
         :param seed: None, an int or one seed per sub-env
-        :param options: passed to every sub-env's reset
+        :param options: ``{"config": {...}}`` updates the config of every sub-env first
         :return: batched observations and infos
         """
         if seed is None or isinstance(seed, (int, np.integer)):
@@ -77,41 +90,58 @@ class LaneChangeVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"Give one seed per sub-env ({self.num_envs}), got {len(seeds)}.")
-        infos: dict[str, Any] = {}
-        for i, (env, env_seed) in enumerate(zip(self.envs, seeds, strict=True)):
-            self._observations[i], info = env.reset(seed=env_seed, options=options)
-            infos = self._add_info(infos, info, i)
+        if options and "config" in options:
+            old = self.batch
+            config = type(old.config).from_dict(options["config"], base=old.config)
+            keep = config.theta == old.config.theta
+            self.batch = ScenarioBatch(config, self.num_envs, old.drivers if keep else None)
+            self.batch.observed[:] = keep & old.observed
+        scenes = list(range(self.num_envs))
+        self._reset_scenes(scenes, seeds)
         self._needs_reset[:] = False
-        return self._observations.copy(), infos
+        self._started = True
+        return self.batch.observations.copy(), self._reset_infos(np.ones(self.num_envs, dtype=bool))
 
-    def step_with_infos(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
-        """Step every sub-env with autoreset; the infos as one dict per sub-env.
+    def _reset_scenes(self, scenes: list[int], seeds: list[int | None]) -> None:
+        """Reset scenes as a single env's reset does: a seed (or a first reset) makes a new traffic generator."""
+        for scene, seed in zip(scenes, seeds, strict=True):
+            if seed is not None or self._rngs[scene] is None:
+                self._rngs[scene] = seeding.np_random(seed)[0]
+        self.batch.reset(scenes, [self._rngs[scene] for scene in scenes], seeds)
 
-        :param actions: one recommendation per sub-env
-        :return: observations, rewards, terminations, truncations, infos (a list)
+    def _reset_infos(self, rows: np.ndarray) -> dict[str, Any]:
+        batch = self.batch
+        return {
+            "baseline_probs": np.where(rows[:, None], batch.baseline_probs, 0.0),
+            "_baseline_probs": rows.copy(),
+            "baseline_action": np.where(rows, batch.baseline_actions, 0),
+            "_baseline_action": rows.copy(),
+        }
+
+    def _step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step (or, next-step autoreset, reset) every sub-env; infos are left to the callers.
+
+        :return: observations, rewards, terminations, truncations, stepped rows, rows reset this step
         """
+        if not self._started:
+            raise RuntimeError("LaneChangeVectorEnv.step() called before reset(): call reset() first.")
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"Give one action per sub-env: shape ({self.num_envs},), got {actions.shape}.")
-        rewards = np.zeros(self.num_envs)
-        terminations = np.zeros(self.num_envs, dtype=bool)
-        truncations = np.zeros(self.num_envs, dtype=bool)
-        infos: list[dict[str, Any]] = []
-        for i, env in enumerate(self.envs):
-            if self._needs_reset[i]:  # next-step autoreset
-                self._observations[i], info = env.reset()
-                infos.append(info)
-                continue
-            observation, rewards[i], terminations[i], truncations[i], info = env.step(actions[i])
-            if self.autoreset_mode == AutoresetMode.SAME_STEP and (terminations[i] or truncations[i]):
-                final = {"final_obs": observation, "final_info": info}
-                observation, reset_info = env.reset()
-                info = {**reset_info, **final}
-            self._observations[i] = observation
-            infos.append(info)
+        if not np.issubdtype(actions.dtype, np.integer) or ((actions < 0) | (actions >= N_ACTIONS)).any():
+            for action in actions:
+                check_action(action, N_ACTIONS, "The recommended lane change (0 left, 1 keep, 2 right)")
+        batch, resetting = self.batch, self._needs_reset.copy()
+        stepped = ~resetting
+        if resetting.any():  # next-step autoreset
+            scenes = np.flatnonzero(resetting).tolist()
+            self._reset_scenes(scenes, [None] * len(scenes))
+        batch.step(actions.astype(np.int64), stepped)
+        rewards = np.where(stepped, batch.components[:, -1], 0.0)
+        terminations, truncations = stepped & batch.terminated, stepped & batch.truncated
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._needs_reset = terminations | truncations
-        return self._observations.copy(), rewards, terminations, truncations, infos
+        return batch.observations.copy(), rewards, terminations, truncations, stepped, resetting
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env (gymnasium's batched infos, with ``_key`` masks).
@@ -119,16 +149,42 @@ class LaneChangeVectorEnv(VectorEnv):
         :param actions: one recommendation per sub-env
         :return: observations, rewards, terminations, truncations, infos
         """
-        observations, rewards, terminations, truncations, env_infos = self.step_with_infos(actions)
-        infos: dict[str, Any] = {}
-        for i, info in enumerate(env_infos):
-            infos = self._add_info(infos, info, i)
+        observations, rewards, terminations, truncations, stepped, resetting = self._step(actions)
+        ended = terminations | truncations
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for scene in np.flatnonzero(ended).tolist():
+                final_obs[scene] = observations[scene]
+            final = {"final_obs": final_obs, "_final_obs": ended.copy()}
+            final["final_info"], final["_final_info"] = self.batch.step_infos(ended), ended.copy()
+            infos = self.batch.step_infos(stepped & ~ended)
+            self._reset_scenes(np.flatnonzero(ended).tolist(), [None] * int(ended.sum()))
+            observations = self.batch.observations.copy()
+            return observations, rewards, terminations, truncations, {**infos, **self._reset_infos(ended), **final}
+        infos = self.batch.step_infos(stepped)
+        if resetting.any():
+            infos.update(self._reset_infos(resetting))
+        return observations, rewards, terminations, truncations, infos
+
+    def step_with_infos(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
+        """Step every sub-env with autoreset; the infos as one dict per sub-env.
+
+        :param actions: one recommendation per sub-env
+        :return: observations, rewards, terminations, truncations, infos (a list)
+        """
+        observations, rewards, terminations, truncations, stepped, resetting = self._step(actions)
+        batch = self.batch
+        infos = [batch.reset_info(i) if resetting[i] else batch.step_info(i) for i in range(self.num_envs)]
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            ended = np.flatnonzero(terminations | truncations).tolist()
+            self._reset_scenes(ended, [None] * len(ended))
+            for i in ended:
+                infos[i] = {**batch.reset_info(i), "final_obs": observations[i], "final_info": infos[i]}
+            observations = batch.observations.copy()
         return observations, rewards, terminations, truncations, infos
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Close the sub-envs."""
-        for env in self.envs:
-            env.close()
+        """Nothing to close: the vector env does not render."""
 
 
 class LaneChangeSB3VecEnv(VecEnv):
@@ -169,25 +225,23 @@ class LaneChangeSB3VecEnv(VecEnv):
         """Close the sub-envs."""
         self.vector_env.close()
 
+    # The sub-envs are rows of one batch: they share the vector env's attributes (config, batch, ...).
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        """Attribute of the sub-envs."""
-        return [getattr(env, attr_name) for env in self._targets(indices)]
+        """An attribute of the vector env, once per sub-env asked for (the sub-envs share it)."""
+        return [getattr(self.vector_env, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute of the sub-envs."""
-        for env in self._targets(indices):
-            setattr(env, attr_name, value)
+        """Set an attribute of the vector env (shared by every sub-env)."""
+        setattr(self.vector_env, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        """Call a method of the sub-envs."""
-        return [getattr(env, method_name)(*method_args, **method_kwargs) for env in self._targets(indices)]
+        """Call a method of the vector env once per sub-env asked for."""
+        method = getattr(self.vector_env, method_name)
+        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
-        """The sub-envs are bare LaneChangeEnvs."""
-        return [False for _ in self._targets(indices)]
-
-    def _targets(self, indices: Any) -> list[LaneChangeEnv]:
-        return [self.vector_env.envs[i] for i in self._get_indices(indices)]
+        """The sub-envs are not wrapped."""
+        return [False for _ in self._get_indices(indices)]
 
 
 def make_sb3_vec_env(num_envs: int, seed: int | None = None, **env_kwargs: Any) -> VecEnv:

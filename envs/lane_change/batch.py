@@ -1,0 +1,302 @@
+"""N LaneChange-v0 episodes stepped together: what one step of the env does, for all scenes in a few kernel calls.
+
+:class:`ScenarioBatch` holds the traffic of N scenes (:class:`~.traffic.TrafficBatch`), one simulated human per
+scene and the episodes' bookkeeping. A step is: the humans' draws (one generator per scene), the egos' masking and
+safety check (:func:`~.kinematics.decide_egos`), the traffic's decisions and motion, the reward terms and the next
+observations and baseline probabilities, each stage one numba call over all scenes. Scene ``e`` draws only from its
+own generators, so it is bit-identical to a one-scene batch (the single :class:`~.env.LaneChangeEnv`) reset with the
+same seed and given the same actions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sb3_adherence.compliance import SimulatedDriver, comply, sample_actions
+from sb3_adherence.contract import (
+    BASELINE_ACTION,
+    EXECUTED_ACTION,
+    NEXT_BASELINE_ACTION,
+    NEXT_BASELINE_PROBS,
+    RECOMMENDED_ACTION,
+    check_baseline_probs,
+)
+from sb3_adherence.envs.lane_change import kinematics as k
+from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
+from sb3_adherence.envs.lane_change.logic import (
+    KEEP,
+    N_ACTIONS,
+    OBSERVATION_BOUND,
+    OBSERVATION_SIZE,
+    REWARD_TERMS,
+    STRAIGHT,
+    BaselineDriver,
+    mobil_baseline,
+    paper_baseline,
+)
+from sb3_adherence.envs.lane_change.traffic import EGO, TrafficBatch
+
+# Float tolerance on the time limit, so that 120 steps of 1 s end an episode of 120 s.
+TIME_LIMIT_TOLERANCE = 1e-9  # [s]
+MS_TO_KMH = 3.6
+
+
+def baseline_driver(config: LaneChangeConfig) -> BaselineDriver:
+    """The configured baseline as a function of (snapshot, layout)."""
+    baseline = config.baseline
+    if callable(baseline):
+        return baseline
+    if baseline == "paper":
+        congestion = config.baseline_congestion_speed_kmh * KMH
+        return lambda snapshot, layout: paper_baseline(snapshot, layout, congestion)
+    threshold = config.mobil_gain_threshold_kmh * KMH
+    return lambda snapshot, layout: mobil_baseline(snapshot, layout, threshold)
+
+
+def kernel_parameters(config: LaneChangeConfig) -> np.ndarray:
+    """The config as the batch kernels read it (indices ``kinematics.P_*``)."""
+    layout, weights = config.layout(), config.reward_weights()
+    p = np.zeros(k.N_PARAMETERS)
+    p[k.P_LANE_WIDTH], p[k.P_N_LANES], p[k.P_ROAD_LENGTH] = layout.lane_width, layout.n_lanes, layout.road_length
+    p[k.P_SOLID_START], p[k.P_SPEED_LIMIT] = layout.solid_zone_start, layout.speed_limit
+    p[k.P_VIRTUAL_DISTANCE], p[k.P_CHANGE_DURATION] = config.virtual_distance, layout.lane_change_duration
+    p[k.P_SAFETY_CHECK], p[k.P_SAFETY_MIN_GAP] = float(config.safety_check), config.safety_min_gap
+    p[k.P_SAFETY_MAX_DECELERATION] = config.safety_max_follower_deceleration
+    p[k.P_NO_CONGESTION], p[k.P_MIN_ADVANTAGE] = weights.no_congestion_speed, weights.min_speed_advantage
+    p[k.P_HEADWAY], p[k.P_SPEED_WEIGHT] = weights.safety_time_headway, weights.speed_weight
+    p[k.P_CHANGE_WEIGHT], p[k.P_SAFETY_WEIGHT] = weights.lane_change_weight, weights.safety_weight
+    p[k.P_MISSED_WEIGHT], p[k.P_CRASH_PENALTY] = weights.missed_lane_change_weight, weights.crash_penalty
+    p[k.P_BASELINE_THRESHOLD] = (
+        config.mobil_gain_threshold_kmh if config.baseline == "mobil" else config.baseline_congestion_speed_kmh
+    ) * KMH
+    p[k.P_OBSERVATION_BOUND] = OBSERVATION_BOUND
+    return p
+
+
+class ScenarioBatch:
+    """``n_scenes`` LaneChange-v0 episodes with one config, stepped together (see the module docstring).
+
+    :param config: the env's config
+    :param n_scenes: number of scenes
+    :param drivers: the humans to keep (e.g. across a config change), one per scene; new ones by default
+    """
+
+    def __init__(
+        self, config: LaneChangeConfig, n_scenes: int, drivers: list[SimulatedDriver] | None = None
+    ) -> None:
+        self.config, self.n_scenes = config, n_scenes
+        self.layout, self.weights = config.layout(), config.reward_weights()
+        self.traffic = TrafficBatch(config, n_scenes)
+        self.drivers = drivers or [SimulatedDriver(config.theta, N_ACTIONS) for _ in range(n_scenes)]
+        self.params = kernel_parameters(config)
+        kinds = {"paper": k.PAPER_BASELINE, "mobil": k.MOBIL_BASELINE}
+        self.baseline_kind = -1 if callable(config.baseline) else kinds[config.baseline]
+        self.baseline = baseline_driver(config)
+        n = n_scenes
+        self.observed = np.zeros(n, dtype=bool)  # whether a scene's human has drawn a baseline action yet
+        self.time, self.lane_changes = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.episode_components = np.zeros((n, len(REWARD_TERMS)))
+        self.observations = np.zeros((n, OBSERVATION_SIZE), dtype=np.float32)
+        self.baseline_probs, self.baseline_actions = np.zeros((n, N_ACTIONS)), np.zeros(n, dtype=np.int64)
+        self.ego_lanes = np.zeros(n, dtype=np.int64)
+        # The last step: what the humans were told and did, the outcome, the reward terms (and their sum, last).
+        self.recommended, self.executed = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        self.previous_baseline_actions = np.zeros(n, dtype=np.int64)
+        self.outcome = np.zeros((n, 5), dtype=np.int64)  # applied, masked, refused, left allowed, right allowed
+        self.costs = np.zeros((n, 2))
+        self.components = np.zeros((n, len(REWARD_TERMS) + 1))
+        self.terminated, self.truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        self._uniforms = np.zeros((n, 2))
+
+    # ----------------------------------------------------------------- reset
+    def reset(self, scenes: list[int], rngs: list[np.random.Generator], seeds: list[int | None]) -> None:
+        """Start new episodes in ``scenes``: their traffic from ``rngs``, their humans seeded by ``seeds``.
+
+        A human is reseeded when its seed is not None or it has never drawn (as the single env does).
+
+        :param scenes: the rows to reset
+        :param rngs: the traffic generator of each
+        :param seeds: the reset seed of each (None: the human's stream goes on)
+        """
+        rows = np.zeros(self.n_scenes, dtype=bool)
+        for scene, rng, seed in zip(scenes, rngs, seeds, strict=True):
+            self.traffic.populate(scene, rng)
+            if seed is not None or not self.observed[scene]:
+                self.drivers[scene].seed(seed)
+            rows[scene] = True
+        self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
+        self.terminated[rows] = self.truncated[rows] = False
+        uniforms = np.array([self.drivers[scene].rng.random() for scene in scenes])
+        self._observe(rows, scenes, uniforms)
+
+    # ----------------------------------------------------------------- step
+    def decide(self, recommended: np.ndarray, rows: np.ndarray) -> None:
+        """The first half of a step in ``rows``: the humans respond, the egos and the traffic decide.
+
+        :param recommended: one recommendation per scene (the others' are ignored)
+        :param rows: the scenes to step (bool mask)
+        """
+        scenes = np.flatnonzero(rows).tolist()
+        for scene in scenes:  # both draws of the step: whether it complies, then its next own choice
+            self._uniforms[scene] = self.drivers[scene].rng.random(2)
+        self.recommended[rows] = recommended[rows]
+        self.executed[rows] = comply(recommended, self.baseline_actions, self._uniforms[:, 0], self.config.theta)[rows]
+        traffic = self.traffic
+        k.decide_egos(
+            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, self.executed,
+            self.params, self.outcome, self.costs,
+        )  # fmt: skip
+        self.lane_changes += rows & (self.outcome[:, 0] != KEEP)
+        traffic.decide(self.time, rows)
+
+    def advance(self, rows: np.ndarray, on_frame: Callable[[], Any] | None = None) -> None:
+        """The second half of a step in ``rows``: simulate one decision period, score it, observe the result.
+
+        :param rows: the scenes to step (as given to :meth:`decide`)
+        :param on_frame: called after every simulation frame (e.g. to draw it); frames are simulated in one call
+            without it
+        """
+        cfg, traffic = self.config, self.traffic
+        if on_frame is None:
+            traffic.step(cfg.frames_per_decision, rows)
+        else:
+            for _ in range(cfg.frames_per_decision):
+                traffic.step(1, rows)
+                on_frame()
+        self.time[rows] += cfg.decision_period
+        k.score_rows(
+            traffic.x, traffic.y, traffic.speed, traffic.active, traffic.crashed, rows, self.params, self.costs,
+            self.components,
+        )  # fmt: skip
+        self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
+        self.previous_baseline_actions[rows] = self.baseline_actions[rows]
+        scenes = np.flatnonzero(rows).tolist()
+        self._observe(rows, scenes, self._uniforms[rows, 1])
+        crashed = traffic.crashed[:, EGO]
+        terminated = crashed | (traffic.x[:, EGO] >= cfg.road_length)
+        truncated = ~terminated & (self.time >= cfg.time_limit_s - TIME_LIMIT_TOLERANCE)
+        self.terminated[rows], self.truncated[rows] = terminated[rows], truncated[rows]
+
+    def step(self, recommended: np.ndarray, rows: np.ndarray) -> None:
+        """:meth:`decide` then :meth:`advance` (results in the arrays and :meth:`step_info`)."""
+        self.decide(recommended, rows)
+        self.advance(rows)
+
+    def _observe(self, rows: np.ndarray, scenes: list[int], uniforms: np.ndarray) -> None:
+        """Observations and baseline probabilities of ``rows``, and each human's draw of its own next choice."""
+        traffic = self.traffic
+        k.observe_rows(
+            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, self.params,
+            self.baseline_kind, self.observations, self.baseline_probs, self.ego_lanes,
+        )  # fmt: skip
+        if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
+            for scene in scenes:
+                probs = check_baseline_probs(
+                    self.baseline(traffic.snapshot(scene), self.layout),
+                    N_ACTIONS,
+                    where="the baseline of LaneChangeEnv (config key 'baseline')",
+                )
+                # Within the contract's tolerance, renormalized, so that e.g. float32 softmaxes can be sampled.
+                self.baseline_probs[scene] = probs / probs.sum()
+        self.baseline_actions[rows] = sample_actions(self.baseline_probs[rows], uniforms)
+        self.observed[rows] = True
+
+    # ----------------------------------------------------------------- infos
+    def reset_info(self, scene: int) -> dict[str, Any]:
+        """The reset info of ``scene``: the human's baseline probabilities and action."""
+        return {"baseline_probs": self.baseline_probs[scene].copy(), "baseline_action": int(self.baseline_actions[scene])}
+
+    def step_info(self, scene: int) -> dict[str, Any]:
+        """The step info of ``scene`` (see the README, LaneChange-v0, for the keys)."""
+        return {key: _value(value) for key, value in self._step_columns(scene).items()}
+
+    def step_infos(self, rows: np.ndarray, ended: np.ndarray | None = None) -> dict[str, Any]:
+        """The step infos of ``rows`` batched as gymnasium's vector envs do (``_key`` masks; end keys in ``ended``).
+
+        :param rows: the scenes whose step infos to give
+        :param ended: the scenes whose episode ended (default: the terminated or truncated ones among ``rows``)
+        :return: the batched infos
+        """
+        ended = rows & (self.terminated | self.truncated) if ended is None else ended
+        columns = self._step_columns(slice(None))
+        infos: dict[str, Any] = {}
+        for key, value in columns.items():
+            mask = ended if key in END_KEYS else rows
+            infos[key] = _masked(value, mask)
+            infos[f"_{key}"] = mask.copy()
+        return infos
+
+    def _step_columns(self, index: Any) -> dict[str, Any]:
+        """The step info's values at ``index`` (a scene, or a slice for all), the end keys where an episode ended."""
+        traffic, outcome, cfg = self.traffic, self.outcome[index], self.config
+        position, time = traffic.x[index, EGO], self.time[index]
+        allowed = np.stack([outcome[..., 3] != 0, np.ones_like(outcome[..., 3], dtype=bool), outcome[..., 4] != 0], -1)
+        columns: dict[str, Any] = {
+            "applied_action": outcome[..., 0],
+            "action_masked": outcome[..., 1] != 0,
+            "allowed_actions": allowed,
+            "safety_refused": outcome[..., 2] != 0,
+            "reward_components": dict(zip(REWARD_TERMS, np.moveaxis(self.components[index, :4], -1, 0), strict=True)),
+            "speed_kmh": traffic.speed[index, EGO] * MS_TO_KMH,
+            "lane": self.ego_lanes[index],
+            "position": position,
+            "time": time,
+            "crashed": traffic.crashed[index, EGO],
+            RECOMMENDED_ACTION: self.recommended[index],
+            BASELINE_ACTION: self.previous_baseline_actions[index],
+            EXECUTED_ACTION: self.executed[index],
+            NEXT_BASELINE_ACTION: self.baseline_actions[index],
+            NEXT_BASELINE_PROBS: self.baseline_probs[index],
+        }
+        if isinstance(index, slice) or self.terminated[index] or self.truncated[index]:
+            with np.errstate(divide="ignore", invalid="ignore"):  # scenes not stepped yet are at time 0
+                average_speed = MS_TO_KMH * position / time
+            reached = position >= cfg.road_length
+            straight = self.layout.destination_lanes(STRAIGHT)
+            columns.update(
+                # A crashed or timed-out drive has no travel time: a short crash must not count as a fast trip.
+                travel_time=np.where(reached, time, np.nan),
+                average_speed_kmh=average_speed,
+                lane_changes=self.lane_changes[index],
+                reached_stop_line=reached,
+                missed_route=(self.ego_lanes[index] < straight[0]) | (self.ego_lanes[index] > straight[-1]),
+                episode_reward_components=dict(
+                    zip(REWARD_TERMS, np.moveaxis(self.episode_components[index], -1, 0), strict=True)
+                ),
+            )
+        return columns
+
+
+#: The step info keys given only at an episode's end.
+END_KEYS = (
+    "travel_time",
+    "average_speed_kmh",
+    "lane_changes",
+    "reached_stop_line",
+    "missed_route",
+    "episode_reward_components",
+)
+
+
+def _value(value: Any) -> Any:
+    """One scene's info value as the single env gives it: Python scalars, arrays copied, dicts of floats."""
+    if isinstance(value, dict):
+        return {key: float(item) for key, item in value.items()}
+    if isinstance(value, np.ndarray) and value.ndim:
+        return value.copy()
+    return np.asarray(value).item()
+
+
+def _masked(value: Any, mask: np.ndarray) -> Any:
+    """A batched info value with zeros outside ``mask`` (a dict gets its own ``_key`` masks), as gymnasium's."""
+    if isinstance(value, dict):
+        batched = {}
+        for key, item in value.items():
+            batched[key], batched[f"_{key}"] = _masked(item, mask), mask.copy()
+        return batched
+    array = np.zeros_like(value)
+    array[mask] = value[mask]
+    return array
