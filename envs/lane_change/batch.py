@@ -18,6 +18,7 @@ import numpy as np
 from sb3_adherence.compliance import SimulatedDriver, comply, sample_actions
 from sb3_adherence.contract import (
     BASELINE_ACTION,
+    COMPLIANCE_PROBABILITY,
     EXECUTED_ACTION,
     NEXT_BASELINE_ACTION,
     NEXT_BASELINE_PROBS,
@@ -143,7 +144,8 @@ class ScenarioBatch:
         for scene in scenes:  # both draws of the step: whether it complies, then its next own choice
             self._uniforms[scene] = self.drivers[scene].rng.random(2)
         self.recommended[rows] = recommended[rows]
-        self.executed[rows] = comply(recommended, self.baseline_actions, self._uniforms[:, 0], self.config.theta)[rows]
+        executed = comply(recommended, self.baseline_actions, self._uniforms[:, 0], self.config.theta)[1]
+        self.executed[rows] = executed[rows]
         traffic = self.traffic
         k.decide_egos(
             traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, self.executed,
@@ -250,6 +252,8 @@ class ScenarioBatch:
             EXECUTED_ACTION: self.executed[index],
             NEXT_BASELINE_ACTION: self.baseline_actions[index],
             NEXT_BASELINE_PROBS: self.baseline_probs[index],
+            # The env's human has a constant compliance (config key "theta").
+            COMPLIANCE_PROBABILITY: np.full(self.n_scenes, cfg.theta)[index],
         }
         if isinstance(index, slice) or self.terminated[index] or self.truncated[index]:
             with np.errstate(divide="ignore", invalid="ignore"):  # scenes not stepped yet are at time 0
