@@ -223,16 +223,15 @@ class ScenarioBatch:
         :return: the batched infos
         """
         ended = rows & (self.terminated | self.truncated) if ended is None else ended
-        columns = self._step_columns(slice(None))
         infos: dict[str, Any] = {}
-        for key, value in columns.items():
+        for key, value in self._step_columns(slice(None), with_end=bool(ended.any())).items():
             mask = ended if key in END_KEYS else rows
-            infos[key] = _masked(value, mask)
-            infos[f"_{key}"] = mask.copy()
+            infos[key], infos[f"_{key}"] = _masked(value, mask), mask
         return infos
 
-    def _step_columns(self, index: Any) -> dict[str, Any]:
-        """The step info's values at ``index`` (a scene, or a slice for all), the end keys where an episode ended."""
+    def _step_columns(self, index: Any, with_end: bool | None = None) -> dict[str, Any]:
+        """The step info's values at ``index`` (a scene, or a slice for all), and the end keys if ``with_end``
+        (by default: if the scene's episode ended)."""
         traffic, outcome, cfg = self.traffic, self.outcome[index], self.config
         position, time = traffic.x[index, EGO], self.time[index]
         allowed = np.stack([outcome[..., 3] != 0, np.ones_like(outcome[..., 3], dtype=bool), outcome[..., 4] != 0], -1)
@@ -255,7 +254,9 @@ class ScenarioBatch:
             # The env's human has a constant compliance (config key "theta").
             COMPLIANCE_PROBABILITY: np.full(self.n_scenes, cfg.theta)[index],
         }
-        if isinstance(index, slice) or self.terminated[index] or self.truncated[index]:
+        if with_end is None:
+            with_end = bool(self.terminated[index] or self.truncated[index])
+        if with_end:
             with np.errstate(divide="ignore", invalid="ignore"):  # scenes not stepped yet are at time 0
                 average_speed = MS_TO_KMH * position / time
             reached = position >= cfg.road_length
@@ -299,8 +300,8 @@ def _masked(value: Any, mask: np.ndarray) -> Any:
     if isinstance(value, dict):
         batched = {}
         for key, item in value.items():
-            batched[key], batched[f"_{key}"] = _masked(item, mask), mask.copy()
+            batched[key], batched[f"_{key}"] = _masked(item, mask), mask
         return batched
-    array = np.zeros_like(value)
-    array[mask] = value[mask]
-    return array
+    if mask.all():
+        return value.copy()
+    return np.where(mask.reshape(mask.shape + (1,) * (value.ndim - 1)), value, np.zeros((), dtype=value.dtype))

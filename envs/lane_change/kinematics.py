@@ -94,6 +94,8 @@ def steering_angle(lateral: float, target_lateral: float, heading: float, speed:
     :param speed: speed [m/s]
     :return: the steering angle [rad]
     """
+    if lateral == target_lateral and heading == 0.0:
+        return 0.0  # on the lane centre, straight: every term below is exactly 0 (a shortcut, same result)
     speed = max(speed, MIN_STEERING_SPEED)
     lateral_speed = KP_LATERAL * (target_lateral - lateral)
     heading_command = np.arcsin(min(max(lateral_speed / speed, -1.0), 1.0))
@@ -112,6 +114,8 @@ def bicycle_step(
 
     :return: the new (x, y, heading, speed)
     """
+    if steering == 0.0 and heading == 0.0:  # straight on: cos = 1 and sin = 0 exactly (a shortcut, same result)
+        return x + speed * dt, y, heading, max(speed + acceleration * dt, 0.0)
     beta = np.arctan(0.5 * np.tan(steering))
     new_x = x + speed * np.cos(heading + beta) * dt
     new_y = y + speed * np.sin(heading + beta) * dt

@@ -95,9 +95,7 @@ class TrafficBatch:
         """
         cfg, limit = self.config, self.config.speed_limit
         self.rngs[scene] = rng
-        self.active[scene] = False
-        self.target_lane[scene] = INACTIVE_LANE
-        self.spawn(scene, 0.0, 0, STRAIGHT, EGO_START_SPEED_FACTOR * limit, limit)
+        vehicles = [(0.0, 0, STRAIGHT, EGO_START_SPEED_FACTOR * limit, limit)]  # the ego
         placed = list(cfg.fixed_vehicles)
         for _ in range(cfg.random_vehicles_count):
             for _try in range(RANDOM_PLACEMENT_TRIES):
@@ -110,10 +108,16 @@ class TrafficBatch:
                     break
         for x, lane, destination in placed:
             cruise = limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
-            self.spawn(scene, x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise)
-        for x in cfg.initial_entrance_positions:
-            self.spawn_entrance(scene, float(x))
+            vehicles.append((x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise))
+        vehicles += [self._entrance_vehicle(scene, float(x)) for x in cfg.initial_entrance_positions]
         self.next_entrance_time[scene] = float(cfg.entrance_headway_s * rng.uniform(*ENTRANCE_HEADWAY_JITTER))
+        # The config leaves room for all of them (max_vehicles): they fill the first slots, in order.
+        count, (x, lane, destination, speed, cruise) = len(vehicles), (np.array(column) for column in zip(*vehicles))
+        self.active[scene], self.target_lane[scene] = False, INACTIVE_LANE
+        self.active[scene, :count], self.x[scene, :count], self.y[scene, :count] = True, x, lane * self.layout.lane_width
+        self.speed[scene, :count], self.heading[scene, :count], self.target_lane[scene, :count] = speed, 0.0, lane
+        self.destination[scene, :count], self.cruise_speed[scene, :count] = destination, cruise
+        self.crashed[scene, :count], self.waiting_time[scene, :count] = False, 0.0
 
     def spawn(self, scene: int, x: float, lane: int, destination: int, speed: float, cruise: float) -> bool:
         """Add a vehicle to ``scene`` in its first free slot, on its lane's centre, heading along the road.
@@ -126,10 +130,9 @@ class TrafficBatch:
         :param cruise: cruise speed [m/s]
         :return: whether there was a free slot
         """
-        free = np.flatnonzero(~self.active[scene])
-        if free.size == 0:
+        slot = scene, int(np.argmin(self.active[scene]))  # the first free one
+        if self.active[slot]:
             return False
-        slot = scene, int(free[0])
         self.active[slot] = True
         self.x[slot], self.y[slot], self.speed[slot], self.heading[slot] = x, lane * self.layout.lane_width, speed, 0.0
         self.target_lane[slot], self.destination[slot] = lane, destination
@@ -138,10 +141,14 @@ class TrafficBatch:
 
     def spawn_entrance(self, scene: int, x: float) -> bool:
         """Add an entrance vehicle to ``scene`` at ``x`` with a random destination and cruise speed."""
+        return self.spawn(scene, *self._entrance_vehicle(scene, x))
+
+    def _entrance_vehicle(self, scene: int, x: float) -> tuple[float, int, int, float, float]:
+        """(x, lane, destination, speed, cruise speed) of a new entrance vehicle, its destination and cruise drawn."""
         cfg, rng = self.config, self.rngs[scene]
         destination = RIGHT_TURN if rng.random() < cfg.entrance_right_turn_probability else STRAIGHT
         cruise = cfg.speed_limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
-        return self.spawn(scene, x, ENTRANCE_LANE, destination, cfg.entrance_speed_kmh * KMH, cruise)
+        return x, ENTRANCE_LANE, destination, cfg.entrance_speed_kmh * KMH, cruise
 
     # ----------------------------------------------------------------- decisions and motion
     def lanes(self) -> np.ndarray:
