@@ -26,8 +26,7 @@ BaselinePolicy = Callable[[Any], np.ndarray]
 
 
 def comply(recommended: Any, baseline_actions: Any, uniforms: Any, theta: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Whether the human complies (its uniform draw is below ``theta``) and what it executes (the recommendation
-    if so, else its own choice).
+    """Whether the human complies (its draw is below ``theta``) and what it executes (the recommendation, or not).
 
     :param recommended: the recommendations (one per human)
     :param baseline_actions: the humans' own choices
@@ -51,7 +50,7 @@ def sample_actions(probs: np.ndarray, uniforms: Any) -> np.ndarray:
     """
     cdf = np.cumsum(np.asarray(probs, dtype=np.float64), axis=-1)
     cdf /= cdf[..., -1:]
-    return np.count_nonzero(cdf <= np.asarray(uniforms)[..., None], axis=-1)
+    return (cdf <= np.asarray(uniforms)[..., None]).sum(axis=-1)
 
 
 class SimulatedDriver:

@@ -130,8 +130,10 @@ class ScenarioBatch:
             rows[scene] = True
         self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
         self.terminated[rows] = self.truncated[rows] = False
-        uniforms = np.array([self.drivers[scene].rng.random() for scene in scenes])
-        self._observe(rows, scenes, uniforms)
+        uniforms = np.zeros(self.n_scenes)
+        for scene in scenes:
+            uniforms[scene] = self.drivers[scene].rng.random()
+        self._observe(rows, scenes, uniforms[rows])
 
     # ----------------------------------------------------------------- step
     def decide(self, recommended: np.ndarray, rows: np.ndarray) -> None:
@@ -169,14 +171,10 @@ class ScenarioBatch:
                 traffic.step(1, rows)
                 on_frame()
         self.time[rows] += cfg.decision_period
-        k.score_rows(
-            traffic.x, traffic.y, traffic.speed, traffic.active, traffic.crashed, rows, self.params, self.costs,
-            self.components,
-        )  # fmt: skip
-        self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
         self.previous_baseline_actions[rows] = self.baseline_actions[rows]
         scenes = np.flatnonzero(rows).tolist()
-        self._observe(rows, scenes, self._uniforms[rows, 1])
+        self._observe(rows, scenes, self._uniforms[rows, 1], score=True)
+        self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
         crashed = traffic.crashed[:, EGO]
         terminated = crashed | (traffic.x[:, EGO] >= cfg.road_length)
         truncated = ~terminated & (self.time >= cfg.time_limit_s - TIME_LIMIT_TOLERANCE)
@@ -187,12 +185,13 @@ class ScenarioBatch:
         self.decide(recommended, rows)
         self.advance(rows)
 
-    def _observe(self, rows: np.ndarray, scenes: list[int], uniforms: np.ndarray) -> None:
-        """Observations and baseline probabilities of ``rows``, and each human's draw of its own next choice."""
+    def _observe(self, rows: np.ndarray, scenes: list[int], uniforms: np.ndarray, score: bool = False) -> None:
+        """Observations, baseline probabilities, the humans' next own choices in ``rows`` (``score``: rewards too)."""
         traffic = self.traffic
         k.observe_rows(
-            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, self.params,
-            self.baseline_kind, self.observations, self.baseline_probs, self.ego_lanes,
+            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, traffic.crashed, rows,
+            self.params, score, self.costs, self.components, self.baseline_kind, self.observations,
+            self.baseline_probs, self.ego_lanes,
         )  # fmt: skip
         if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
             for scene in scenes:
@@ -209,7 +208,8 @@ class ScenarioBatch:
     # ----------------------------------------------------------------- infos
     def reset_info(self, scene: int) -> dict[str, Any]:
         """The reset info of ``scene``: the human's baseline probabilities and action."""
-        return {"baseline_probs": self.baseline_probs[scene].copy(), "baseline_action": int(self.baseline_actions[scene])}
+        probs, action = self.baseline_probs[scene].copy(), int(self.baseline_actions[scene])
+        return {"baseline_probs": probs, "baseline_action": action}
 
     def step_info(self, scene: int) -> dict[str, Any]:
         """The step info of ``scene`` (see the README, LaneChange-v0, for the keys)."""
@@ -224,14 +224,17 @@ class ScenarioBatch:
         """
         ended = rows & (self.terminated | self.truncated) if ended is None else ended
         infos: dict[str, Any] = {}
+        masks = {False: (rows, bool(rows.all())), True: (ended, False)}
         for key, value in self._step_columns(slice(None), with_end=bool(ended.any())).items():
-            mask = ended if key in END_KEYS else rows
-            infos[key], infos[f"_{key}"] = _masked(value, mask), mask
+            mask, everywhere = masks[key in END_KEYS]
+            infos[key], infos[f"_{key}"] = _masked(value, mask, everywhere), mask
         return infos
 
     def _step_columns(self, index: Any, with_end: bool | None = None) -> dict[str, Any]:
-        """The step info's values at ``index`` (a scene, or a slice for all), and the end keys if ``with_end``
-        (by default: if the scene's episode ended)."""
+        """The step info's values at ``index`` (a scene, or a slice for all).
+
+        The end keys come too if ``with_end`` (by default: if the scene's episode ended).
+        """
         traffic, outcome, cfg = self.traffic, self.outcome[index], self.config
         position, time = traffic.x[index, EGO], self.time[index]
         allowed = np.stack([outcome[..., 3] != 0, np.ones_like(outcome[..., 3], dtype=bool), outcome[..., 4] != 0], -1)
@@ -295,13 +298,16 @@ def _value(value: Any) -> Any:
     return np.asarray(value).item()
 
 
-def _masked(value: Any, mask: np.ndarray) -> Any:
-    """A batched info value with zeros outside ``mask`` (a dict gets its own ``_key`` masks), as gymnasium's."""
+def _masked(value: Any, mask: np.ndarray, everywhere: bool) -> Any:
+    """A batched info value with zeros outside ``mask`` (a dict gets its own ``_key`` masks), as gymnasium's.
+
+    ``everywhere``: whether ``mask`` is all True (then the value is only copied).
+    """
     if isinstance(value, dict):
         batched = {}
         for key, item in value.items():
-            batched[key], batched[f"_{key}"] = _masked(item, mask), mask
+            batched[key], batched[f"_{key}"] = _masked(item, mask, everywhere), mask
         return batched
-    if mask.all():
+    if everywhere:
         return value.copy()
     return np.where(mask.reshape(mask.shape + (1,) * (value.ndim - 1)), value, np.zeros((), dtype=value.dtype))

@@ -32,8 +32,7 @@ from sb3_adherence.envs.lane_change.traffic import EGO, TrafficModel
 def env_config(
     config: dict | LaneChangeConfig | None, theta: float | None, baseline: str | BaselineDriver | None
 ) -> LaneChangeConfig:
-    """The checked config of a LaneChange-v0 env from its constructor's arguments (``theta`` and ``baseline``
-    override the config's)."""
+    """The checked config of a LaneChange-v0 env from its constructor's arguments (``theta``, ``baseline`` win)."""
     overrides = config.as_dict() if isinstance(config, LaneChangeConfig) else dict(config or {})
     if theta is not None:
         overrides["theta"] = theta

@@ -54,46 +54,20 @@ DISCRETIONARY_MAX_BRAKING = 2.0  # [m/s^2] braking a discretionary change may im
 
 
 @numba.njit(cache=True)
-def idm_acceleration(
-    speed: float,
-    desired_speed: float,
-    gap: float,
-    leader_speed: float,
-    max_acceleration: float,
-    comfortable_deceleration: float,
-    minimum_gap: float,
-    time_headway: float,
-) -> float:
-    """Intelligent Driver Model acceleration of one vehicle (an infinite gap means a free road).
-
-    :param speed: the vehicle's speed [m/s]
-    :param desired_speed: its desired speed [m/s]
-    :param gap: bumper-to-bumper gap to its leader [m]
-    :param leader_speed: the leader's speed [m/s]
-    :param max_acceleration: IDM a [m/s^2]
-    :param comfortable_deceleration: IDM b [m/s^2]
-    :param minimum_gap: IDM s0 [m]
-    :param time_headway: IDM T [s]
-    :return: the acceleration [m/s^2]
-    """
+def idm_acceleration(speed, desired_speed, gap, leader_speed, max_acceleration, comfortable_deceleration,
+                     minimum_gap, time_headway):  # fmt: skip
+    """Intelligent Driver Model acceleration [m/s^2] of one vehicle (an infinite gap is a free road)."""
+    # Speeds [m/s]; gap: bumper to bumper [m]; a, b [m/s^2], s0 [m], T [s] as in IDM.
     free_road = 1.0 - (max(speed, 0.0) / max(desired_speed, MIN_DESIRED_SPEED)) ** IDM_DELTA
-    dynamic = speed * time_headway + speed * (speed - leader_speed) / (
-        2.0 * np.sqrt(max_acceleration * comfortable_deceleration)
-    )
+    dynamic = speed * time_headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(max_acceleration *
+                                                                                     comfortable_deceleration))
     desired_gap = minimum_gap + max(dynamic, 0.0)
     return max_acceleration * (free_road - (desired_gap / max(gap, MIN_IDM_GAP)) ** 2)
 
 
 @numba.njit(cache=True)
 def steering_angle(lateral: float, target_lateral: float, heading: float, speed: float) -> float:
-    """highway-env's ``ControlledVehicle.steering_control`` toward a straight lane's centre.
-
-    :param lateral: lateral position [m]
-    :param target_lateral: the target lane centre's lateral position [m]
-    :param heading: heading [rad]
-    :param speed: speed [m/s]
-    :return: the steering angle [rad]
-    """
+    """highway-env's ``ControlledVehicle.steering_control``: steering angle [rad] toward a straight lane's centre."""
     if lateral == target_lateral and heading == 0.0:
         return 0.0  # on the lane centre, straight: every term below is exactly 0 (a shortcut, same result)
     speed = max(speed, MIN_STEERING_SPEED)
@@ -107,15 +81,10 @@ def steering_angle(lateral: float, target_lateral: float, heading: float, speed:
 
 
 @numba.njit(cache=True)
-def bicycle_step(
-    x: float, y: float, heading: float, speed: float, acceleration: float, steering: float, dt: float
-) -> tuple[float, float, float, float]:
-    """highway-env's ``Vehicle.step``: the kinematic bicycle model over one frame.
-
-    :return: the new (x, y, heading, speed)
-    """
+def bicycle_step(x, y, heading, speed, acceleration, steering, dt):
+    """highway-env's ``Vehicle.step``, the kinematic bicycle model over one frame: the new (x, y, heading, speed)."""
     if steering == 0.0 and heading == 0.0:  # straight on: cos = 1 and sin = 0 exactly (a shortcut, same result)
-        return x + speed * dt, y, heading, max(speed + acceleration * dt, 0.0)
+        return x + speed * dt, y + 0.0, 0.0, max(speed + acceleration * dt, 0.0)
     beta = np.arctan(0.5 * np.tan(steering))
     new_x = x + speed * np.cos(heading + beta) * dt
     new_y = y + speed * np.sin(heading + beta) * dt
@@ -124,33 +93,13 @@ def bicycle_step(
 
 
 @numba.njit(cache=True)
-def vehicle_lanes(lateral: np.ndarray, lane_width: float, n_lanes: int) -> np.ndarray:
-    """Lane of each vehicle by its lateral position (lane k's centre at ``k * lane_width``; -1 the entrance)."""
-    lanes = np.empty(lateral.size, dtype=np.int64)
-    for i in range(lateral.size):
-        lanes[i] = min(max(int(np.rint(lateral[i] / lane_width)), ENTRANCE_LANE), n_lanes - 1)
-    return lanes
-
-
-@numba.njit(cache=True)
-def gap_is_safe(
-    positions: np.ndarray,
-    speeds: np.ndarray,
-    lanes: np.ndarray,
-    target_lanes: np.ndarray,
-    subject: int,
-    target_lane: int,
-    desired_speed: float,
-    minimum_gap: float,
-    max_follower_deceleration: float,
-) -> bool:
+def gap_is_safe(positions, speeds, lanes, target_lanes, subject, target_lane, desired_speed, minimum_gap,
+                max_follower_deceleration):  # fmt: skip
     """Whether vehicle ``subject`` can move into ``target_lane`` without a collision or a hard brake behind it.
 
     A vehicle in the lane or moving into it counts. Safe when the bumper gaps to all of them exceed
     ``minimum_gap`` and the closest one behind would not need to brake harder than ``max_follower_deceleration``
     by IDM (with ``desired_speed``) behind the subject.
-
-    :return: whether the gap is safe
     """
     follower, follower_offset = -1, -np.inf
     for j in range(positions.size):
@@ -164,16 +113,13 @@ def gap_is_safe(
     if follower < 0:
         return True
     a, b, s0, t = IDM_PARAMETERS
-    deceleration = idm_acceleration(
-        speeds[follower], desired_speed, -follower_offset - VEHICLE_LENGTH, speeds[subject], a, b, s0, t
-    )
-    return deceleration >= -max_follower_deceleration
+    braking = -idm_acceleration(speeds[follower], desired_speed, -follower_offset - VEHICLE_LENGTH, speeds[subject],
+                                a, b, s0, t)  # fmt: skip
+    return braking <= max_follower_deceleration
 
 
 @numba.njit(cache=True)
-def acceleration_in_lane(
-    positions: np.ndarray, speeds: np.ndarray, lanes: np.ndarray, subject: int, lane: int, desired_speed: float
-) -> float:
+def acceleration_in_lane(positions, speeds, lanes, subject, lane, desired_speed):
     """IDM acceleration of ``subject`` behind the closest vehicle ahead of it in ``lane`` (free road if none)."""
     leader, leader_position = -1, np.inf
     for j in range(positions.size):
@@ -188,10 +134,7 @@ def acceleration_in_lane(
 
 @numba.njit(cache=True)
 def closest_in_lane(positions: np.ndarray, lanes: np.ndarray, subject: int, lane: int, ahead: bool) -> int:
-    """Index of the closest vehicle ahead of (at or past ``subject``'s position) or behind ``subject`` in ``lane``.
-
-    :return: the index, or -1 when there is none (the first of equally close ones)
-    """
+    """Closest vehicle ahead of (at or past) or behind ``subject`` in ``lane`` (-1: none; the first of equals)."""
     best, best_distance = -1, np.inf
     for j in range(positions.size):
         offset = positions[j] - positions[subject]
@@ -204,21 +147,19 @@ def closest_in_lane(positions: np.ndarray, lanes: np.ndarray, subject: int, lane
 
 @numba.njit(cache=True)
 def scene_lanes(lateral: np.ndarray, active: np.ndarray, lane_width: float, n_lanes: int) -> np.ndarray:
-    """:func:`vehicle_lanes` of one scene's slots, :data:`INACTIVE_LANE` for the empty ones."""
-    lanes = vehicle_lanes(lateral, lane_width, n_lanes)
-    for i in range(lanes.size):
-        if not active[i]:
-            lanes[i] = INACTIVE_LANE
+    """Lane of each slot by lateral position (lane k's centre at k * lane_width; -1 entrance; empty: INACTIVE_LANE)."""
+    lanes = np.full(lateral.size, INACTIVE_LANE, dtype=np.int64)
+    for i in range(lateral.size):
+        if active[i]:
+            lanes[i] = min(max(int(np.rint(lateral[i] / lane_width)), ENTRANCE_LANE), n_lanes - 1)
     return lanes
 
 
 @numba.njit(cache=True)
 def decide_lane_changes(x, speed, lanes, target, destination, cruise, crashed, waiting, active, road, limits):
-    """Lane-change decisions of one scene's traffic (slot 0, the ego, is skipped), in place on its slot arrays.
-
-    ``lanes`` from :func:`scene_lanes`; road = (solid_start, merge_start, merge_end, first_right, n_lanes, period,
-    give_up_time); limits = (traffic_min_gap, safety_min_gap, lane_change_gain).
-    """
+    """Lane-change decisions of one scene's traffic (slot 0, the ego, is skipped), in place on its slot arrays."""
+    # lanes from scene_lanes; road = (solid_start, merge_start, merge_end, first_right, n_lanes, period,
+    # give_up_time); limits = (traffic_min_gap, safety_min_gap, lane_change_gain)
     solid_start, merge_start, merge_end, first_right, n_lanes, period, give_up = road
     traffic_min_gap, safety_min_gap, gain_threshold = limits
     targets_before = np.where(active, target, INACTIVE_LANE)
@@ -236,44 +177,38 @@ def decide_lane_changes(x, speed, lanes, target, destination, cruise, crashed, w
                 destination[i] = STRAIGHT if destination[i] == RIGHT_TURN else RIGHT_TURN
                 continue
         if lane == ENTRANCE_LANE:
-            if merge_start <= x[i] <= merge_end and gap_is_safe(
-                x, speed, lanes, targets_before, i, 0, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
-            ):
+            safe = gap_is_safe(x, speed, lanes, targets_before, i, 0, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING)
+            if merge_start <= x[i] <= merge_end and safe:
                 target[i] = 0
         elif wrong:
             toward = lane + 1 if lane < low else lane - 1
-            if gap_is_safe(
-                x, speed, lanes, targets_before, i, toward, cruise[i], traffic_min_gap, MANDATORY_MAX_BRAKING
-            ):
+            if gap_is_safe(x, speed, lanes, targets_before, i, toward, cruise[i], traffic_min_gap,
+                           MANDATORY_MAX_BRAKING):  # fmt: skip
                 target[i] = toward
         else:
             for candidate in (lane - 1, lane + 1):
                 if not low <= candidate < high:
                     continue
                 gain = acceleration_in_lane(x, speed, lanes, i, candidate, cruise[i]) - acceleration_in_lane(
-                    x, speed, lanes, i, lane, cruise[i]
-                )
-                if gain > gain_threshold and gap_is_safe(
-                    x, speed, lanes, targets_before, i, candidate, cruise[i], safety_min_gap, DISCRETIONARY_MAX_BRAKING
-                ):
+                    x, speed, lanes, i, lane, cruise[i])  # fmt: skip
+                limits = cruise[i], safety_min_gap, DISCRETIONARY_MAX_BRAKING
+                if gain > gain_threshold and gap_is_safe(x, speed, lanes, targets_before, i, candidate, *limits):
                     target[i] = candidate
                     break
 
 
 @numba.njit(cache=True)
 def simulate(x, y, speed, heading, target, destination, cruise, crashed, active, frames, dt, road):
-    """Advance one scene's active slots (slot 0 the ego) by ``frames`` frames, in place.
-
-    road = (lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed,
-    gap_search_factor).
-    """
+    """Advance one scene's active slots (slot 0 the ego) by ``frames`` frames, in place."""
+    # road = (lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed,
+    # gap_search_factor)
     lane_width, n_lanes, first_right, solid_start, merge_end, slowdown_start, turn_speed, entrance_speed, factor = road
     n = x.size
     a, b, s0, t = IDM_PARAMETERS
     acceleration = np.empty(n)
     steering = np.empty(n)
     for _ in range(frames):
-        lanes = vehicle_lanes(y, lane_width, int(n_lanes))
+        lanes = scene_lanes(y, active, lane_width, int(n_lanes))
         for i in range(n):
             if not active[i]:
                 continue
@@ -285,10 +220,7 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, active,
                     if dx - VEHICLE_LENGTH < gap:
                         gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
             # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
-            if destination[i] == RIGHT_TURN:
-                searching = target[i] < first_right
-            else:
-                searching = target[i] >= first_right
+            searching = (target[i] < first_right) if destination[i] == RIGHT_TURN else (target[i] >= first_right)
             searching = searching and x[i] < solid_start and i != 0
             # Standing obstacles: the end of the entrance lane; the solid zone for traffic not in its lanes.
             obstacle = np.inf
@@ -311,16 +243,13 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, active,
                 acc = idm_acceleration(speed[i], desired, gap, leader_speed, a, b, s0, t)
                 acceleration[i] = min(max(acc, MAX_BRAKING), MAX_ACCELERATION)
                 steering[i] = steering_angle(y[i], target[i] * lane_width, heading[i], speed[i])
-        for i in range(n):
-            if active[i]:
-                x[i], y[i], heading[i], speed[i] = bicycle_step(
-                    x[i], y[i], heading[i], speed[i], acceleration[i], steering[i], dt
-                )
+        for i in np.flatnonzero(active):
+            x[i], y[i], heading[i], speed[i] = bicycle_step(x[i], y[i], heading[i], speed[i], acceleration[i],
+                                                            steering[i], dt)  # fmt: skip
         # Collisions of the ego only: overlapping bounding boxes on a straight road.
         for j in range(1, n):
             if active[j] and abs(x[j] - x[0]) < VEHICLE_LENGTH and abs(y[j] - y[0]) < VEHICLE_WIDTH:
-                crashed[j] = True
-                crashed[0] = True
+                crashed[j] = crashed[0] = True
 
 
 # ----------------------------------------------------------------- decision logic (wrapped by :mod:`.logic`)
@@ -335,9 +264,8 @@ KEY_LANE_OFFSET = (0, -1, -1, 1, 1)
 def key_vehicles(positions: np.ndarray, lanes: np.ndarray, ego: int, n_lanes: int) -> np.ndarray:
     """Indices of the five key vehicles around ``ego`` (-1 where missing or the side lane does not exist)."""
     keys = np.full(5, -1, dtype=np.int64)
-    lane = lanes[ego]
     for row in range(5):
-        other = lane + KEY_LANE_OFFSET[row]
+        other = lanes[ego] + KEY_LANE_OFFSET[row]
         if row == 0 or 0 <= other < n_lanes:
             keys[row] = closest_in_lane(positions, lanes, ego, other, KEY_IS_LEADER[row])
     return keys
@@ -361,8 +289,8 @@ def key_vehicle_states(positions, speeds, lanes, ego, n_lanes, virtual_distance)
 
 @numba.njit(cache=True)
 def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out):
-    """The paper's normalized state into ``out`` (float32); road = (n_lanes, road_length, solid_start,
-    speed_limit, virtual_distance)."""
+    """The paper's normalized state into ``out`` (float32)."""
+    # road = (n_lanes, road_length, solid_start, speed_limit, virtual_distance)
     n_lanes, road_length, solid_start, speed_limit, virtual_distance = road
     lane_scale = max(int(n_lanes) - 1, 1)
     keys = key_vehicle_states(positions, speeds, lanes, ego, int(n_lanes), virtual_distance)
@@ -395,8 +323,7 @@ def mask_action(action: int, allowed_left: bool, allowed_right: bool) -> tuple[i
 
 @numba.njit(cache=True)
 def lane_speeds(positions, speeds, lanes, ego, n_lanes, speed_limit):
-    """Speeds of the left, own and right lanes (mean of leader and follower, a missing one at the limit); NaN
-    for a side lane that does not exist."""
+    """Speeds of the left, own, right lanes (leader and follower mean, a missing one at the limit; NaN: no lane)."""
     out = np.full(3, np.nan)
     for side in range(3):
         lane = lanes[ego] + side - 1
@@ -404,26 +331,21 @@ def lane_speeds(positions, speeds, lanes, ego, n_lanes, speed_limit):
             continue
         leader = closest_in_lane(positions, lanes, ego, lane, True)
         follower = closest_in_lane(positions, lanes, ego, lane, False)
-        leader_speed = speeds[leader] if leader >= 0 else speed_limit
-        follower_speed = speeds[follower] if follower >= 0 else speed_limit
-        out[side] = (leader_speed + follower_speed) / 2.0
+        out[side] = ((speeds[leader] if leader >= 0 else speed_limit) +
+                     (speeds[follower] if follower >= 0 else speed_limit)) / 2.0  # fmt: skip
     return out
 
 
 @numba.njit(cache=True)
 def decision_costs(positions, speeds, lanes, ego, allowed_left, allowed_right, applied, road):
-    """(unnecessary lane change, missed lane change), judged at the decision; road = (n_lanes, speed_limit,
-    no_congestion_speed, min_speed_advantage)."""
+    """(unnecessary lane change, missed lane change) costs, judged at the decision."""
+    # road = (n_lanes, speed_limit, no_congestion_speed, min_speed_advantage)
     n_lanes, speed_limit, no_congestion, min_advantage = road
     leader = closest_in_lane(positions, lanes, ego, lanes[ego], True)
     leader_speed = speeds[leader] if leader >= 0 else speed_limit
     unnecessary = speeds[ego] > no_congestion or speeds[ego] - leader_speed < min_advantage
     side_speeds = lane_speeds(positions, speeds, lanes, ego, int(n_lanes), speed_limit)
-    slowest = np.inf
-    for side in range(3):
-        if not np.isnan(side_speeds[side]):
-            slowest = min(slowest, side_speeds[side])
-    missed = applied == KEEP and (allowed_left or allowed_right) and speeds[ego] < slowest
+    missed = applied == KEEP and (allowed_left or allowed_right) and speeds[ego] < np.nanmin(side_speeds)
     return (1.0 if applied != KEEP and unnecessary else 0.0), (1.0 if missed else 0.0)
 
 
@@ -443,9 +365,8 @@ def safety_cost(positions, speeds, lanes, ego, n_lanes, time_headway):
 
 @numba.njit(cache=True)
 def reward_terms(positions, speeds, lanes, ego, n_lanes, crashed, lane_change_cost, missed, weights):
-    """The paper's reward terms (speed, lane change, safety, missed lane change) at the resulting state, the
-    decision's costs from :func:`decision_costs`; weights = (speed_weight, desired_speed, lane_change_weight,
-    safety_weight, safety_time_headway, crash_penalty, missed_lane_change_weight)."""
+    """The paper's reward terms (speed, lane change, safety, missed lane change), the costs from the decision."""
+    # weights = (speed, desired speed, lane change, safety weight, safety headway, crash penalty, missed weight)
     speed_weight, desired_speed, change_weight, safety_weight, headway, crash_penalty, missed_weight = weights
     safety = safety_cost(positions, speeds, lanes, ego, n_lanes, headway)
     return (
@@ -497,19 +418,21 @@ def ego_lane_state(y, target, lanes, lane_width):
 
 
 @numba.njit(cache=True)
+def ego_allowed(x, y, speed, target, active, p):
+    """(slot lanes, left allowed, right allowed) of one scene's ego."""
+    lanes = scene_lanes(y, active, p[P_LANE_WIDTH], int(p[P_N_LANES]))
+    changing = ego_lane_state(y, target, lanes, p[P_LANE_WIDTH])[1]
+    allowed = lane_change_allowed(x[0], speed[0], lanes[0], changing, int(p[P_N_LANES]), p[P_SOLID_START],
+                                  p[P_CHANGE_DURATION])  # fmt: skip
+    return lanes, allowed[0], allowed[1]
+
+
+@numba.njit(cache=True)
 def decide_egos(x, y, speed, target, active, rows, executed, p, outcome, costs):
-    """Per scene in ``rows``: what the ego does with the human's ``executed`` action (masking, safety check),
-    steering it; outcome[e] = (applied, masked, refused, left allowed, right allowed), costs[e] from
-    :func:`decision_costs`."""
-    n_lanes = int(p[P_N_LANES])
-    for e in range(rows.size):
-        if not rows[e]:
-            continue
-        lanes = scene_lanes(y[e], active[e], p[P_LANE_WIDTH], n_lanes)
-        changing = ego_lane_state(y[e], target[e], lanes, p[P_LANE_WIDTH])[1]
-        left, right = lane_change_allowed(
-            x[e, 0], speed[e, 0], lanes[0], changing, n_lanes, p[P_SOLID_START], p[P_CHANGE_DURATION]
-        )
+    """Per scene in ``rows``: what the ego does with the ``executed`` action (masking, safety check), steered."""
+    # outcome[e] = (applied, masked, refused, left allowed, right allowed); costs[e] from decision_costs
+    for e in np.flatnonzero(rows):
+        lanes, left, right = ego_allowed(x[e], y[e], speed[e], target[e], active[e], p)
         applied, masked = mask_action(executed[e], left, right)
         refused, lane = False, lanes[0] + (1 if applied == RIGHT else -1)
         if applied != KEEP and p[P_SAFETY_CHECK] > 0.0:
@@ -519,22 +442,18 @@ def decide_egos(x, y, speed, target, active, rows, executed, p, outcome, costs):
                 applied, refused = KEEP, True
         if applied != KEEP:
             target[e, 0] = lane
-        outcome[e, 0], outcome[e, 1], outcome[e, 2], outcome[e, 3], outcome[e, 4] = applied, masked, refused, left, right
-        road = float(n_lanes), p[P_SPEED_LIMIT], p[P_NO_CONGESTION], p[P_MIN_ADVANTAGE]
+        outcome[e, 0], outcome[e, 1], outcome[e, 2] = applied, masked, refused
+        outcome[e, 3], outcome[e, 4] = left, right
+        road = p[P_N_LANES], p[P_SPEED_LIMIT], p[P_NO_CONGESTION], p[P_MIN_ADVANTAGE]
         costs[e, 0], costs[e, 1] = decision_costs(x[e], speed[e], lanes, 0, left, right, applied, road)
 
 
 @numba.njit(cache=True)
 def prepare_entrances(x, y, active, rows, time, next_entrance_time, exit_x, clear_x, lane_width, n_lanes):
-    """Per scene in ``rows``: remove traffic past ``exit_x``; whether an entrance vehicle is due and the
-    entrance is clear (none of its vehicles before ``clear_x``)."""
+    """Per scene in ``rows``: remove traffic past ``exit_x``; whether an entrance vehicle is due and can enter."""
     due = np.zeros(rows.size, dtype=np.bool_)
-    for e in range(rows.size):
-        if not rows[e]:
-            continue
-        for i in range(1, x.shape[1]):
-            if active[e, i] and x[e, i] > exit_x:
-                active[e, i] = False
+    for e in np.flatnonzero(rows):
+        active[e, 1:] &= x[e, 1:] <= exit_x
         if time[e] >= next_entrance_time[e]:
             lanes = scene_lanes(y[e], active[e], lane_width, n_lanes)
             due[e] = not np.any((lanes == ENTRANCE_LANE) & (x[e] < clear_x))
@@ -542,61 +461,37 @@ def prepare_entrances(x, y, active, rows, time, next_entrance_time, exit_x, clea
 
 
 @numba.njit(cache=True)
-def decide_traffic(x, y, speed, target, destination, cruise, crashed, waiting, active, rows, road, limits):
-    """:func:`decide_lane_changes` of every scene in ``rows`` (road starts with lane_width, n_lanes)."""
-    for e in range(rows.size):
-        if rows[e]:
-            lanes = scene_lanes(y[e], active[e], road[0], int(road[1]))
-            decide_lane_changes(
-                x[e], speed[e], lanes, target[e], destination[e], cruise[e], crashed[e], waiting[e], active[e],
-                road[2:], limits,
-            )  # fmt: skip
+def move_rows(x, y, speed, heading, target, destination, cruise, crashed, waiting, active, rows, decide, frames, dt,
+              decide_road, limits, motion_road):  # fmt: skip
+    """Per scene in ``rows``: :func:`decide_lane_changes` if ``decide``, then ``frames`` frames of :func:`simulate`."""
+    for e in np.flatnonzero(rows):
+        if decide:
+            lanes = scene_lanes(y[e], active[e], motion_road[0], int(motion_road[1]))
+            decide_lane_changes(x[e], speed[e], lanes, target[e], destination[e], cruise[e], crashed[e], waiting[e],
+                                active[e], decide_road, limits)  # fmt: skip
+        simulate(x[e], y[e], speed[e], heading[e], target[e], destination[e], cruise[e], crashed[e], active[e], frames,
+                 dt, motion_road)  # fmt: skip
 
 
 @numba.njit(cache=True)
-def simulate_rows(x, y, speed, heading, target, destination, cruise, crashed, active, rows, frames, dt, road):
-    """:func:`simulate` of every scene in ``rows``."""
-    for e in range(rows.size):
-        if rows[e]:
-            simulate(
-                x[e], y[e], speed[e], heading[e], target[e], destination[e], cruise[e], crashed[e], active[e],
-                frames, dt, road,
-            )  # fmt: skip
-
-
-@numba.njit(cache=True)
-def score_rows(x, y, speed, active, crashed, rows, p, costs, components):
-    """Per scene in ``rows``: :func:`reward_terms` and, last, their sum."""
-    weights = (
-        p[P_SPEED_WEIGHT], p[P_SPEED_LIMIT], p[P_CHANGE_WEIGHT], p[P_SAFETY_WEIGHT], p[P_HEADWAY],
-        p[P_CRASH_PENALTY], p[P_MISSED_WEIGHT],
-    )  # fmt: skip
-    for e in range(rows.size):
-        if not rows[e]:
-            continue
-        lanes = scene_lanes(y[e], active[e], p[P_LANE_WIDTH], int(p[P_N_LANES]))
-        terms = reward_terms(x[e], speed[e], lanes, 0, int(p[P_N_LANES]), crashed[e, 0], costs[e, 0], costs[e, 1], weights)
-        components[e, 4] = 0.0  # summed from 0, as Python's sum()
-        for term in range(4):
-            components[e, term] = terms[term]
-            components[e, 4] += terms[term]
-
-
-@numba.njit(cache=True)
-def observe_rows(x, y, speed, target, active, rows, p, baseline_kind, observations, probs, ego_lanes):
-    """Per scene in ``rows``: the observation, the baseline's probabilities (kernel baselines only), the ego's lane."""
-    n_lanes = int(p[P_N_LANES])
+def observe_rows(x, y, speed, target, active, crashed, rows, p, score, costs, components, baseline_kind,
+                 observations, probs, ego_lanes):  # fmt: skip
+    """Per scene in ``rows``: (if ``score``) the reward terms and their sum, the observation, baseline, ego lane."""
     road = p[P_N_LANES], p[P_ROAD_LENGTH], p[P_SOLID_START], p[P_SPEED_LIMIT], p[P_VIRTUAL_DISTANCE]
-    for e in range(rows.size):
-        if not rows[e]:
-            continue
-        lanes = scene_lanes(y[e], active[e], p[P_LANE_WIDTH], n_lanes)
-        offset, changing = ego_lane_state(y[e], target[e], lanes, p[P_LANE_WIDTH])
+    weights = (p[P_SPEED_WEIGHT], p[P_SPEED_LIMIT], p[P_CHANGE_WEIGHT], p[P_SAFETY_WEIGHT], p[P_HEADWAY],
+               p[P_CRASH_PENALTY], p[P_MISSED_WEIGHT])  # fmt: skip
+    n_lanes = int(p[P_N_LANES])
+    for e in np.flatnonzero(rows):
+        lanes, left, right = ego_allowed(x[e], y[e], speed[e], target[e], active[e], p)
+        if score:
+            terms = reward_terms(x[e], speed[e], lanes, 0, n_lanes, crashed[e, 0], costs[e, 0], costs[e, 1], weights)
+            components[e, 4] = 0.0  # summed from 0, as Python's sum()
+            for term in range(4):
+                components[e, term] = terms[term]
+                components[e, 4] += terms[term]
+        offset = ego_lane_state(y[e], target[e], lanes, p[P_LANE_WIDTH])[0]
         observation(x[e], speed[e], lanes, 0, offset, road, p[P_OBSERVATION_BOUND], observations[e])
         ego_lanes[e] = lanes[0]
-        left, right = lane_change_allowed(
-            x[e, 0], speed[e, 0], lanes[0], changing, n_lanes, p[P_SOLID_START], p[P_CHANGE_DURATION]
-        )
         if baseline_kind == PAPER_BASELINE:
             probs[e] = paper_baseline(speed[e, 0], left, right, p[P_BASELINE_THRESHOLD])
         elif baseline_kind == MOBIL_BASELINE:

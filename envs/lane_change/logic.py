@@ -267,9 +267,9 @@ def lane_speeds(snapshot: TrafficSnapshot, layout: RoadLayout) -> dict[int, floa
     :param layout: the road
     :return: {direction: speed} with direction -1 (left), 0 (ego lane), +1 (right), existing lanes only
     """
-    positions, speeds, lanes = _arrays(snapshot)
-    side_speeds = kinematics.lane_speeds(positions, speeds, lanes, snapshot.ego_index, layout.n_lanes, layout.speed_limit)
-    return {direction: float(speed) for direction, speed in zip((-1, 0, 1), side_speeds) if not np.isnan(speed)}
+    side_speeds = kinematics.lane_speeds(*_arrays(snapshot), snapshot.ego_index, layout.n_lanes, layout.speed_limit)
+    pairs = zip((-1, 0, 1), side_speeds, strict=True)
+    return {direction: float(speed) for direction, speed in pairs if not np.isnan(speed)}
 
 
 #: The reward's terms, in the order of the kernels.
@@ -369,8 +369,7 @@ def mobil_baseline(snapshot: TrafficSnapshot, layout: RoadLayout, gain_threshold
     :param gain_threshold: smallest lane-speed gain worth a change [m/s]
     :return: one-hot probabilities over (LEFT, KEEP, RIGHT)
     """
-    positions, speeds, lanes = _arrays(snapshot)
-    side_speeds = kinematics.lane_speeds(positions, speeds, lanes, snapshot.ego_index, layout.n_lanes, layout.speed_limit)
+    side_speeds = kinematics.lane_speeds(*_arrays(snapshot), snapshot.ego_index, layout.n_lanes, layout.speed_limit)
     return kinematics.mobil_baseline(side_speeds, *lane_change_allowed(snapshot, layout), gain_threshold)
 
 

@@ -18,11 +18,10 @@ from sb3_adherence.envs.lane_change.kinematics import (
     ENTRANCE_LANE,
     INACTIVE_LANE,
     VEHICLE_LENGTH,
-    decide_traffic,
     ego_lane_state,
+    move_rows,
     prepare_entrances,
     scene_lanes,
-    simulate_rows,
 )
 from sb3_adherence.envs.lane_change.logic import (
     RIGHT_TURN,
@@ -72,8 +71,8 @@ class TrafficBatch:
         lane_width, n_lanes, first_right = self.layout.lane_width, self.layout.n_lanes, self._first_right
         cfg = config
         self._decide_road = (
-            lane_width, float(n_lanes), self.layout.solid_zone_start, cfg.merge_zone_start, cfg.merge_zone_end,
-            first_right, n_lanes, cfg.decision_period, cfg.traffic_give_up_time_s,
+            self.layout.solid_zone_start, cfg.merge_zone_start, cfg.merge_zone_end, first_right, n_lanes,
+            cfg.decision_period, cfg.traffic_give_up_time_s,
         )  # fmt: skip
         self._limits = (cfg.traffic_min_gap, cfg.safety_min_gap, cfg.traffic_lane_change_gain)
         self._motion_road = (
@@ -112,9 +111,11 @@ class TrafficBatch:
         vehicles += [self._entrance_vehicle(scene, float(x)) for x in cfg.initial_entrance_positions]
         self.next_entrance_time[scene] = float(cfg.entrance_headway_s * rng.uniform(*ENTRANCE_HEADWAY_JITTER))
         # The config leaves room for all of them (max_vehicles): they fill the first slots, in order.
-        count, (x, lane, destination, speed, cruise) = len(vehicles), (np.array(column) for column in zip(*vehicles))
+        x, lane, destination, speed, cruise = (np.array(column) for column in zip(*vehicles, strict=True))
+        count = len(vehicles)
         self.active[scene], self.target_lane[scene] = False, INACTIVE_LANE
-        self.active[scene, :count], self.x[scene, :count], self.y[scene, :count] = True, x, lane * self.layout.lane_width
+        self.active[scene, :count], self.x[scene, :count] = True, x
+        self.y[scene, :count] = lane * self.layout.lane_width
         self.speed[scene, :count], self.heading[scene, :count], self.target_lane[scene, :count] = speed, 0.0, lane
         self.destination[scene, :count], self.cruise_speed[scene, :count] = destination, cruise
         self.crashed[scene, :count], self.waiting_time[scene, :count] = False, 0.0
@@ -174,10 +175,7 @@ class TrafficBatch:
             if self.spawn_entrance(scene, start):
                 jitter = float(self.rngs[scene].uniform(*ENTRANCE_HEADWAY_JITTER))
                 self.next_entrance_time[scene] = times[scene] + cfg.entrance_headway_s * jitter
-        decide_traffic(
-            self.x, self.y, self.speed, self.target_lane, self.destination, self.cruise_speed, self.crashed,
-            self.waiting_time, self.active, rows, self._decide_road, self._limits,
-        )  # fmt: skip
+        self._move(rows, True, 0)
 
     def step(self, frames: int, rows: np.ndarray | None = None) -> None:
         """Move all vehicles over ``frames`` simulation frames (IDM, lateral control, bicycle model, ego crashes).
@@ -185,10 +183,13 @@ class TrafficBatch:
         :param frames: number of frames of 1 / simulation_frequency s
         :param rows: the scenes to move (all by default)
         """
-        simulate_rows(
+        self._move(self._all if rows is None else rows, False, frames)
+
+    def _move(self, rows: np.ndarray, decide: bool, frames: int) -> None:
+        move_rows(
             self.x, self.y, self.speed, self.heading, self.target_lane, self.destination, self.cruise_speed,
-            self.crashed, self.active, self._all if rows is None else rows, frames,
-            1.0 / self.config.simulation_frequency, self._motion_road,
+            self.crashed, self.waiting_time, self.active, rows, decide, frames, 1.0 / self.config.simulation_frequency,
+            self._decide_road, self._limits, self._motion_road,
         )  # fmt: skip
 
     # ----------------------------------------------------------------- state
