@@ -1,11 +1,12 @@
 """Speed of LaneChange-v0: single env against highway-fast-v0, the batched vector env, and training end to end.
 
 Measured in one run, pinned to one core: decisions/s of one LaneChange-v0 and steps/s of highway-fast-v0
-(random actions), their ratio; decisions/s of ``gym.make_vec("LaneChange-v0", N, "vector_entry_point")`` for
-N = 1, 4, 16, 64; the numba compile time of a cold first step and the cached one; AdherenceDQN training steps/s
-with the tuned zoo file on this env and, with ``--before-python``, on another checkout's env (e.g. main's, run by
-its own interpreter in a subprocess, alternating with this one). Prints a markdown report; writes it only to
-``--output``.
+(random actions), their ratio; each both per wall-clock second and per CPU second of this process
+(``time.process_time``), the latter less sensitive to the other processes of a shared machine; decisions/s of
+``gym.make_vec("LaneChange-v0", N, "vector_entry_point")`` for N = 1, 4, 16, 64; the numba compile time of a
+cold first step and the cached one; AdherenceDQN training steps/s with the tuned zoo file on this env and, with
+``--before-python``, on another checkout's env (e.g. main's, run by its own interpreter in a subprocess,
+alternating with this one). Prints a markdown report; writes it only to ``--output``.
 
 Usage: ``python benchmarks/env_speed.py [--steps 3000] [--train-steps 3000] [--before-python PY] [--output F]``
 """
@@ -37,30 +38,32 @@ FIRST_STEP = (
 )
 
 
-def single_env_speed(env: gym.Env, steps: int) -> float:
-    """Steps/s of ``steps`` random-action steps (resetting at episode ends)."""
+def single_env_speed(env: gym.Env, steps: int) -> tuple[float, float]:
+    """Steps per wall-clock second and per CPU second of ``steps`` random-action steps (resetting at episode ends)."""
     env.reset(seed=0)
     env.action_space.seed(0)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     for _ in range(steps):
         _, _, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             env.reset()
-    return steps / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - start), steps / (time.process_time() - start_cpu)
 
 
-def batched_speed(num_envs: int, decisions: int) -> float:
-    """Decisions/s (sub-env steps) of the batched vector env with random actions."""
+def batched_speed(num_envs: int, decisions: int) -> tuple[float, float]:
+    """Decisions (sub-env steps) per wall-clock and per CPU second of the batched vector env, random actions."""
     import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 
     venv = gym.make_vec("LaneChange-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
     venv.reset(seed=0)
     rng = np.random.default_rng(0)
     n_steps = max(decisions // num_envs, 10)
-    start = time.perf_counter()
+    for _ in range(3):  # compiled and warm
+        venv.step(rng.integers(0, 3, size=num_envs))
+    start, start_cpu = time.perf_counter(), time.process_time()
     for _ in range(n_steps):
         venv.step(rng.integers(0, 3, size=num_envs))
-    return n_steps * num_envs / (time.perf_counter() - start)
+    return n_steps * num_envs / (time.perf_counter() - start), n_steps * num_envs / (time.process_time() - start_cpu)
 
 
 def training_speed(zoo_file: str, train_steps: int) -> float:
@@ -121,15 +124,16 @@ def main() -> None:
     lane_steps = single_env_speed(lane_change, args.steps)
     highway_steps = single_env_speed(gym.make("highway-fast-v0").unwrapped, args.highway_steps)
     batched = {n: batched_speed(n, args.steps) for n in BATCH_SIZES}
+    ratio = [lane / highway for lane, highway in zip(lane_steps, highway_steps, strict=True)]
     rows = [
-        "| measurement | value |",
-        "|---|---|",
-        f"| LaneChange-v0, one env: decisions/s | {lane_steps:.0f} |",
-        f"| highway-fast-v0: steps/s | {highway_steps:.1f} |",
-        f"| ratio (LaneChange-v0 / highway-fast-v0) | {lane_steps / highway_steps:.0f}x |",
-        *(f"| vector env, N = {n}: decisions/s | {speed:.0f} |" for n, speed in batched.items()),
-        f"| first step in a fresh process, empty numba cache (compile) | {cold:.1f} s |",
-        f"| first step in a fresh process, numba cache warm | {warm:.1f} s |",
+        "| measurement | per wall-clock second | per CPU second |",
+        "|---|---|---|",
+        "| LaneChange-v0, one env: decisions/s | {:.0f} | {:.0f} |".format(*lane_steps),
+        "| highway-fast-v0: steps/s | {:.1f} | {:.1f} |".format(*highway_steps),
+        "| ratio (LaneChange-v0 / highway-fast-v0) | {:.0f}x | {:.0f}x |".format(*ratio),
+        *(f"| vector env, N = {n}: decisions/s | {wall:.0f} | {cpu:.0f} |" for n, (wall, cpu) in batched.items()),
+        f"| first step in a fresh process, empty numba cache (compile) | {cold:.1f} s | |",
+        f"| first step in a fresh process, numba cache warm | {warm:.1f} s | |",
     ]
     if args.train_steps:
         after, before = [], []
@@ -137,12 +141,11 @@ def main() -> None:
             after.append(training_speed_in(sys.executable, args.train_steps))
             if args.before_python:
                 before.append(training_speed_in(args.before_python, args.train_steps))
-        rows.append(f"| AdherenceDQN.learn, tuned zoo file, this env: steps/s | {np.median(after):.0f} |")
+        rows.append(f"| AdherenceDQN.learn, tuned zoo file, this env: steps/s | {np.median(after):.0f} | |")
         if before:
-            rows.append(
-                f"| AdherenceDQN.learn, tuned zoo file, before (`--before-python`): steps/s | {np.median(before):.0f} |"
-            )
-            rows.append(f"| training speed-up (after / before) | {np.median(after) / np.median(before):.2f}x |")
+            before_row = "| AdherenceDQN.learn, tuned zoo file, before (`--before-python`): steps/s"
+            rows.append(f"{before_row} | {np.median(before):.0f} | |")
+            rows.append(f"| training speed-up (after / before) | {np.median(after) / np.median(before):.2f}x | |")
     report = "\n".join(
         [
             "# Environment speed",

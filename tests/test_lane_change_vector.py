@@ -5,6 +5,7 @@ from gymnasium.vector import AutoresetMode
 
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 from sb3_adherence import AdherenceDQN
+from sb3_adherence.compliance import sample_actions
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv, make_sb3_vec_env
 
@@ -86,3 +87,72 @@ def test_adherence_dqn_trains_on_the_sb3_vec_env_with_every_sub_envs_infos():
     np.testing.assert_allclose(probs.sum(axis=-1), 1.0, atol=1e-6)
     assert model.compliance_estimator.n_steps == model.num_timesteps
     assert len(model.ep_info_buffer) > 0  # episode statistics from VecMonitor
+
+
+def single_env_infos(seed, actions, config, **kwargs):
+    """The infos of one LaneChangeEnv given ``actions``, next-step autoreset (reset infos at the resets)."""
+    env = LaneChangeEnv(config=config, **kwargs)
+    _, info = env.reset(seed=seed)
+    infos, needs_reset = [], False
+    for action in actions:
+        if needs_reset:
+            _, info = env.reset()
+            needs_reset = False
+        else:
+            _, _, terminated, truncated, info = env.step(action)
+            needs_reset = terminated or truncated
+        infos.append(info)
+    return infos
+
+
+def assert_same_batched_info(actual, expected, path="infos"):
+    assert actual.keys() == expected.keys(), (path, actual.keys() ^ expected.keys())
+    for key, value in expected.items():
+        if isinstance(value, dict):
+            assert_same_batched_info(actual[key], value, f"{path}.{key}")
+        else:
+            assert actual[key].dtype == value.dtype and actual[key].shape == value.shape, f"{path}.{key}"
+            np.testing.assert_array_equal(actual[key], value, err_msg=f"{path}.{key}")
+
+
+@pytest.mark.parametrize("baseline", ["mobil", lambda snapshot, layout: np.array([0.25, 0.5, 0.25])])
+def test_batched_infos_are_gymnasiums_batching_of_the_single_envs_infos(baseline):
+    """Each step's infos equal gymnasium's own ``_add_info`` batching of N single envs' infos: keys, masks, dtypes."""
+    n_envs, n_steps, config = 3, 25, {"time_limit_s": 6.0}
+    venv = LaneChangeVectorEnv(n_envs, config=config, theta=0.5, baseline=baseline)
+    actions = np.random.default_rng(1).integers(0, 3, size=(n_steps, n_envs))
+    venv.reset(seed=SEED)
+    singles = [single_env_infos(SEED + i, actions[:, i], config, theta=0.5, baseline=baseline) for i in range(n_envs)]
+    for step, step_actions in enumerate(actions):
+        *_, infos = venv.step(step_actions)
+        expected = {}
+        for i in range(n_envs):
+            expected = venv._add_info(expected, singles[i][step], i)
+        assert_same_batched_info(infos, expected)
+
+
+def test_same_step_infos_per_env_match_the_batched_ones():
+    venv = make_sb3_vec_env(2, seed=3, config={"time_limit_s": 2.0})
+    reference = LaneChangeVectorEnv(2, config={"time_limit_s": 2.0}, autoreset_mode="SameStep")
+    venv.reset()
+    reference.reset(seed=[3, 4])
+    for _ in range(3):
+        obs, _, dones, infos = venv.step(np.array([2, 0]))
+        ref_obs, _, _, ref_truncations, ref_infos = reference.step(np.array([2, 0]))
+        np.testing.assert_array_equal(obs, ref_obs)
+        for i, info in enumerate(infos):
+            assert dones[i] == ref_truncations[i]
+            batched = ref_infos["final_info"] if dones[i] else ref_infos
+            assert info["executed_action"] == batched["executed_action"][i]
+            assert info["speed_kmh"] == batched["speed_kmh"][i]
+            if dones[i]:
+                np.testing.assert_array_equal(info["terminal_observation"], ref_infos["final_obs"][i])
+                assert info["travel_time"] == batched["travel_time"][i] or np.isnan(info["travel_time"])
+
+
+def test_sample_actions_draws_as_numpy_choice():
+    probs = np.random.default_rng(0).dirichlet(np.ones(3), size=200)
+    probs[:50] = [0.5, 0.0, 0.5]
+    choices = [np.random.default_rng(seed).choice(3, p=p) for seed, p in enumerate(probs)]
+    uniforms = [np.random.default_rng(seed).random() for seed in range(len(probs))]
+    np.testing.assert_array_equal(sample_actions(probs, np.array(uniforms)), choices)

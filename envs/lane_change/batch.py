@@ -224,6 +224,8 @@ class ScenarioBatch:
         """
         ended = rows & (self.terminated | self.truncated) if ended is None else ended
         infos: dict[str, Any] = {}
+        if not rows.any():  # as gymnasium's: a key is there when some sub-env has it
+            return infos
         masks = {False: (rows, bool(rows.all())), True: (ended, False)}
         for key, value in self._step_columns(slice(None), with_end=bool(ended.any())).items():
             mask, everywhere = masks[key in END_KEYS]
