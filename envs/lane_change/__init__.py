@@ -1,10 +1,11 @@
 """LaneChange-v0, the paper's lane-change scenario, in one module per idea.
 
 - :mod:`.config`: :class:`LaneChangeConfig`, every key with its default, unit and check;
-- :mod:`.kinematics`: highway-env's vehicle models as numba kernels;
-- :mod:`.traffic`: :class:`TrafficModel`, the vehicles (spawn, decide, step, snapshot);
+- :mod:`.kinematics`: highway-env's vehicle models, the traffic's and the decision's rules as numba kernels;
+- :mod:`.traffic`: :class:`TrafficModel`, the vehicles (spawn, decide, step, snapshot), one scene of a ``TrafficBatch``;
 - :mod:`.logic`: observation, reward terms, masking, gap safety and baseline drivers on a ``TrafficSnapshot``;
-- :mod:`.env`: :class:`LaneChangeEnv`, the gym env; :mod:`.vector`: its batched vector env;
+- :mod:`.batch`: ``ScenarioBatch``, one env step for N scenes in a few kernel calls;
+- :mod:`.env`: :class:`LaneChangeEnv`, the gym env (one scene); :mod:`.vector`: its batched vector env (N scenes);
 - :mod:`.renderer`: the drawing (the only part that imports highway-env and pygame).
 """
 
