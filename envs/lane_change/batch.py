@@ -26,6 +26,7 @@ from sb3_adherence.contract import (
     check_baseline_probs,
 )
 from sb3_adherence.envs.lane_change import kinematics as k
+from sb3_adherence.envs.lane_change.compliance import contextual_theta, human_compliance
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
@@ -91,7 +92,7 @@ class ScenarioBatch:
         self.config, self.n_scenes = config, n_scenes
         self.layout, self.weights = config.layout(), config.reward_weights()
         self.traffic = TrafficBatch(config, n_scenes)
-        self.drivers = drivers or [SimulatedDriver(config.theta, N_ACTIONS) for _ in range(n_scenes)]
+        self.drivers = drivers or [SimulatedDriver(human_compliance(config), N_ACTIONS) for _ in range(n_scenes)]
         self.params = kernel_parameters(config)
         kinds = {"paper": k.PAPER_BASELINE, "mobil": k.MOBIL_BASELINE}
         self.baseline_kind = -1 if callable(config.baseline) else kinds[config.baseline]
@@ -111,6 +112,9 @@ class ScenarioBatch:
         self.components = np.zeros((n, len(REWARD_TERMS) + 1))
         self.terminated, self.truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
         self._uniforms = np.zeros((n, 2))
+        # The theta of each scene's episode (drift), and the theta that applied at its last step.
+        self.episode_theta = np.full(n, config.theta)
+        self.compliance_probabilities = np.full(n, config.theta)
 
     # ----------------------------------------------------------------- reset
     def reset(self, scenes: list[int], rngs: list[np.random.Generator], seeds: list[int | None]) -> None:
@@ -127,6 +131,10 @@ class ScenarioBatch:
             self.traffic.populate(scene, rng)
             if seed is not None or not self.observed[scene]:
                 self.drivers[scene].seed(seed)
+            if self.config.compliance == "drift":  # the drift clock counts resets, seeded or not
+                model = self.drivers[scene].compliance
+                model.start_episode()
+                self.episode_theta[scene] = model.probability(None, KEEP)
             rows[scene] = True
         self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
         self.terminated[rows] = self.truncated[rows] = False
@@ -146,7 +154,9 @@ class ScenarioBatch:
         for scene in scenes:  # both draws of the step: whether it complies, then its next own choice
             self._uniforms[scene] = self.drivers[scene].rng.random(2)
         self.recommended[rows] = recommended[rows]
-        executed = comply(recommended, self.baseline_actions, self._uniforms[:, 0], self.config.theta)[1]
+        theta = self._compliance_probabilities(recommended)
+        self.compliance_probabilities[rows] = theta[rows] if np.ndim(theta) else theta
+        executed = comply(recommended, self.baseline_actions, self._uniforms[:, 0], theta)[1]
         self.executed[rows] = executed[rows]
         traffic = self.traffic
         k.decide_egos(
@@ -155,6 +165,15 @@ class ScenarioBatch:
         )  # fmt: skip
         self.lane_changes += rows & (self.outcome[:, 0] != KEEP)
         traffic.decide(self.time, rows)
+
+    def _compliance_probabilities(self, recommended: np.ndarray) -> float | np.ndarray:
+        """The theta of every scene for ``recommended`` at the current observations (a float when constant)."""
+        model = self.config.compliance
+        if model == "contextual":
+            return contextual_theta(self.observations, recommended, self.config)
+        if model == "drift":
+            return self.episode_theta
+        return self.config.theta
 
     def advance(self, rows: np.ndarray, on_frame: Callable[[], Any] | None = None) -> None:
         """The second half of a step in ``rows``: simulate one decision period, score it, observe the result.
@@ -256,8 +275,7 @@ class ScenarioBatch:
             EXECUTED_ACTION: self.executed[index],
             NEXT_BASELINE_ACTION: self.baseline_actions[index],
             NEXT_BASELINE_PROBS: self.baseline_probs[index],
-            # The env's human has a constant compliance (config key "theta").
-            COMPLIANCE_PROBABILITY: np.full(self.n_scenes, cfg.theta)[index],
+            COMPLIANCE_PROBABILITY: self.compliance_probabilities[index],
         }
         if with_end is None:
             with_end = bool(self.terminated[index] or self.truncated[index])

@@ -26,6 +26,8 @@ from sb3_adherence.envs.lane_change.logic import (
 
 KMH = 1.0 / 3.6  # [m/s] per km/h
 BASELINE_NAMES = ("paper", "mobil")
+#: The human's compliance models (config key ``compliance``; see :mod:`.compliance`).
+COMPLIANCE_NAMES = ("constant", "contextual", "drift")
 
 _DEFAULT_FIXED_VEHICLES = (
     (25.0, 0, RIGHT_TURN),
@@ -91,6 +93,13 @@ class LaneChangeConfig:
     gap_search_speed_factor: float = _key(0.35, "", "probability")
     # Ego and human
     theta: float = _key(0.5, "", "probability")
+    # How theta depends on the situation or changes over episodes (see compliance.py for the models and why).
+    compliance: str = _key("constant", "", "compliance")
+    compliance_slower_lane_factor: float = _key(0.3, "", "probability")
+    compliance_high_speed_factor: float = _key(0.6, "", "probability")
+    compliance_high_speed_kmh: float = _key(40.0, "km/h", "non_negative")
+    compliance_drift_final_theta: float = _key(0.2, "", "probability")
+    compliance_drift_episodes: int = _key(500, "episodes", "int", minimum=1)
     baseline: str | Callable = _key("paper", "", "baseline")
     # The paper gives no value. An impatient driver (changes below ~2/3 of the limit) drifts into the queued
     # right-turn lanes now and then, which is what a recommender can prevent.
@@ -293,6 +302,13 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
             raise ValueError(
                 f"Config key 'baseline' is {value!r}: use one of {BASELINE_NAMES} or a callable "
                 "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
+            )
+        return value
+    if check == "compliance":
+        if value not in COMPLIANCE_NAMES:
+            raise ValueError(
+                f"Config key 'compliance' is {value!r}: use one of {COMPLIANCE_NAMES} (see the README, section "
+                "Dynamic compliance)."
             )
         return value
     if check == "positions":

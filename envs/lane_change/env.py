@@ -17,6 +17,7 @@ from gymnasium import spaces
 from sb3_adherence.compliance import SimulatedDriver
 from sb3_adherence.contract import check_action, check_baseline_probs
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
+from sb3_adherence.envs.lane_change.compliance import same_human
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig
 from sb3_adherence.envs.lane_change.logic import (
     N_ACTIONS,
@@ -158,7 +159,7 @@ class LaneChangeEnv(gym.Env):
             self.configure(options["config"])
         if self._batch.config is not self.config:
             old = self._batch
-            keep = old.config.theta == self.config.theta  # the human's stream goes on unless theta changed
+            keep = same_human(old.config, self.config)  # the human's stream goes on unless its compliance changed
             self._batch = ScenarioBatch(self.config, 1, old.drivers if keep else None)
             self._batch.observed[:] = keep and old.observed
         self.traffic = TrafficModel(self.config, self.np_random, self._batch.traffic)
@@ -189,7 +190,7 @@ class LaneChangeEnv(gym.Env):
         batch.decide(np.full(1, recommended), self._row)
         # What the frames of this step show (in "human" mode, every simulation frame).
         self._last_actions = (recommended, int(batch.executed[0]), int(batch.outcome[0, 0]))
-        self._last_theta = self.config.theta
+        self._last_theta = float(batch.compliance_probabilities[0])
         batch.advance(self._row, self.render if self.render_mode == "human" else None)
         terminated, truncated = bool(batch.terminated[0]), bool(batch.truncated[0])
         self._episode_over = terminated or truncated

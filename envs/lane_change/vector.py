@@ -29,6 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
+from sb3_adherence.envs.lane_change.compliance import same_human
 from sb3_adherence.envs.lane_change.env import env_config, observation_space
 from sb3_adherence.envs.lane_change.logic import N_ACTIONS
 
@@ -93,7 +94,7 @@ class LaneChangeVectorEnv(VectorEnv):
         if options and "config" in options:
             old = self.batch
             config = type(old.config).from_dict(options["config"], base=old.config)
-            keep = config.theta == old.config.theta
+            keep = same_human(old.config, config)
             self.batch = ScenarioBatch(config, self.num_envs, old.drivers if keep else None)
             self.batch.observed[:] = keep & old.observed
         scenes = list(range(self.num_envs))
