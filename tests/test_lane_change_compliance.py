@@ -1,4 +1,7 @@
-"""LaneChange-v0's compliance models (config key ``compliance``): constant, contextual, drift."""
+"""LaneChange-v0's compliance models (config key ``compliance``): constant, contextual, drift.
+
+The vector env's sub-envs replaying single envs with each model: tests/test_lane_change_vector.py.
+"""
 
 import hashlib
 
@@ -13,7 +16,7 @@ from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv
 
 SHORT = {"time_limit_s": 12.0}
-# sha256 of the default env's trajectory in ``trajectory_digest`` (recorded at b6f84c6, before the compliance key existed).
+# sha256 of the default env's trajectory in ``trajectory_digest`` (recorded at b6f84c6, before the compliance key).
 CONSTANT_DIGEST = "28b469501a811b1d42681bdbb60724377721b6684da9ebd98ad239192b7dfde7"
 
 
@@ -103,41 +106,6 @@ def test_drift_follows_the_schedule_over_episodes_and_a_seeded_reset_keeps_the_c
         reported.append(thetas.pop())
     expected = [0.8 + (0.3 - 0.8) * min(episode / 4, 1.0) for episode in range(7)]
     np.testing.assert_allclose(reported, expected, rtol=1e-12)
-
-
-def single_env_rows(config, seed, actions):
-    """A LaneChangeEnv's (obs, reward, ends, theta, executed) with the vector env's next-step autoreset."""
-    env = LaneChangeEnv(config=config)
-    env.reset(seed=seed)
-    rows, needs_reset = [], False
-    for action in actions:
-        if needs_reset:
-            obs, _ = env.reset()
-            rows.append((obs, 0.0, False, False, None, None))
-            needs_reset = False
-            continue
-        obs, reward, terminated, truncated, info = env.step(action)
-        rows.append((obs, reward, terminated, truncated, info["compliance_probability"], info["executed_action"]))
-        needs_reset = terminated or truncated
-    return rows
-
-
-@pytest.mark.parametrize("model", ["constant", "contextual", "drift"])
-def test_vector_sub_envs_replay_single_envs_bit_for_bit_with_each_model(model):
-    config = {**SHORT, "compliance": model, "compliance_drift_episodes": 3}
-    n_envs, n_steps, seed = 3, 50, 5
-    venv = LaneChangeVectorEnv(n_envs, config=config)
-    actions = np.random.default_rng(2).integers(0, 3, size=(n_steps, n_envs))
-    venv.reset(seed=seed)
-    batched = [venv.step(step_actions) for step_actions in actions]
-    for i in range(n_envs):
-        for (obs, rewards, terms, truncs, infos), expected in zip(
-            batched, single_env_rows(config, seed + i, actions[:, i]), strict=True
-        ):
-            np.testing.assert_array_equal(obs[i], expected[0])
-            assert (rewards[i], terms[i], truncs[i]) == expected[1:4]
-            if expected[4] is not None:
-                assert (infos["compliance_probability"][i], infos["executed_action"][i]) == expected[4:]
 
 
 @pytest.mark.parametrize(

@@ -14,26 +14,33 @@ CONFIG = {"time_limit_s": 12.0}
 N_ENVS, N_STEPS, SEED = 4, 40, 7
 
 
-def single_env_trajectory(seed, actions):
-    """What one LaneChangeEnv does with the given actions, resetting (unseeded) the step after an episode ends."""
-    env = LaneChangeEnv(config=CONFIG, theta=0.5)
+def single_env_trajectory(seed, actions, config=CONFIG):
+    """What one LaneChangeEnv does with the given actions, resetting (unseeded) the step after an episode ends.
+
+    :return: (observation, reward, terminated, truncated, (compliance probability, executed action)) per step;
+        the last is None on a reset step
+    """
+    env = LaneChangeEnv(config=config, theta=0.5)
     obs, _ = env.reset(seed=seed)
     rows, needs_reset = [], False
     for action in actions:
         if needs_reset:
             obs, _ = env.reset()
-            rows.append((obs, 0.0, False, False))
+            rows.append((obs, 0.0, False, False, None))
             needs_reset = False
             continue
-        obs, reward, terminated, truncated, _ = env.step(action)
-        rows.append((obs, reward, terminated, truncated))
+        obs, reward, terminated, truncated, info = env.step(action)
+        rows.append((obs, reward, terminated, truncated, (info["compliance_probability"], info["executed_action"])))
         needs_reset = terminated or truncated
     return rows
 
 
-def test_make_vec_builds_the_batched_env_and_each_sub_env_replays_a_single_env_bit_for_bit():
+@pytest.mark.parametrize("compliance", ["constant", "contextual", "drift"])
+def test_make_vec_builds_the_batched_env_and_each_sub_env_replays_a_single_env_bit_for_bit(compliance):
+    # Drift over a few episodes, so that every sub-env's theta moves within the test.
+    config = {**CONFIG, "compliance": compliance, "compliance_drift_episodes": 3}
     venv = gym.make_vec(
-        "LaneChange-v0", num_envs=N_ENVS, vectorization_mode="vector_entry_point", config=CONFIG, theta=0.5
+        "LaneChange-v0", num_envs=N_ENVS, vectorization_mode="vector_entry_point", config=config, theta=0.5
     )
     assert isinstance(venv, LaneChangeVectorEnv)
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
@@ -42,12 +49,14 @@ def test_make_vec_builds_the_batched_env_and_each_sub_env_replays_a_single_env_b
     batched = [venv.step(step_actions) for step_actions in actions]
     n_resets = 0
     for i in range(N_ENVS):
-        expected = single_env_trajectory(SEED + i, actions[:, i])
-        for (obs, rewards, terminations, truncations, _), (e_obs, e_reward, e_term, e_trunc) in zip(
+        expected = single_env_trajectory(SEED + i, actions[:, i], config)
+        for (obs, rewards, terminations, truncations, infos), (e_obs, e_reward, e_term, e_trunc, e_human) in zip(
             batched, expected, strict=True
         ):
             np.testing.assert_array_equal(obs[i], e_obs)
             assert (rewards[i], terminations[i], truncations[i]) == (e_reward, e_term, e_trunc)
+            if e_human is not None:
+                assert (infos["compliance_probability"][i], infos["executed_action"][i]) == e_human
             n_resets += e_trunc or e_term
     assert n_resets >= 2 * N_ENVS
 
