@@ -51,7 +51,9 @@ class LaneChangeEnv(gym.Env):
     """A 4-lane city freeway with a left entrance and a right-turn intersection; the agent recommends lane changes.
 
     Actions: 0 = left, 1 = keep, 2 = right (a recommendation). The simulated human executes it with probability
-    ``theta``, otherwise its baseline choice (``executed_action``); the vehicle keeps its lane instead of an
+    ``theta`` (or, with config key ``compliance``, a theta that depends on the situation or drifts over episodes:
+    :mod:`~.compliance`; the step info's ``compliance_probability``), otherwise its baseline choice
+    (``executed_action``); the vehicle keeps its lane instead of an
     impossible change (``action_masked``) or one the safety module refuses (``safety_refused``), reported as
     ``applied_action``. See the README (LaneChange-v0) for the scenario, the observation, the reward and the
     info keys. highway-env is used to draw the road only: the traffic is :attr:`traffic`. A step is that of a
