@@ -1,4 +1,4 @@
-"""LaneChange-v0's compliance models (config key ``compliance``): constant, contextual, drift.
+"""LaneChange-v0's compliance models (config key ``compliance``): constant, contextual, drift, trust.
 
 The vector env's sub-envs replaying single envs with each model: tests/test_lane_change_vector.py.
 """
@@ -108,6 +108,27 @@ def test_drift_follows_the_schedule_over_episodes_and_a_seeded_reset_keeps_the_c
     np.testing.assert_allclose(reported, expected, rtol=1e-12)
 
 
+def test_trust_moves_after_followed_recommendations_by_their_outcome_and_persists_across_episodes():
+    overrides = {"time_limit_s": 15.0, "compliance": "trust", "theta": 0.5, "compliance_trust_learning_rate": 0.2}
+    # The human's own choice is always keep and only changes are recommended: it followed iff it executed one.
+    env = LaneChangeEnv(config=overrides, baseline=lambda snapshot, layout: np.array([0.0, 1.0, 0.0]))
+    threshold = env.config.compliance_trust_reward_threshold
+    rng = np.random.default_rng(4)
+    trust, n_followed, outcomes = 0.5, 0, set()
+    for episode in range(4):
+        env.reset(seed=episode)  # a seeded reset keeps the trust
+        done = False
+        while not done:
+            _, reward, terminated, truncated, info = env.step(int(rng.choice([0, 2])))
+            assert info["compliance_probability"] == pytest.approx(trust, rel=1e-12)
+            if info["executed_action"] == info["recommended_action"]:
+                n_followed += 1
+                outcomes.add(reward >= threshold)
+                trust = min(max(trust + 0.2 * (float(reward >= threshold) - trust), 0.05), 0.95)
+            done = terminated or truncated
+    assert n_followed >= 20 and outcomes == {True, False}  # trust went both ways
+
+
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
@@ -119,6 +140,9 @@ def test_drift_follows_the_schedule_over_episodes_and_a_seeded_reset_keeps_the_c
         ({"compliance_drift_final_theta": 2.0}, "'compliance_drift_final_theta'"),
         ({"compliance_drift_episodes": 0}, "'compliance_drift_episodes'"),
         ({"compliance_drift_episodes": 2.5}, "'compliance_drift_episodes'"),
+        ({"compliance_trust_learning_rate": 0.0}, "'compliance_trust_learning_rate'"),
+        ({"compliance_trust_learning_rate": 1.5}, "'compliance_trust_learning_rate'"),
+        ({"compliance_trust_reward_threshold": float("nan")}, "'compliance_trust_reward_threshold'"),
     ],
 )
 def test_bad_compliance_config_names_the_key(overrides, message):

@@ -35,7 +35,7 @@ def single_env_trajectory(seed, actions, config=CONFIG):
     return rows
 
 
-@pytest.mark.parametrize("compliance", ["constant", "contextual", "drift"])
+@pytest.mark.parametrize("compliance", ["constant", "contextual", "drift", "trust"])
 def test_make_vec_builds_the_batched_env_and_each_sub_env_replays_a_single_env_bit_for_bit(compliance):
     # Drift over a few episodes, so that every sub-env's theta moves within the test.
     config = {**CONFIG, "compliance": compliance, "compliance_drift_episodes": 3}

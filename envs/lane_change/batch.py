@@ -112,9 +112,11 @@ class ScenarioBatch:
         self.components = np.zeros((n, len(REWARD_TERMS) + 1))
         self.terminated, self.truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
         self._uniforms = np.zeros((n, 2))
-        # The theta of each scene's episode (drift), and the theta that applied at its last step.
-        self.episode_theta = np.full(n, config.theta)
+        # The theta of each scene's drift or trust model (updated at resets and steps), the one that applied at
+        # its last step, and whether its human complied then.
+        self.model_theta = np.full(n, config.theta)
         self.compliance_probabilities = np.full(n, config.theta)
+        self.complied = np.zeros(n, dtype=bool)
 
     # ----------------------------------------------------------------- reset
     def reset(self, scenes: list[int], rngs: list[np.random.Generator], seeds: list[int | None]) -> None:
@@ -131,10 +133,10 @@ class ScenarioBatch:
             self.traffic.populate(scene, rng)
             if seed is not None or not self.observed[scene]:
                 self.drivers[scene].seed(seed)
-            if self.config.compliance == "drift":  # the drift clock counts resets, seeded or not
+            if self.config.compliance in ("drift", "trust"):  # their state outlives episodes and seeded resets
                 model = self.drivers[scene].compliance
-                model.start_episode()
-                self.episode_theta[scene] = model.probability(None, KEEP)
+                model.start_episode()  # the drift clock counts resets
+                self.model_theta[scene] = model.probability(None, KEEP)
             rows[scene] = True
         self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
         self.terminated[rows] = self.truncated[rows] = False
@@ -156,8 +158,8 @@ class ScenarioBatch:
         self.recommended[rows] = recommended[rows]
         theta = self._compliance_probabilities(recommended)
         self.compliance_probabilities[rows] = theta[rows] if np.ndim(theta) else theta
-        executed = comply(recommended, self.baseline_actions, self._uniforms[:, 0], theta)[1]
-        self.executed[rows] = executed[rows]
+        complied, executed = comply(recommended, self.baseline_actions, self._uniforms[:, 0], theta)
+        self.complied[rows], self.executed[rows] = complied[rows], executed[rows]
         traffic = self.traffic
         k.decide_egos(
             traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, self.executed,
@@ -171,8 +173,8 @@ class ScenarioBatch:
         model = self.config.compliance
         if model == "contextual":
             return contextual_theta(self.observations, recommended, self.config)
-        if model == "drift":
-            return self.episode_theta
+        if model in ("drift", "trust"):
+            return self.model_theta
         return self.config.theta
 
     def advance(self, rows: np.ndarray, on_frame: Callable[[], Any] | None = None) -> None:
@@ -193,6 +195,11 @@ class ScenarioBatch:
         self.previous_baseline_actions[rows] = self.baseline_actions[rows]
         scenes = np.flatnonzero(rows).tolist()
         self._observe(rows, scenes, self._uniforms[rows, 1], score=True)
+        if cfg.compliance == "trust":  # trust learns from the step's outcome
+            for scene in scenes:
+                model = self.drivers[scene].compliance
+                model.record_step(int(self.recommended[scene]), bool(self.complied[scene]), self.components[scene, -1])
+                self.model_theta[scene] = model.probability(None, KEEP)
         self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
         crashed = traffic.crashed[:, EGO]
         terminated = crashed | (traffic.x[:, EGO] >= cfg.road_length)

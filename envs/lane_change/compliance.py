@@ -16,6 +16,12 @@
   episodes), constant within an episode. The clock counts the human's episodes (resets) since the env was made:
   a seeded reset reseeds the human's draws but does not turn back its clock (the drift is the human's history,
   not part of the episode). Each sub-env of the vector env counts its own.
+- ``"trust"``: a :class:`~sb3_adherence.human_compliance.TrustCompliance` starting at ``theta``: after each step
+  where the human followed the recommendation, trust moves ``compliance_trust_learning_rate`` of the way to 1 if
+  the step's reward reached ``compliance_trust_reward_threshold`` (following paid off), else to 0 (within
+  TrustCompliance's floor 0.05 and ceiling 0.95: a human never ignores or follows everything). Trust is the
+  human's experience, so like the drift clock it persists across episodes and seeded resets. It depends on the
+  history, which the observation does not show.
 
 Every model's draw comes from the human's generator (seeded with the env); the theta that applied at a step is
 the step info's ``compliance_probability``.
@@ -33,6 +39,7 @@ from sb3_adherence.human_compliance import (
     ContextualCompliance,
     DriftingCompliance,
     HumanCompliance,
+    TrustCompliance,
     linear_drift,
 )
 
@@ -89,6 +96,10 @@ def human_compliance(config: LaneChangeConfig) -> float | HumanCompliance:
         return ContextualCompliance(function)
     if config.compliance == "drift":
         return DriftingCompliance(drift_schedule(config), unit=EPISODE)
+    if config.compliance == "trust":
+        return TrustCompliance(
+            config.theta, config.compliance_trust_learning_rate, config.compliance_trust_reward_threshold
+        )
     return config.theta
 
 

@@ -27,7 +27,7 @@ from sb3_adherence.envs.lane_change.logic import (
 KMH = 1.0 / 3.6  # [m/s] per km/h
 BASELINE_NAMES = ("paper", "mobil")
 #: The human's compliance models (config key ``compliance``; see :mod:`.compliance`).
-COMPLIANCE_NAMES = ("constant", "contextual", "drift")
+COMPLIANCE_NAMES = ("constant", "contextual", "drift", "trust")
 
 _DEFAULT_FIXED_VEHICLES = (
     (25.0, 0, RIGHT_TURN),
@@ -100,6 +100,9 @@ class LaneChangeConfig:
     compliance_high_speed_kmh: float = _key(40.0, "km/h", "non_negative")
     compliance_drift_final_theta: float = _key(0.2, "", "probability")
     compliance_drift_episodes: int = _key(500, "episodes", "int", minimum=1)
+    compliance_trust_learning_rate: float = _key(0.05, "per followed step", "probability")
+    # About the median step reward of random recommendations (-1.3): following "pays off" when it beats that.
+    compliance_trust_reward_threshold: float = _key(-1.0, "reward per step", "finite")
     baseline: str | Callable = _key("paper", "", "baseline")
     # The paper gives no value. An impatient driver (changes below ~2/3 of the limit) drifts into the queued
     # right-turn lanes now and then, which is what a recommender can prevent.
@@ -208,6 +211,11 @@ class LaneChangeConfig:
         )
 
     def _check_relations(self) -> None:
+        if self.compliance_trust_learning_rate == 0:
+            raise ValueError(
+                "Config key 'compliance_trust_learning_rate' must be in (0, 1], got 0: a trust that never moves is "
+                "compliance 'constant'."
+            )
         if self.right_turn_lanes >= self.lanes_count:
             raise ValueError(
                 f"right_turn_lanes ({self.right_turn_lanes}) must be below lanes_count ({self.lanes_count}): "
@@ -282,6 +290,8 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"Config key {key!r} must be True or False, got {value!r}.")
         return bool(value)
+    if check == "finite":
+        return _number(key, value)
     if check == "positive":
         number = _number(key, value, "a finite number > 0")
         if number <= 0:
