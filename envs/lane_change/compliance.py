@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
+from sb3_adherence.envs.lane_change.logic import KEEP, LEFT
 from sb3_adherence.human_compliance import (
     EPISODE,
     ContextualCompliance,
@@ -43,8 +44,8 @@ from sb3_adherence.human_compliance import (
     linear_drift,
 )
 
-LEFT, KEEP, RIGHT = 0, 1, 2
-# Indices in the observation (see logic.observation): the ego's speed / limit, then the leaders' speeds / limit.
+# Indices in the observation (see logic.observation and the README's table): the ego's speed / limit, then the
+# speeds / limit of the leaders in its own, the left and the right lane.
 OBS_EGO_SPEED = 1
 OBS_LEADER_SPEED = 4
 OBS_LEFT_LEADER_SPEED = 7
@@ -107,5 +108,5 @@ COMPLIANCE_KEYS = tuple(key for key in LaneChangeConfig.keys() if key == "theta"
 
 
 def same_human(old: LaneChangeConfig, new: LaneChangeConfig) -> bool:
-    """Whether a config change keeps the human (its generator and drift clock): no compliance key changed."""
+    """Whether a config change keeps the human (its generator, drift clock, trust): no compliance key changed."""
     return all(old[key] == new[key] for key in COMPLIANCE_KEYS)
