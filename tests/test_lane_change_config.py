@@ -72,10 +72,12 @@ def check_value(key, value):
         return False
     if check == "int":
         return False if isinstance(value, float) else None
-    return {"positive": value > 0, "non_negative": value >= 0, "probability": 0 <= value <= 1}.get(check)
+    ranges = {"positive": value > 0, "non_negative": value >= 0, "probability": 0 <= value <= 1, "rate": 0 < value <= 1}
+    return {**ranges, "finite": True}.get(check)
 
 
-NUMERIC_KEYS = sorted(key for key, check in CHECKS.items() if check in ("positive", "non_negative", "probability"))
+NUMERIC_CHECKS = ("positive", "non_negative", "probability", "rate", "finite")
+NUMERIC_KEYS = sorted(key for key, check in CHECKS.items() if check in NUMERIC_CHECKS)
 # Keys whose valid range also depends on other keys.
 RELATED = {"road_length", "solid_zone_length", "merge_zone_start", "merge_zone_end", "entrance_upstream_length"}
 

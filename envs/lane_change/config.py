@@ -45,7 +45,7 @@ _DEFAULT_FIXED_VEHICLES = (
 
 
 def _key(default: Any, unit: str, check: str, *, minimum: int | None = None, factory: bool = False) -> Any:
-    """A config key: its default, unit and check ("positive", "non_negative", "probability", "int", ...)."""
+    """A config key: its default, unit and check ("positive", "non_negative", "probability", "rate", "int", ...)."""
     metadata = {"unit": unit, "check": check, "minimum": minimum}
     if factory:
         return field(default_factory=lambda: default, metadata=metadata)
@@ -100,7 +100,7 @@ class LaneChangeConfig:
     compliance_high_speed_kmh: float = _key(40.0, "km/h", "non_negative")
     compliance_drift_final_theta: float = _key(0.2, "", "probability")
     compliance_drift_episodes: int = _key(500, "episodes", "int", minimum=1)
-    compliance_trust_learning_rate: float = _key(0.05, "per followed step", "probability")
+    compliance_trust_learning_rate: float = _key(0.05, "per followed step", "rate")
     # About the median step reward of random recommendations (-1.3): following "pays off" when it beats that.
     compliance_trust_reward_threshold: float = _key(-1.0, "reward per step", "finite")
     baseline: str | Callable = _key("paper", "", "baseline")
@@ -211,11 +211,6 @@ class LaneChangeConfig:
         )
 
     def _check_relations(self) -> None:
-        if self.compliance_trust_learning_rate == 0:
-            raise ValueError(
-                "Config key 'compliance_trust_learning_rate' must be in (0, 1], got 0: a trust that never moves is "
-                "compliance 'constant'."
-            )
         if self.right_turn_lanes >= self.lanes_count:
             raise ValueError(
                 f"right_turn_lanes ({self.right_turn_lanes}) must be below lanes_count ({self.lanes_count}): "
@@ -290,6 +285,11 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"Config key {key!r} must be True or False, got {value!r}.")
         return bool(value)
+    if check == "rate":  # a step size: 0 would never move
+        number = _number(key, value, "a number in (0, 1]")
+        if not 0 < number <= 1:
+            raise ValueError(f"Config key {key!r} must be in (0, 1], got {value!r}.")
+        return number
     if check == "finite":
         return _number(key, value)
     if check == "positive":
