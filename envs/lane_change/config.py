@@ -26,6 +26,8 @@ from sb3_adherence.envs.lane_change.logic import (
 
 KMH = 1.0 / 3.6  # [m/s] per km/h
 BASELINE_NAMES = ("paper", "mobil")
+#: The human's compliance models (config key ``compliance``; see :mod:`.compliance`).
+COMPLIANCE_NAMES = ("constant", "contextual", "drift", "trust")
 
 _DEFAULT_FIXED_VEHICLES = (
     (25.0, 0, RIGHT_TURN),
@@ -43,7 +45,7 @@ _DEFAULT_FIXED_VEHICLES = (
 
 
 def _key(default: Any, unit: str, check: str, *, minimum: int | None = None, factory: bool = False) -> Any:
-    """A config key: its default, unit and check ("positive", "non_negative", "probability", "int", ...)."""
+    """A config key: its default, unit and check ("positive", "non_negative", "probability", "rate", "int", ...)."""
     metadata = {"unit": unit, "check": check, "minimum": minimum}
     if factory:
         return field(default_factory=lambda: default, metadata=metadata)
@@ -91,6 +93,16 @@ class LaneChangeConfig:
     gap_search_speed_factor: float = _key(0.35, "", "probability")
     # Ego and human
     theta: float = _key(0.5, "", "probability")
+    # How theta depends on the situation or changes over episodes (see compliance.py for the models and why).
+    compliance: str = _key("constant", "", "compliance")
+    compliance_slower_lane_factor: float = _key(0.3, "", "probability")
+    compliance_high_speed_factor: float = _key(0.6, "", "probability")
+    compliance_high_speed_kmh: float = _key(40.0, "km/h", "non_negative")
+    compliance_drift_final_theta: float = _key(0.2, "", "probability")
+    compliance_drift_episodes: int = _key(500, "episodes", "int", minimum=1)
+    compliance_trust_learning_rate: float = _key(0.05, "per followed step", "rate")
+    # About the median step reward of random recommendations (-1.3): following "pays off" when it beats that.
+    compliance_trust_reward_threshold: float = _key(-1.0, "reward per step", "finite")
     baseline: str | Callable = _key("paper", "", "baseline")
     # The paper gives no value. An impatient driver (changes below ~2/3 of the limit) drifts into the queued
     # right-turn lanes now and then, which is what a recommender can prevent.
@@ -273,6 +285,13 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"Config key {key!r} must be True or False, got {value!r}.")
         return bool(value)
+    if check == "rate":  # a step size: 0 would never move
+        number = _number(key, value, "a number in (0, 1]")
+        if not 0 < number <= 1:
+            raise ValueError(f"Config key {key!r} must be in (0, 1], got {value!r}.")
+        return number
+    if check == "finite":
+        return _number(key, value)
     if check == "positive":
         number = _number(key, value, "a finite number > 0")
         if number <= 0:
@@ -293,6 +312,13 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
             raise ValueError(
                 f"Config key 'baseline' is {value!r}: use one of {BASELINE_NAMES} or a callable "
                 "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
+            )
+        return value
+    if check == "compliance":
+        if value not in COMPLIANCE_NAMES:
+            raise ValueError(
+                f"Config key 'compliance' is {value!r}: use one of {COMPLIANCE_NAMES} (see the README, section "
+                "Dynamic compliance)."
             )
         return value
     if check == "positions":

@@ -17,6 +17,7 @@ from gymnasium import spaces
 from sb3_adherence.compliance import SimulatedDriver
 from sb3_adherence.contract import check_action, check_baseline_probs
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
+from sb3_adherence.envs.lane_change.compliance import same_human
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig
 from sb3_adherence.envs.lane_change.logic import (
     N_ACTIONS,
@@ -50,7 +51,9 @@ class LaneChangeEnv(gym.Env):
     """A 4-lane city freeway with a left entrance and a right-turn intersection; the agent recommends lane changes.
 
     Actions: 0 = left, 1 = keep, 2 = right (a recommendation). The simulated human executes it with probability
-    ``theta``, otherwise its baseline choice (``executed_action``); the vehicle keeps its lane instead of an
+    ``theta`` (or, with config key ``compliance``, a theta that depends on the situation or drifts over episodes:
+    :mod:`~.compliance`; the step info's ``compliance_probability``), otherwise its baseline choice
+    (``executed_action``); the vehicle keeps its lane instead of an
     impossible change (``action_masked``) or one the safety module refuses (``safety_refused``), reported as
     ``applied_action``. See the README (LaneChange-v0) for the scenario, the observation, the reward and the
     info keys. highway-env is used to draw the road only: the traffic is :attr:`traffic`. A step is that of a
@@ -158,7 +161,7 @@ class LaneChangeEnv(gym.Env):
             self.configure(options["config"])
         if self._batch.config is not self.config:
             old = self._batch
-            keep = old.config.theta == self.config.theta  # the human's stream goes on unless theta changed
+            keep = same_human(old.config, self.config)  # the human's stream goes on unless its compliance changed
             self._batch = ScenarioBatch(self.config, 1, old.drivers if keep else None)
             self._batch.observed[:] = keep and old.observed
         self.traffic = TrafficModel(self.config, self.np_random, self._batch.traffic)
@@ -189,7 +192,7 @@ class LaneChangeEnv(gym.Env):
         batch.decide(np.full(1, recommended), self._row)
         # What the frames of this step show (in "human" mode, every simulation frame).
         self._last_actions = (recommended, int(batch.executed[0]), int(batch.outcome[0, 0]))
-        self._last_theta = self.config.theta
+        self._last_theta = float(batch.compliance_probabilities[0])
         batch.advance(self._row, self.render if self.render_mode == "human" else None)
         terminated, truncated = bool(batch.terminated[0]), bool(batch.truncated[0])
         self._episode_over = terminated or truncated
