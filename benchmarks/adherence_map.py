@@ -42,7 +42,7 @@ from paper_table import (  # noqa: E402
     Budget,
     RunSpec,
     add_run_arguments,
-    load_cached,
+    load_all,
     make_specs,
     resolve_dirs,
     run_all,
@@ -384,18 +384,23 @@ def timing_report(measured: list[dict[str, Any]], all_specs: list[RunSpec], miss
         runs=("wall", "size"), steps=("steps", "max"), median_wall_s=("wall", "median"), median_cpu_s=("cpu", "median")
     )
     per_method = per_method.round(1).reset_index()
+    return stats.markdown_table(per_method) + "\n\n" + estimate_text(measured, map_specs("full"), missing, cores)
+
+
+def estimate_text(
+    measured: list[dict[str, Any]], full: list[RunSpec], missing: list[RunSpec], cores: int, what: str = "full map"
+) -> str:
+    """The estimated time of the whole benchmark (``full``) and of the ``missing`` runs, as a sentence."""
     try:
-        full = map_specs("full")
         total, remaining = estimate_seconds(measured, full), estimate_seconds(measured, missing)
-        estimate = (
-            f"Estimated from the CPU time of these runs per training step and per evaluation episode (runs of a few "
-            f"hundred steps overstate the cost per step by their setup time): the full map ({len(full)} runs) "
-            f"{total / 3600:.1f} CPU-hours, {total / 3600 / cores:.1f} h wall on {cores} otherwise idle cores; the "
-            f"{len(missing)} runs of this preset still missing {remaining / 3600:.2f} CPU-hours."
-        )
     except ValueError as error:
-        estimate = str(error)
-    return stats.markdown_table(per_method) + "\n\n" + estimate
+        return str(error)
+    return (
+        f"Estimated from the CPU time of these runs per training step and per evaluation episode (runs of a few "
+        f"hundred steps overstate the cost per step by their setup time): the {what} ({len(full)} runs) "
+        f"{total / 3600:.1f} CPU-hours, {total / 3600 / cores:.1f} h wall on {cores} otherwise idle cores; the "
+        f"{len(missing)} runs of this preset still missing {remaining / 3600:.2f} CPU-hours."
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -424,9 +429,7 @@ def main(argv: list[str] | None = None) -> None:
         run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
     run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
     all_specs = list(dict.fromkeys(map_specs(args.preset) + to_run))
-    cached = {spec: load_cached(spec, cache_dir) for spec in all_specs}
-    results = [result for result in cached.values() if result is not None]
-    missing = [spec for spec, result in cached.items() if result is None]
+    results, missing = load_all(all_specs, cache_dir)
     timing = timing_report(results, all_specs, missing, args.full_map_cores) if results else "No run yet."
     print(timing)
     if results:

@@ -44,6 +44,7 @@ sys.path.insert(0, BENCHMARKS)
 import stats  # noqa: E402
 from common import provenance, provenance_markdown  # noqa: E402
 
+from sb3_adherence.contract import BASELINE_ACTION, COMPLIANCE_PROBABILITY, RECOMMENDED_ACTION  # noqa: E402
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes  # noqa: E402
 
 ROOT = os.path.dirname(BENCHMARKS)
@@ -141,6 +142,8 @@ class Method:
     :param fixed_theta: AdherenceDQN's theta: None = estimated online, ``"true"`` = the env's true theta
     :param zoo_set: its own ``zoo_configs/<set>/`` (None: the budget's)
     :param initial_theta: AdherenceDQN's estimate before any informative step (None: the algorithm's default)
+    :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs for this method (after the
+        budget's); in the cache key only where set (see :func:`inputs_fingerprint`)
     """
 
     label: str
@@ -148,6 +151,7 @@ class Method:
     fixed_theta: float | str | None = None
     zoo_set: str | None = None
     initial_theta: float | None = None
+    overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
 
 
 METHODS: dict[str, Method] = {
@@ -160,6 +164,10 @@ METHODS: dict[str, Method] = {
     "regular_dqn_paper_hp": Method("Regular DQN (paper hyperparameters)", "dqn", zoo_set="paper"),
     "adherence_dqn_paper_hp": Method("AdherenceDQN (paper hyperparameters)", "adherence_dqn", zoo_set="paper"),
     "adherence_dqn_initial_theta_0.9": Method("AdherenceDQN (theta_hat from 0.9)", "adherence_dqn", initial_theta=0.9),
+    # Of the dynamic-compliance benchmark (benchmarks/dynamic_compliance.py):
+    "adherence_dqn_contextual": Method(
+        "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
+    ),
 }
 TABLE_METHODS = ("baseline", "regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn")
 SWEEP_METHODS = ("baseline", "regular_dqn", "adherence_dqn")
@@ -188,6 +196,8 @@ class RunSpec:
     :param seed: training seed
     :param budget: what the run does
     :param definition: the method
+    :param env_config: (key, value) pairs of the env's ``config`` (e.g. its compliance model); default: the zoo
+        file's env
     """
 
     preset: str
@@ -196,11 +206,13 @@ class RunSpec:
     seed: int
     budget: Budget = field(compare=False)
     definition: Method = field(compare=False)
+    env_config: tuple[tuple[str, Any], ...] = ()
 
     @property
     def name(self) -> str:
-        """File name of the cached result."""
-        return f"{self.method}_theta{self.theta:g}_seed{self.seed}"
+        """File name of the cached result (the env config's values in it, so that each env has its own)."""
+        config = "".join(f"_{key}-{value}" for key, value in self.env_config)
+        return f"{self.method}_theta{self.theta:g}{config}_seed{self.seed}"
 
     @property
     def zoo_set(self) -> str:
@@ -208,9 +220,15 @@ class RunSpec:
         return self.definition.zoo_set or self.budget.zoo_set
 
 
-def make_specs(preset: str, budget: Budget, method: str, thetas: Any, seeds: Any) -> list[RunSpec]:
-    """The runs of ``method`` (a key of :data:`METHODS`) at each theta and seed."""
-    return [RunSpec(preset, method, float(t), int(s), budget, METHODS[method]) for t in thetas for s in seeds]
+def make_specs(
+    preset: str, budget: Budget, method: str, thetas: Any, seeds: Any, env_config: tuple[tuple[str, Any], ...] = ()
+) -> list[RunSpec]:
+    """The runs of ``method`` (a key of :data:`METHODS`) at each theta and seed, in the env with ``env_config``."""
+    return [
+        RunSpec(preset, method, float(t), int(s), budget, METHODS[method], tuple(env_config))
+        for t in thetas
+        for s in seeds
+    ]
 
 
 def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
@@ -223,6 +241,52 @@ def make_env(theta: float, env_kwargs: dict[str, Any]) -> gym.Env:
     import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 
     return gym.make(ENV_ID, **{**env_kwargs, "theta": theta})
+
+
+def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
+    """The zoo file's env kwargs with ``env_config`` merged into their ``config``."""
+    if not env_config:
+        return env_kwargs
+    return {**env_kwargs, "config": {**(env_kwargs.get("config") or {}), **dict(env_config)}}
+
+
+class InformativeSteps(gym.Wrapper):
+    """Records the observation, recommendation and true compliance of each informative step.
+
+    A step is informative where the recommendation differs from the human's own choice; the records check a learnt
+    theta_hat(x, u) against the probability the simulated human used.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observations: list[np.ndarray] = []
+        self.recommendations: list[int] = []
+        self.probabilities: list[float] = []
+        self._observation: np.ndarray | None = None
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset and keep the observation the next recommendation is made from."""
+        observation, info = self.env.reset(**kwargs)
+        self._observation = observation
+        return observation, info
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Step and record the step if it was informative."""
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if info[RECOMMENDED_ACTION] != info[BASELINE_ACTION]:
+            self.observations.append(self._observation)
+            self.recommendations.append(int(info[RECOMMENDED_ACTION]))
+            self.probabilities.append(float(info[COMPLIANCE_PROBABILITY]))
+        self._observation = observation
+        return observation, reward, terminated, truncated, info
+
+    def calibration_error(self, model: Any) -> float:
+        """Mean |theta_hat(x, u) - theta(x, u)| of ``model`` over the recorded steps (NaN without any)."""
+        if not self.observations:
+            return float("nan")
+        theta_hat = model.predict_compliance(np.stack(self.observations))
+        predicted = theta_hat[np.arange(len(self.recommendations)), self.recommendations]
+        return float(np.mean(np.abs(predicted - np.array(self.probabilities))))
 
 
 def run(spec: RunSpec) -> dict[str, Any]:
@@ -244,10 +308,13 @@ def run(spec: RunSpec) -> dict[str, Any]:
     validation_seeds = range(budget.validation_seed_start, budget.validation_seed_start + budget.n_validation_episodes)
     started, cpu_started = time.perf_counter(), time.process_time()
     record = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed, "zoo_set": spec.zoo_set}}
+    if spec.env_config:
+        record["spec"]["env_config"] = dict(spec.env_config)
     if method.algo is None:
         import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 
         _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
+        env_kwargs = with_env_config(env_kwargs, spec.env_config)
         record.update(
             n_timesteps=0,
             curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, validation_seeds, ENV_ID)}],
@@ -259,7 +326,9 @@ def run(spec: RunSpec) -> dict[str, Any]:
         return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
     kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, method.algo)
+    env_kwargs = with_env_config(env_kwargs, spec.env_config)
     kwargs.update(dict(budget.overrides))
+    kwargs.update(dict(method.overrides))
     n_timesteps = budget.n_timesteps or zoo_timesteps
     if n_timesteps <= kwargs.get("learning_starts", 100):
         warnings.warn(
@@ -302,10 +371,11 @@ def run(spec: RunSpec) -> dict[str, Any]:
     model.learn(n_timesteps, callback=LearningCurve())
     train_seconds = time.perf_counter() - started - evaluation_seconds[0]
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_seconds[1]
+    test_env = InformativeSteps(make_env(spec.theta, env_kwargs))
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,
-        test=run_episodes(greedy, make_env(spec.theta, env_kwargs), test_seeds),
+        test=run_episodes(greedy, test_env, test_seeds),
         n_updates=int(model._n_updates),
         train_seconds=train_seconds,
         train_cpu_seconds=train_cpu_seconds,
@@ -313,6 +383,8 @@ def run(spec: RunSpec) -> dict[str, Any]:
     if isinstance(model, AdherenceDQN):
         record["theta_hat"] = model.theta_hat
         record["initial_theta"] = model.compliance_estimator.initial_theta
+        if model.compliance_model == "contextual":
+            record["compliance_calibration_error"] = test_env.calibration_error(model)
     return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
 
@@ -320,8 +392,12 @@ def run(spec: RunSpec) -> dict[str, Any]:
 
 
 def inputs_fingerprint(spec: RunSpec) -> str:
-    """Hash of what decides a run's result besides the code: its budget, its method and its hyperparameter file."""
-    digest = hashlib.sha256(repr((RESULT_FORMAT, spec.budget, spec.definition)).encode())
+    """Hash of what decides a run's result besides the code: budget, method, env config, hyperparameter file."""
+    key: tuple[Any, ...] = (RESULT_FORMAT, spec.budget, spec.definition)
+    # Added after results were cached: in the key only where set, so those results stay valid.
+    added = {name: value for name, value in
+             (("overrides", spec.definition.overrides), ("env_config", spec.env_config)) if value}  # fmt: skip
+    digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:
         with open(os.path.join(ROOT, "zoo_configs", spec.zoo_set, f"{spec.definition.algo}.yml"), "rb") as file:
             digest.update(file.read())
@@ -341,6 +417,12 @@ def load_cached(spec: RunSpec, cache_dir: str) -> dict[str, Any] | None:
     with open(path) as file:
         cached = json.load(file)
     return cached if cached.get("inputs") == inputs_fingerprint(spec) else None
+
+
+def load_all(specs: list[RunSpec], cache_dir: str) -> tuple[list[dict[str, Any]], list[RunSpec]]:
+    """The cached results among ``specs`` (in their order) and the specs that have none yet."""
+    cached = {spec: load_cached(spec, cache_dir) for spec in specs}
+    return [r for r in cached.values() if r is not None], [spec for spec, r in cached.items() if r is None]
 
 
 def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance: dict[str, str]) -> dict[str, Any]:
@@ -460,6 +542,7 @@ def tidy_rows(result: dict[str, Any], theta: float | None = None) -> list[dict[s
     extra = {
         "zoo_set": spec["zoo_set"],
         "initial_theta": result.get("initial_theta", np.nan),
+        "compliance_calibration_error": result.get("compliance_calibration_error", np.nan),
         "n_updates": result["n_updates"],
         "run_seconds": round(result["seconds"], 2),
         **{key: result.get(key, "unknown") for key in PROVENANCE_KEYS},

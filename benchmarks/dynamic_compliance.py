@@ -1,0 +1,239 @@
+"""Dynamic compliance: AdherenceDQN with a learnt theta(x, u) against a constant theta and a regular DQN.
+
+On LaneChange-v0 with three drivers (config key ``compliance``; see the README's "Dynamic compliance"):
+``contextual`` (compliance depends on the situation and the recommendation), ``drift`` (theta moves from 0.5 to
+0.2 over the first 500 episodes) and, as a check, ``constant`` (the default driver). Methods, with the same budget
+(``zoo_configs/tuned/``, 20k steps) and the same fixed test episodes:
+
+- ``baseline``: the driver alone (it ignores every recommendation, so one run serves every driver);
+- ``regular_dqn``: SB3's DQN (it learns the value of a recommendation, whatever the compliance);
+- ``adherence_dqn``: AdherenceDQN with one constant theta, estimated online;
+- ``adherence_dqn_contextual``: AdherenceDQN with ``compliance_model="contextual"``; its calibration on the test
+  episodes (mean |theta_hat(x, u) - theta(x, u)| on the informative steps, theta(x, u) from the env's
+  ``info["compliance_probability"]``) is reported.
+
+The runs are those of ``paper_table.py`` (same runner, cache and executors).
+
+    python benchmarks/dynamic_compliance.py --output                       # the whole benchmark
+    python benchmarks/dynamic_compliance.py --drivers contextual --seeds 2 # part of it (cached as it goes)
+    python benchmarks/dynamic_compliance.py --executor ray --address auto  # as Ray tasks on a cluster
+
+Every call reports on all the runs of the preset found in the cache. Outputs (``<prefix>`` is
+``dynamic_compliance`` for the full preset, ``dynamic_compliance_<preset>`` otherwise): ``<prefix>.md`` (a table
+per driver and the comparisons) and ``<prefix>_runs.csv`` (tidy per-run rows with a ``driver`` column).
+
+The drifting driver's clock is its history: each env starts it anew, so the test episodes (a fresh env) meet the
+driver at the start of its drift, while training saw the whole drift.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import stats  # noqa: E402
+from adherence_map import estimate_text  # noqa: E402
+from common import provenance, provenance_markdown  # noqa: E402
+from paper_table import (  # noqa: E402
+    ENV_ID,
+    METHODS,
+    PAPER_THETA,
+    Budget,
+    RunSpec,
+    add_run_arguments,
+    load_all,
+    make_specs,
+    resolve_dirs,
+    run_all,
+    tidy_table,
+)
+
+#: driver -> the env config that makes it
+DRIVERS: dict[str, tuple[tuple[str, Any], ...]] = {
+    "contextual": (("compliance", "contextual"),),
+    "drift": (("compliance", "drift"),),
+    "constant": (),
+}
+TRAINED_METHODS = ("regular_dqn", "adherence_dqn", "adherence_dqn_contextual")
+CONTEXTUAL, CONSTANT, REGULAR = "adherence_dqn_contextual", "adherence_dqn", "regular_dqn"
+
+
+@dataclass(frozen=True)
+class DynamicPreset:
+    """The benchmark's runs: their budget and training seeds.
+
+    :param budget: what each run does
+    :param n_seeds: training seeds per method and driver
+    :param first_seed: the training seeds are ``first_seed .. first_seed + n_seeds - 1``
+    """
+
+    budget: Budget
+    n_seeds: int
+    first_seed: int = 0
+
+
+PRESETS = {
+    # Training seeds and test episodes no earlier benchmark used (paper table: seeds 0-2, tests 3_000_000+; map:
+    # seeds 100+, tests 4_000_000+).
+    "full": DynamicPreset(Budget("tuned", 20_000, 50, 5, n_curve_points=4, test_seed_start=6_000_000), 5, 200),
+    # Every kind of run, a few hundred steps each (gradient steps from step 50), for the test suite.
+    "tiny": DynamicPreset(
+        Budget(
+            "tuned",
+            150,
+            1,
+            1,
+            curve_timesteps=(150,),
+            overrides=(("learning_starts", 50), ("learning_rate", 1e-3)),
+            test_seed_start=6_000_000,
+        ),
+        2,
+        200,
+    ),
+}
+
+
+def cache_preset(preset_name: str) -> str:
+    """The run-cache folder of a preset (apart from the other benchmarks' presets of the same name)."""
+    return f"dynamic_compliance_{preset_name}"
+
+
+def dynamic_specs(
+    preset_name: str, drivers: Any = None, n_seeds: int | None = None, methods: Any = None
+) -> list[RunSpec]:
+    """The runs of a preset, or of the part of it given by ``drivers``, ``n_seeds`` and ``methods``."""
+    preset = PRESETS[preset_name]
+    folder = cache_preset(preset_name)
+    seeds = range(preset.first_seed, preset.first_seed + (preset.n_seeds if n_seeds is None else n_seeds))
+    specs = make_specs(folder, preset.budget, "baseline", [PAPER_THETA], [0])
+    for driver in DRIVERS if drivers is None else drivers:
+        for method in TRAINED_METHODS:
+            specs += make_specs(folder, preset.budget, method, [PAPER_THETA], seeds, DRIVERS[driver])
+    return [spec for spec in specs if methods is None or spec.method in methods]
+
+
+def driver_of(result: dict[str, Any]) -> str:
+    """The driver a result was run with (from its env config)."""
+    env_config = tuple(result["spec"].get("env_config", {}).items())
+    return next(driver for driver, config in DRIVERS.items() if config == env_config)
+
+
+def runs_table(results: list[dict[str, Any]]) -> Any:
+    """The tidy per-run table with a ``driver`` column; the baseline run is filed under every driver."""
+    import pandas as pd
+
+    baselines = [r for r in results if r["spec"]["method"] == "baseline"]
+    frames = []
+    for driver in DRIVERS:
+        trained = [r for r in results if r["spec"]["method"] != "baseline" and driver_of(r) == driver]
+        if trained:
+            frames.append(tidy_table(baselines + trained).assign(driver=driver))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def driver_section(runs: Any, driver: str) -> list[str]:
+    """Markdown: the table of one driver (method x IQM return, travel time, n) and the comparisons."""
+    import pandas as pd
+
+    final = stats.select(runs, split="test", driver=driver)
+    rows = []
+    for method in ("baseline", *TRAINED_METHODS):
+        group = final[final["method"] == method]
+        if group.empty:
+            continue
+        travel = group["travel_time"].to_numpy()
+        rows.append({"method": METHODS[method].label, "n": len(group),
+                     "IQM return [95% CI]": stats.aggregate(group["return"].to_numpy()).format(),
+                     "travel time (s)": stats.aggregate(travel).format() if group["travel_time"].notna().any()
+                     else "n/a"})  # fmt: skip
+    lines = [f"## Driver `{driver}`", "", stats.markdown_table(pd.DataFrame(rows)), ""]
+    contextual = stats.run_scores(final, "return", method=CONTEXTUAL)
+    for other in (CONSTANT, REGULAR):
+        scores = stats.run_scores(final, "return", method=other)
+        if len(contextual) >= 2 and len(scores) >= 2:
+            lines.append(
+                f"- {METHODS[CONTEXTUAL].label} - {METHODS[other].label}: IQM return difference "
+                f"{stats.difference(contextual, scores).format()}, P(contextual > other) "
+                f"{stats.probability_of_improvement(contextual, scores).format()} "
+                f"(n = {len(contextual)} and {len(scores)} seeds)"
+            )
+    errors = stats.run_scores(final, "compliance_calibration_error", method=CONTEXTUAL)
+    if len(errors):
+        lines.append(
+            f"- Calibration of the contextual theta_hat(x, u) on the test episodes' informative steps: mean "
+            f"|theta_hat - theta| {stats.aggregate(errors).format(3)} (IQM across {len(errors)} seeds)"
+        )
+    return [*lines, ""]
+
+
+def write_report(
+    output_dir: str, preset_name: str, results: list[dict[str, Any]], run_provenance: dict[str, str], timing: str
+) -> str:
+    """The tidy CSV and the markdown of the benchmark; return the markdown."""
+    budget = PRESETS[preset_name].budget
+    prefix = "dynamic_compliance" if preset_name == "full" else f"dynamic_compliance_{preset_name}"
+    runs = runs_table(results)
+    runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
+    commits = sorted(set(runs["commit"])) if len(runs) else []
+    lines = [
+        f"# Dynamic compliance on {ENV_ID} (preset `{preset_name}`)",
+        "",
+        provenance_markdown(run_provenance).rstrip(),
+        f"- runs made at commit(s): {', '.join(commits)}"
+        + (" (MIXED: rerun the older runs before drawing conclusions)" if len(commits) > 1 else ""),
+        "",
+        f"Drivers: config key `compliance` of {ENV_ID} (theta {PAPER_THETA}). Tuned hyperparameters "
+        f"(`zoo_configs/{budget.zoo_set}/`), {budget.n_timesteps} training steps; final models on "
+        f"{budget.n_test_episodes} test episodes (seeds {budget.test_seed_start}+), averaged within each run; IQM "
+        "and 95% stratified-bootstrap CIs across training seeds (rliable); the baseline is one run of the driver "
+        "alone (no training seed, no CI). The drifting driver's test episodes meet it at the start of its drift "
+        f"(a fresh env). Per-run table: [{prefix}_runs.csv]({prefix}_runs.csv).",
+        "",
+    ]
+    for driver in DRIVERS:
+        if len(runs) and driver in set(runs["driver"]):
+            lines += driver_section(runs, driver)
+    lines += ["## Time", "", timing, ""]
+    markdown = "\n".join(lines)
+    with open(os.path.join(output_dir, f"{prefix}.md"), "w") as file:
+        file.write(markdown)
+    return markdown
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run (part of) the benchmark from the command line and report on every cached run of the preset."""
+    parser = argparse.ArgumentParser(description="Dynamic compliance: contextual vs constant AdherenceDQN.")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="full")
+    parser.add_argument("--drivers", nargs="+", choices=list(DRIVERS), default=None, help="run only these drivers")
+    parser.add_argument("--methods", nargs="+", choices=("baseline", *TRAINED_METHODS), default=None,
+                        help="run only these methods")  # fmt: skip
+    parser.add_argument("--seeds", type=int, default=None, help="run only the preset's first N training seeds")
+    parser.add_argument("--estimate-cores", type=int, default=2, help="cores of the time estimate (default 2)")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    if args.seeds is not None and args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}.")
+    cache_dir, output_dir = resolve_dirs(args)
+    stats.REPS = args.bootstrap_reps
+    started = time.perf_counter()
+    run_provenance = provenance()
+
+    to_run = dynamic_specs(args.preset, args.drivers, args.seeds, args.methods)
+    run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
+    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
+    all_specs = list(dict.fromkeys(dynamic_specs(args.preset) + to_run))
+    results, missing = load_all(all_specs, cache_dir)
+    timing = estimate_text(results, dynamic_specs("full"), missing, args.estimate_cores, "full benchmark")
+    print(timing)
+    os.makedirs(output_dir, exist_ok=True)
+    print(write_report(output_dir, args.preset, results, run_provenance, timing))
+    print(f"Reports in {output_dir}")
+
+
+if __name__ == "__main__":
+    main()
