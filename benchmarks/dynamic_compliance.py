@@ -22,8 +22,9 @@ Every call reports on all the runs of the preset found in the cache. Outputs (``
 ``dynamic_compliance`` for the full preset, ``dynamic_compliance_<preset>`` otherwise): ``<prefix>.md`` (a table
 per driver and the comparisons) and ``<prefix>_runs.csv`` (tidy per-run rows with a ``driver`` column).
 
-The drifting driver's clock is its history: each env starts it anew, so the test episodes (a fresh env) meet the
-driver at the start of its drift, while training saw the whole drift.
+The drifting driver's clock is its history (episodes since the env was made): the test episodes run in the
+training env, so they meet the driver where training left it (at the end of its drift); the learning-curve
+episodes run in a separate env and meet it at the start of its drift.
 """
 
 from __future__ import annotations
@@ -191,8 +192,8 @@ def write_report(
         f"(`zoo_configs/{budget.zoo_set}/`), {budget.n_timesteps} training steps; final models on "
         f"{budget.n_test_episodes} test episodes (seeds {budget.test_seed_start}+), averaged within each run; IQM "
         "and 95% stratified-bootstrap CIs across training seeds (rliable); the baseline is one run of the driver "
-        "alone (no training seed, no CI). The drifting driver's test episodes meet it at the start of its drift "
-        f"(a fresh env). Per-run table: [{prefix}_runs.csv]({prefix}_runs.csv).",
+        "alone (no training seed, no CI). The test episodes run in the training env: they meet the drifting driver "
+        f"where training left it. Per-run table: [{prefix}_runs.csv]({prefix}_runs.csv).",
         "",
     ]
     for driver in DRIVERS:

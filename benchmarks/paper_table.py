@@ -371,7 +371,9 @@ def run(spec: RunSpec) -> dict[str, Any]:
     model.learn(n_timesteps, callback=LearningCurve())
     train_seconds = time.perf_counter() - started - evaluation_seconds[0]
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_seconds[1]
-    test_env = InformativeSteps(make_env(spec.theta, env_kwargs))
+    # The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
+    # drivers a seeded reset makes this the same as a fresh env).
+    test_env = InformativeSteps(model.get_env().envs[0])
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,
