@@ -20,6 +20,7 @@ This module is the one place that names these keys and checks them.
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -113,7 +114,8 @@ def check_action(value: Any, n_actions: int, what: str = "action") -> int:
         number = np.asarray(value).item()
     except (TypeError, ValueError):  # not one element
         number = None
-    if isinstance(number, bool) or not isinstance(number, (int, float)) or not np.isfinite(number):
+    # Python ints are finite whatever their size (np.isfinite refuses those beyond int64).
+    if isinstance(number, bool) or not isinstance(number, (int, float)) or not math.isfinite(number):
         raise AdherenceInfoError(f"{what} must be a single integer action, got {value!r}.")
     action = int(number)
     if not 0 <= action < n_actions or action != number:

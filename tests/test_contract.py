@@ -62,7 +62,8 @@ def test_one_missing_key_is_named(key):
         learn_a_few_steps(InfoEditor(shortcut_env(0.5), **{key: None}))
 
 
-@pytest.mark.parametrize("value", [3, -1, 1.5, "left"])
+# -2**63 - 1 does not fit in int64 (found by the property tests: it crashed np.isfinite).
+@pytest.mark.parametrize("value", [3, -1, 1.5, "left", -(2**63) - 1, 2**70])
 def test_action_outside_the_action_space(value):
     with pytest.raises(AdherenceInfoError, match="executed_action"):
         learn_a_few_steps(InfoEditor(shortcut_env(0.5), executed_action=value))
