@@ -24,9 +24,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
+import stats  # noqa: E402
 from common import provenance, provenance_markdown, write_report  # noqa: E402
 from mdps import LANE_GAMMA, lane_env  # noqa: E402
-from paper_table import mean_ci  # noqa: E402
 
 from sb3_adherence import AdherenceDQN, DriftingCompliance, linear_drift  # noqa: E402
 
@@ -107,8 +107,9 @@ def catch_up_step(curve: pd.DataFrame, ramp_end: int) -> float:
 
 
 def interval(values: np.ndarray, digits: int = 3) -> str:
-    mean, half_width, n = mean_ci(values)
-    return f"{mean:.{digits}f} (n=1)" if n == 1 else f"{mean:.{digits}f} ± {half_width:.{digits}f}"
+    """Mean [95% CI] across seeds (the project's statistics, rliable), ``n`` given."""
+    estimate = stats.aggregate(values, "mean")
+    return f"{estimate.format(digits)} (n={estimate.n})"
 
 
 def report(curves: pd.DataFrame, args: argparse.Namespace, recorded: dict[str, str]) -> str:
@@ -141,7 +142,7 @@ def report(curves: pd.DataFrame, args: argparse.Namespace, recorded: dict[str, s
         f"{THETA_AFTER} by step {ramp_end}, then {THETA_AFTER}; same for every state and recommendation. "
         f"{args.steps} training steps, {args.seeds} training seeds per method; estimate read every {args.every} "
         "steps. Error = |theta_hat - theta| (contextual: mean over the nine (state, recommendation) pairs); "
-        "phase means per run, mean ± 95% t-interval across seeds.\n\n"
+        "phase means per run, mean [95% stratified-bootstrap CI] across seeds (rliable).\n\n"
         + table
         + "\n\n![tracking](compliance_drift.png)\n"
     )

@@ -32,7 +32,7 @@ import os
 import sys
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -100,6 +100,16 @@ class Budget:
             return self.curve_timesteps
         interval = max(1, n_timesteps // max(1, self.n_curve_points))
         return tuple(range(interval, n_timesteps + 1, interval))
+
+    @property
+    def test_seeds(self) -> range:
+        """The seeds of the test episodes."""
+        return range(self.test_seed_start, self.test_seed_start + self.n_test_episodes)
+
+    @property
+    def validation_seeds(self) -> range:
+        """The seeds of the validation episodes (of each learning-curve point)."""
+        return range(self.validation_seed_start, self.validation_seed_start + self.n_validation_episodes)
 
 
 @dataclass(frozen=True)
@@ -219,6 +229,14 @@ class RunSpec:
         """The hyperparameter set the run uses."""
         return self.definition.zoo_set or self.budget.zoo_set
 
+    def execute(self) -> dict[str, Any]:
+        """Do the run (:func:`run`); a kind of run with other stages (e.g. ``structural_edge.py``) overrides this."""
+        return run(self)
+
+    def stage_inputs(self) -> tuple[Any, ...]:
+        """What else decides the result of a kind of run that overrides :meth:`execute` (in its cache key)."""
+        return ()
+
 
 def make_specs(
     preset: str, budget: Budget, method: str, thetas: Any, seeds: Any, env_config: tuple[tuple[str, Any], ...] = ()
@@ -289,47 +307,29 @@ class InformativeSteps(gym.Wrapper):
         return float(np.mean(np.abs(predicted - np.array(self.probabilities))))
 
 
-def run(spec: RunSpec) -> dict[str, Any]:
-    """Train (unless baseline) and evaluate one method at one theta and seed.
+def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """The run's algorithm kwargs (zoo file, then the budget's and the method's overrides), env kwargs and steps."""
+    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, spec.definition.algo)
+    kwargs.update(dict(spec.budget.overrides))
+    kwargs.update(dict(spec.definition.overrides))
+    return kwargs, with_env_config(env_kwargs, spec.env_config), spec.budget.n_timesteps or zoo_timesteps
 
-    :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
-        on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
-        seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
+
+def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any], int]:
+    """The method's untrained model at the spec's theta and seed, with the zoo file's hyperparameters.
+
+    :param extra_kwargs: algorithm kwargs applied after the zoo file's, the budget's and the method's overrides
+    :return: (model, env kwargs, training steps of the budget)
     """
     import torch as th
     from stable_baselines3 import DQN
-    from stable_baselines3.common.callbacks import BaseCallback
 
     from sb3_adherence import AdherenceDQN
 
     th.set_num_threads(1)  # runs go in parallel, one per core
-    budget, method = spec.budget, spec.definition
-    test_seeds = range(budget.test_seed_start, budget.test_seed_start + budget.n_test_episodes)
-    validation_seeds = range(budget.validation_seed_start, budget.validation_seed_start + budget.n_validation_episodes)
-    started, cpu_started = time.perf_counter(), time.process_time()
-    record = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed, "zoo_set": spec.zoo_set}}
-    if spec.env_config:
-        record["spec"]["env_config"] = dict(spec.env_config)
-    if method.algo is None:
-        import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
-
-        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
-        env_kwargs = with_env_config(env_kwargs, spec.env_config)
-        record.update(
-            n_timesteps=0,
-            curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, validation_seeds, ENV_ID)}],
-            test=run_driver_alone(env_kwargs, test_seeds, ENV_ID),
-            n_updates=0,
-            train_seconds=0.0,
-            train_cpu_seconds=0.0,
-        )
-        return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
-
-    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, method.algo)
-    env_kwargs = with_env_config(env_kwargs, spec.env_config)
-    kwargs.update(dict(budget.overrides))
-    kwargs.update(dict(method.overrides))
-    n_timesteps = budget.n_timesteps or zoo_timesteps
+    method = spec.definition
+    kwargs, env_kwargs, n_timesteps = algorithm_kwargs(spec)
+    kwargs.update(extra_kwargs)
     if n_timesteps <= kwargs.get("learning_starts", 100):
         warnings.warn(
             f"{spec.name}: {n_timesteps} training steps <= learning_starts {kwargs.get('learning_starts', 100)}: "
@@ -344,40 +344,115 @@ def run(spec: RunSpec) -> dict[str, Any]:
     else:
         algorithm_class = DQN
     model = algorithm_class("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
+    return model, env_kwargs, n_timesteps
 
-    def greedy(observation: np.ndarray) -> int:
-        return int(model.predict(observation, deterministic=True)[0])
+
+def greedy_policy(model: Any) -> Any:
+    """The model's greedy recommendation, as a function of the observation."""
+    return lambda observation: int(model.predict(observation, deterministic=True)[0])
+
+
+def greedy_episodes(model: Any, env: gym.Env, seeds: Any) -> list[dict[str, float]]:
+    """The model's greedy episodes at ``seeds`` (:func:`run_episodes`)."""
+    return run_episodes(greedy_policy(model), env, seeds)
+
+
+def curve_point(
+    model: Any, env: gym.Env, seeds: Any, timesteps: int, evaluate: Callable = greedy_episodes
+) -> dict[str, Any]:
+    """A learning-curve point: ``evaluate(model, env, seeds)`` (and the model's theta_hat, if it has one)."""
+    from sb3_adherence import AdherenceDQN
+
+    point = {"timesteps": timesteps, "episodes": evaluate(model, env, seeds)}
+    if isinstance(model, AdherenceDQN):
+        point["theta_hat"] = model.theta_hat
+    return point
+
+
+def learn_with_curve(
+    model: Any,
+    n_timesteps: int,
+    curve_steps: Any,
+    validation_env: gym.Env,
+    validation_seeds: Any,
+    evaluate: Callable = greedy_episodes,
+    **learn_kwargs: Any,
+) -> tuple[list[dict[str, Any]], float, float]:
+    """``model.learn(n_timesteps)``, with a learning-curve point on the validation episodes at each of ``curve_steps``.
+
+    The step counts are counted from the start of this call (also when ``reset_num_timesteps=False`` continues an
+    earlier training).
+
+    :param evaluate: ``(model, env, seeds) -> episodes`` of each point (default: :func:`greedy_episodes`)
+
+    :return: (the curve points, the wall and CPU seconds the evaluations took)
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
 
     curve: list[dict[str, Any]] = []
-    curve_steps = set(budget.curve(n_timesteps))
-    validation_env = make_env(spec.theta, env_kwargs)
+    wanted = set(curve_steps)
     evaluation_seconds = [0.0, 0.0]  # wall, CPU
 
     class LearningCurve(BaseCallback):
         """Validation episodes (and theta_hat) at each learning-curve step count."""
 
+        def _on_training_start(self) -> None:
+            self.start = self.num_timesteps
+
         def _on_step(self) -> bool:
-            if self.num_timesteps in curve_steps:
+            if self.num_timesteps - self.start in wanted:
                 evaluation_started = time.perf_counter(), time.process_time()
-                episodes = run_episodes(greedy, validation_env, validation_seeds)
-                point = {"timesteps": self.num_timesteps, "episodes": episodes}
-                if isinstance(model, AdherenceDQN):
-                    point["theta_hat"] = model.theta_hat
-                curve.append(point)
+                curve.append(
+                    curve_point(model, validation_env, validation_seeds, self.num_timesteps - self.start, evaluate)
+                )
                 evaluation_seconds[0] += time.perf_counter() - evaluation_started[0]
                 evaluation_seconds[1] += time.process_time() - evaluation_started[1]
             return True
 
-    model.learn(n_timesteps, callback=LearningCurve())
-    train_seconds = time.perf_counter() - started - evaluation_seconds[0]
-    train_cpu_seconds = time.process_time() - cpu_started - evaluation_seconds[1]
+    model.learn(n_timesteps, callback=LearningCurve(), **learn_kwargs)
+    return curve, evaluation_seconds[0], evaluation_seconds[1]
+
+
+def run(spec: RunSpec) -> dict[str, Any]:
+    """Train (unless baseline) and evaluate one method at one theta and seed.
+
+    :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
+        on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
+        seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
+    """
+    from sb3_adherence import AdherenceDQN
+
+    budget, method = spec.budget, spec.definition
+    started, cpu_started = time.perf_counter(), time.process_time()
+    record = spec_record(spec)
+    if method.algo is None:
+        import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+
+        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
+        env_kwargs = with_env_config(env_kwargs, spec.env_config)
+        record.update(
+            n_timesteps=0,
+            curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, budget.validation_seeds, ENV_ID)}],
+            test=run_driver_alone(env_kwargs, budget.test_seeds, ENV_ID),
+            n_updates=0,
+            train_seconds=0.0,
+            train_cpu_seconds=0.0,
+        )
+        return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
+
+    model, env_kwargs, n_timesteps = build_model(spec)
+    curve, evaluation_wall, evaluation_cpu = learn_with_curve(
+        model, n_timesteps, budget.curve(n_timesteps), make_env(spec.theta, env_kwargs), budget.validation_seeds
+    )
+    train_seconds = time.perf_counter() - started - evaluation_wall
+    train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu
     # The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
     # drivers a seeded reset makes this the same as a fresh env).
     test_env = InformativeSteps(model.get_env().envs[0])
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,
-        test=run_episodes(greedy, test_env, test_seeds),
+        test=greedy_episodes(model, test_env, budget.test_seeds),
         n_updates=int(model._n_updates),
         train_seconds=train_seconds,
         train_cpu_seconds=train_cpu_seconds,
@@ -390,6 +465,15 @@ def run(spec: RunSpec) -> dict[str, Any]:
     return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
 
+def spec_record(spec: RunSpec) -> dict[str, Any]:
+    """The ``spec`` entry of a run's result: what the tidy table files it under."""
+    record: dict[str, Any] = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed,
+                                       "zoo_set": spec.zoo_set}}  # fmt: skip
+    if spec.env_config:
+        record["spec"]["env_config"] = dict(spec.env_config)
+    return record
+
+
 # ---------------------------------------------------------------------------------------------------- runs
 
 
@@ -398,7 +482,8 @@ def inputs_fingerprint(spec: RunSpec) -> str:
     key: tuple[Any, ...] = (RESULT_FORMAT, spec.budget, spec.definition)
     # Added after results were cached: in the key only where set, so those results stay valid.
     added = {name: value for name, value in
-             (("overrides", spec.definition.overrides), ("env_config", spec.env_config)) if value}  # fmt: skip
+             (("overrides", spec.definition.overrides), ("env_config", spec.env_config),
+              ("stages", spec.stage_inputs())) if value}  # fmt: skip
     digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:
         with open(os.path.join(ROOT, "zoo_configs", spec.zoo_set, f"{spec.definition.algo}.yml"), "rb") as file:
@@ -477,9 +562,9 @@ def run_all(
 
 
 def _indexed_run(indexed_spec: tuple[int, RunSpec]) -> tuple[int, dict[str, Any]]:
-    """:func:`run` that returns the spec's index, so results can arrive in any order."""
+    """The spec's run that returns the spec's index, so results can arrive in any order."""
     index, spec = indexed_spec
-    return index, run(spec)
+    return index, spec.execute()
 
 
 def _local_runs(missing: list[tuple[int, RunSpec]], n_workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
@@ -521,19 +606,22 @@ def _ray_runs(
 # ---------------------------------------------------------------------------------------------------- tidy table
 
 
-def _episode_means(episodes: list[dict[str, float]]) -> dict[str, float]:
+def _episode_means(episodes: list[dict[str, float]], metrics: tuple[str, ...]) -> dict[str, float]:
     """Metrics averaged over a run's episodes (NaN travel times, of drives that did not finish, left out)."""
     means = {}
-    for metric in TABLE_METRICS:
+    for metric in metrics:
         values = np.array([episode.get(metric, np.nan) for episode in episodes], dtype=float)
         means[metric] = float(values[np.isfinite(values)].mean()) if np.isfinite(values).any() else float("nan")
     return means
 
 
-def tidy_rows(result: dict[str, Any], theta: float | None = None) -> list[dict[str, Any]]:
-    """One row per split and step count of a run: episode means of :data:`TABLE_METRICS`, with provenance.
+def tidy_rows(
+    result: dict[str, Any], theta: float | None = None, metrics: tuple[str, ...] = TABLE_METRICS
+) -> list[dict[str, Any]]:
+    """One row per split and step count of a run: episode means of ``metrics``, with provenance.
 
     :param theta: the theta to file the run under (the driver alone serves every theta); default: the run's own
+    :param metrics: the per-episode metrics to average (:data:`TABLE_METRICS` and any a benchmark records)
     """
     spec = result["spec"]
     common = {
@@ -550,12 +638,12 @@ def tidy_rows(result: dict[str, Any], theta: float | None = None) -> list[dict[s
         **{key: result.get(key, "unknown") for key in PROVENANCE_KEYS},
     }
     rows = [
-        {**common, "timesteps": point["timesteps"], "split": "validation", **_episode_means(point["episodes"]),
+        {**common, "timesteps": point["timesteps"], "split": "validation", **_episode_means(point["episodes"], metrics),
          "n_episodes": len(point["episodes"]), "theta_hat": point.get("theta_hat", np.nan), **extra}
         for point in result["curve"]
     ]  # fmt: skip
     rows.append(
-        {**common, "timesteps": result["n_timesteps"], "split": "test", **_episode_means(result["test"]),
+        {**common, "timesteps": result["n_timesteps"], "split": "test", **_episode_means(result["test"], metrics),
          "n_episodes": len(result["test"]), "theta_hat": result.get("theta_hat", np.nan), **extra}
     )  # fmt: skip
     return rows

@@ -200,15 +200,19 @@ def sample_efficiency(
     A never gets there count as ``inf``, so an upper bound of ``inf`` says: within the budget, not always.
     Divide by ``steps[-1]`` for the ratio to B's budget (below 1: A needs fewer steps).
 
-    :param steps: the step counts of the curves' points (ascending)
+    :param steps: the step counts of A's curve points (ascending)
     :param curves_a: (runs, points) learning curves of A
-    :param curves_b: (runs, points) learning curves of B, at the same step counts
+    :param curves_b: (runs, points) learning curves of B; only their last point (B's final score) is used, so B's
+        step counts may differ from A's (e.g. a fine-tuning curve that starts at 0 against training from scratch)
     """
     from arch.bootstrap import IndependentSamplesBootstrap
 
     curves_a, curves_b = np.asarray(curves_a, dtype=float), np.asarray(curves_b, dtype=float)
-    if curves_a.shape[1] != len(steps) or curves_b.shape[1] != len(steps):
-        raise ValueError(f"Curves of shapes {curves_a.shape} and {curves_b.shape} do not match {len(steps)} steps.")
+    if curves_a.ndim != 2 or curves_b.ndim != 2 or curves_a.shape[1] != len(steps):
+        raise ValueError(
+            f"Curves of shapes {curves_a.shape} (A) and {curves_b.shape} (B) for {len(steps)} steps: A needs one "
+            "column per step count, both (runs, points)."
+        )
 
     def needed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         iqm_a = [metrics.aggregate_iqm(a[:, point]) for point in range(a.shape[1])]

@@ -363,14 +363,15 @@ def learn_offline(
     batch_size: int | None = None,
     log_interval: int = 1000,
     tb_log_name: str = "AdherenceDQN_offline",
+    add_dataset: bool = True,
 ) -> AdherenceDQN:
     """Train an AdherenceDQN on recorded drives of the driver alone, with no env interaction.
 
     The dataset is appended to the model's replay buffer (:func:`add_to_replay_buffer`; a second call adds it
-    again) and the model's own ``train()`` does the gradient steps, with the target network copied (``tau``)
-    every ``model.target_update_interval`` gradient steps. The learning rate stays at its current value of the
-    schedule. Afterwards ``model.learn(...)`` fine-tunes online from this start, with the recorded drives still in
-    the buffer; ``save``/``load`` work as after ``learn``.
+    again, unless ``add_dataset=False``) and the model's own ``train()`` does the gradient steps, with the target
+    network copied (``tau``) every ``model.target_update_interval`` gradient steps. The learning rate stays at its
+    current value of the schedule. Afterwards ``model.learn(...)`` fine-tunes online from this start, with the
+    recorded drives still in the buffer; ``save``/``load`` work as after ``learn``.
 
     :param model: the model, built for the env the recommender will be deployed in
     :param dataset: the recorded drives
@@ -385,6 +386,8 @@ def learn_offline(
     :param log_interval: write the logs (``train/...``, ``offline/...``) every this many gradient steps,
         at step ``model._n_updates``
     :param tb_log_name: the tensorboard run name (``<tb_log_name>_N`` under the model's ``tensorboard_log``)
+    :param add_dataset: append the dataset to the buffer first; ``False`` trains on the buffer as it is, e.g. to go
+        on after an earlier call with the same dataset (evaluating in between) without storing a second copy
     :return: the model
     """
     if not isinstance(model, AdherenceDQN):
@@ -413,7 +416,10 @@ def learn_offline(
         raise ValueError(f"log_interval must be at least 1, got {log_interval}.")
     if not isinstance(model.observation_space, spaces.Box):
         raise ValueError(f"learn_offline needs a Box observation space, got {model.observation_space}.")
-    add_to_replay_buffer(dataset, model.replay_buffer)
+    if add_dataset:
+        add_to_replay_buffer(dataset, model.replay_buffer)
+    elif model.replay_buffer.size() == 0:
+        raise ValueError("add_dataset=False trains on the replay buffer, and it is empty: add the dataset first.")
     batch_size = model.batch_size if batch_size is None else batch_size
     if not model._custom_logger:  # as in learn(): a logger given by set_logger is kept
         model._logger = configure_logger(model.verbose, model.tensorboard_log, tb_log_name, reset_num_timesteps=True)

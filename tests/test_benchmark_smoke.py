@@ -68,3 +68,13 @@ def test_a_run_without_gradient_steps_warns():
     with pytest.warns(UserWarning, match="takes no gradient step"):
         result = paper_table.run(spec)
     assert result["n_updates"] == 0 and len(result["test"]) == 1
+
+
+def test_compliance_drift_benchmark_runs_on_a_short_drift(tmp_path):
+    command = [sys.executable, "benchmarks/compliance_drift.py", "--seeds", "2", "--steps", "600", "--drift-begin",
+               "200", "--drift-duration", "100", "--every", "50", "--workers", "1"]  # fmt: skip
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    # One row per method, each phase's error as mean [CI] across the two seeds.
+    rows = [line for line in result.stdout.splitlines() if line.startswith(("| constant", "| contextual"))]
+    assert len(rows) == 5 and all("(n=2)" in row for row in rows)

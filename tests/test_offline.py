@@ -305,6 +305,17 @@ def test_offline_training_fills_the_buffer_and_never_touches_the_env(drives):
     assert not batch.dones.any()
 
 
+def test_offline_training_can_go_on_without_storing_the_dataset_twice(drives):
+    model = offline_model(buffer_size=3 * len(drives), theta=0.5)
+    with pytest.raises(ValueError, match="empty"):
+        learn_offline(model, drives, 5, add_dataset=False)
+    learn_offline(model, drives, 5)
+    learn_offline(model, drives, 5, add_dataset=False)  # e.g. after an evaluation in between
+    assert model.replay_buffer.size() == len(drives) and model._n_updates == 10
+    learn_offline(model, drives, 5)
+    assert model.replay_buffer.size() == 2 * len(drives)
+
+
 def test_offline_training_with_a_vectorized_model_lays_the_transitions_over_its_envs(drives):
     vec_env = make_vec_env(lambda: mdp_env(0.5), n_envs=2)
     model = AdherenceDQN("MlpPolicy", vec_env, buffer_size=len(drives), policy_kwargs={"net_arch": [16]}, seed=0)

@@ -101,8 +101,14 @@ def test_sample_efficiency_of_curves_shifted_by_a_factor_two_is_half_the_budget(
 def test_sample_efficiency_of_a_slower_method_is_not_reached():
     needed = stats.sample_efficiency(STEPS, shifted_curves(0.5, 10, 9), shifted_curves(1.0, 10, 10), reps=REPS)
     assert needed.point == np.inf and needed.format() == "not reached"
-    with pytest.raises(ValueError, match="do not match"):
+    with pytest.raises(ValueError, match="one column per step count"):
         stats.sample_efficiency(STEPS[:-1], shifted_curves(1.0, 3, 0), shifted_curves(1.0, 3, 1))
+
+
+def test_sample_efficiency_reads_only_the_final_point_of_b():
+    a, b = shifted_curves(2.0, 12, 3), shifted_curves(1.0, 12, 4)
+    whole = stats.sample_efficiency(STEPS, a, b, reps=REPS)
+    assert stats.sample_efficiency(STEPS, a, b[:, -1:], reps=REPS) == whole
 
 
 def test_steps_to_reach_interpolates_between_evaluation_points():
