@@ -44,8 +44,14 @@ sys.path.insert(0, BENCHMARKS)
 import stats  # noqa: E402
 from common import provenance, provenance_markdown  # noqa: E402
 
-from sb3_adherence.contract import BASELINE_ACTION, COMPLIANCE_PROBABILITY, RECOMMENDED_ACTION  # noqa: E402
+from sb3_adherence.contract import (  # noqa: E402
+    BASELINE_ACTION,
+    COMPLIANCE_PROBABILITY,
+    NEXT_BASELINE_PROBS,
+    RECOMMENDED_ACTION,
+)
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes  # noqa: E402
+from sb3_adherence.offline import RESET_BASELINE_PROBS  # noqa: E402
 
 ROOT = os.path.dirname(BENCHMARKS)
 #: The committed results (written only with ``--output``) and the default run cache (``runs/``, committed too).
@@ -411,6 +417,33 @@ def learn_with_curve(
 
     model.learn(n_timesteps, callback=LearningCurve(), **learn_kwargs)
     return curve, evaluation_seconds[0], evaluation_seconds[1]
+
+
+class DriverDistribution(gym.Wrapper):
+    """Keeps ``probs``, the driver's own distribution over actions at the current observation.
+
+    Read from the contract: the reset info's ``baseline_probs`` (LaneChange-v0 gives it), then each step info's
+    ``next_baseline_probs``.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.probs = np.empty(0)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Reset and keep the driver's distribution at the initial state."""
+        observation, info = self.env.reset(**kwargs)
+        if RESET_BASELINE_PROBS not in info:
+            raise KeyError(f"{type(self).__name__} needs the driver's distribution in the reset info: "
+                           f"{RESET_BASELINE_PROBS!r}.")  # fmt: skip
+        self.probs = np.asarray(info[RESET_BASELINE_PROBS])
+        return observation, info
+
+    def step(self, action: int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step and keep the driver's distribution at the next state."""
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self.probs = np.asarray(info[NEXT_BASELINE_PROBS])
+        return observation, reward, terminated, truncated, info
 
 
 def run(spec: RunSpec) -> dict[str, Any]:

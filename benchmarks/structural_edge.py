@@ -51,6 +51,7 @@ from paper_table import (  # noqa: E402
     PROVENANCE_KEYS,
     TABLE_METRICS,
     Budget,
+    DriverDistribution,
     Method,
     RunSpec,
     add_run_arguments,
@@ -67,9 +68,7 @@ from paper_table import (  # noqa: E402
     tidy_rows,
 )
 
-from sb3_adherence.contract import NEXT_BASELINE_PROBS  # noqa: E402
 from sb3_adherence.evaluation import run_episodes  # noqa: E402
-from sb3_adherence.offline import RESET_BASELINE_PROBS  # noqa: E402
 
 #: A recommendation the driver itself makes with a probability below this is one the recorded drives hardly show.
 UNSUPPORTED_PROBABILITY = 0.01
@@ -137,34 +136,19 @@ PRESETS = {
 DRIVE_SEED_START = 7_000_000
 
 
-class SupportCheck(gym.Wrapper):
-    """Tracks the driver's own probability of each recommendation (from the contract's baseline distributions).
+class SupportCheck(DriverDistribution):
+    """Scores each recommendation against the driver's own distribution where it was made.
 
     ``unsupported`` is 1.0 after a step whose recommendation the driver itself makes with a probability below
     :data:`UNSUPPORTED_PROBABILITY` at that state, else 0.0.
     """
 
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.unsupported = 0.0
-        self._probs: np.ndarray | None = None
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        """Reset and keep the driver's distribution at the initial state."""
-        observation, info = self.env.reset(**kwargs)
-        if RESET_BASELINE_PROBS not in info:
-            raise KeyError(
-                f"SupportCheck needs the driver's distribution in the reset info ({RESET_BASELINE_PROBS!r})."
-            )
-        self._probs = np.asarray(info[RESET_BASELINE_PROBS])
-        return observation, info
+    unsupported = 0.0
 
     def step(self, action: int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        """Step; score the recommendation against the driver's distribution where it was made."""
-        self.unsupported = float(self._probs[int(action)] < UNSUPPORTED_PROBABILITY)
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        self._probs = np.asarray(info[NEXT_BASELINE_PROBS])
-        return observation, reward, terminated, truncated, info
+        """Score the recommendation, then step."""
+        self.unsupported = float(self.probs[int(action)] < UNSUPPORTED_PROBABILITY)
+        return super().step(action)
 
 
 def evaluate(model: Any, env: gym.Env, seeds: Any) -> list[dict[str, float]]:

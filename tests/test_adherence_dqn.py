@@ -272,6 +272,20 @@ def test_reset_compliance_estimate_for_another_driver():
         model.reset_compliance_estimate(initial_theta=1.5)
 
 
+def test_a_saved_model_meets_a_new_driver_with_its_data_and_a_fresh_estimate(tmp_path):
+    """Issue 11: the transfer recipe of the README (load on the new driver, keep the buffer, re-estimate theta)."""
+    model = AdherenceDQN("MlpPolicy", shortcut_env(0.95), **SMALL).learn(400)
+    model.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "buffer")
+    moved = AdherenceDQN.load(tmp_path / "model", env=shortcut_env(0.05))
+    moved.load_replay_buffer(tmp_path / "buffer")
+    assert moved.theta_hat == model.theta_hat and moved.replay_buffer.size() == model.replay_buffer.size()
+    moved.reset_compliance_estimate(moved.compliance_estimator.initial_theta)
+    moved.learn(400, reset_num_timesteps=False)
+    assert moved.num_timesteps == 800 and moved.replay_buffer.size() == 800  # the old driver's data stay
+    assert moved.theta_hat < 0.2  # from the prior, on the new driver's steps only
+
+
 def test_warning_when_no_gradient_step_will_be_taken():
     model = AdherenceDQN("MlpPolicy", shortcut_env(0.5), **{**SMALL, "learning_starts": 100})
     with pytest.warns(UserWarning, match="ends at 100 steps.*no gradient step will be taken"):
