@@ -443,31 +443,28 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
     """Offline models per CQL weight, the chosen one against the driver alone, and fine-tuning from it."""
     import pandas as pd
 
-    last, rows = preset.offline_gradient_steps[-1], []
-    for candidate in preset.conservative_weights:
-        where = {"method": "adherence_dqn_offline", "conservative_weight": candidate}
-        rows.append({
-            "CQL weight": f"{candidate:g}" + (" (chosen)" if candidate == weight else ""),
+    last = preset.offline_gradient_steps[-1]
+
+    def row(label: str, **where: Any) -> dict[str, Any]:
+        validation = stats.run_scores(runs, "return", split="validation", gradient_steps=last, **where)
+        return {
+            "CQL weight": label,
             "n": len(stats.run_scores(runs, "return", split="test", **where)),
-            f"validation return ({last} gradient steps)": stats.aggregate(stats.run_scores(
-                runs, "return", split="validation", gradient_steps=last, **where)).format(),
+            f"validation return ({last} gradient steps)":
+                stats.aggregate(validation).format() if len(validation) else "",
             "test return": stats.aggregate(stats.run_scores(runs, "return", split="test", **where)).format(),
             "test travel time vs driver alone (%)":
                 stats.aggregate(relative_travel_time(runs, PAPER_THETA, **where)).format(1),
             "driver-unsupported recommendations (test)":
                 stats.aggregate(stats.run_scores(runs, UNSUPPORTED, split="test", **where)).format(3),
-        })  # fmt: skip
-    online = {"method": "adherence_dqn"}
-    rows.append({
-        "CQL weight": "online AdherenceDQN (reference)", "n": len(stats.run_scores(runs, "return", split="test",
-                                                                                   **online)),
-        f"validation return ({last} gradient steps)": "",
-        "test return": stats.aggregate(stats.run_scores(runs, "return", split="test", **online)).format(),
-        "test travel time vs driver alone (%)":
-            stats.aggregate(relative_travel_time(runs, PAPER_THETA, **online)).format(1),
-        "driver-unsupported recommendations (test)":
-            stats.aggregate(stats.run_scores(runs, UNSUPPORTED, split="test", **online)).format(3),
-    })  # fmt: skip
+        }  # fmt: skip
+
+    rows = [
+        row(f"{candidate:g}" + (" (chosen)" if candidate == weight else ""), method="adherence_dqn_offline",
+            conservative_weight=candidate)
+        for candidate in preset.conservative_weights
+    ]  # fmt: skip
+    rows.append(row("online AdherenceDQN (reference)", method="adherence_dqn"))
     lines = [
         "## Recorded drives of the driver alone: offline AdherenceDQN, then online",
         "",
