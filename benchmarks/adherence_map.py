@@ -17,8 +17,9 @@ sessions; it prints how long the missing runs take, estimated from the measured 
 Outputs (``<prefix>`` is ``adherence_map`` for the full preset, ``adherence_map_<preset>`` otherwise): the tidy
 per-run table ``<prefix>_runs.csv`` (one row per theta, method, seed, step count and split, with the commit,
 command and machine of each run), ``<prefix>.md`` (summary tables), ``<prefix>_heatmap.png`` (IQM return
-difference, theta x budget, cells whose 95% CI excludes 0 marked), ``<prefix>_sample_efficiency.png`` and
-``<prefix>_profiles.png`` (performance profiles on the test episodes).
+difference, theta x budget, cells whose 95% CI excludes 0 marked), ``<prefix>_sample_efficiency.png``,
+``<prefix>_profiles.png`` (performance profiles on the test episodes) and ``<prefix>_curves.png`` (IQM learning
+curves and theta_hat along training, per theta).
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ from paper_table import (  # noqa: E402
     add_run_arguments,
     load_all,
     make_specs,
+    plot_iqm_curve,
+    pyplot,
     resolve_dirs,
     run_all,
     tidy_table,
@@ -160,10 +163,7 @@ def _ratio(estimate: stats.Estimate, budget: float) -> stats.Estimate:
 
 def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ...], budgets: tuple[int, ...]) -> None:
     """IQM return difference per theta (rows) and budget (columns); ``*``: the 95% CI excludes 0."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     columns = [*(f"{b / 1000:g}k" for b in budgets), f"{budgets[-1] / 1000:g}k\n(test)"]
     values = np.full((len(thetas), len(columns)), np.nan)
@@ -200,10 +200,7 @@ def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ..
 
 def plot_sample_efficiency(path: str, efficiency: dict[float, dict[str, Any]]) -> None:
     """Steps AdherenceDQN needs to reach Regular DQN's final IQM, as a fraction of the budget, per theta."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     figure, axis = plt.subplots(figsize=(6.5, 4))
     thetas = sorted(efficiency)
@@ -225,10 +222,7 @@ def plot_sample_efficiency(path: str, efficiency: dict[float, dict[str, Any]]) -
 
 def plot_profiles(path: str, runs: Any, thetas: tuple[float, ...], n_thresholds: int = 50) -> None:
     """Performance profiles on the test episodes: the fraction of runs whose return exceeds each threshold."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     final = stats.select(runs, split="test")
     methods = ("baseline", METHOD_B, METHOD_A)
@@ -244,6 +238,28 @@ def plot_profiles(path: str, runs: Any, thetas: tuple[float, ...], n_thresholds:
         axis.legend(fontsize=7)
     axes[0][0].set_ylabel("fraction of runs above")
     figure.suptitle("Performance profiles at the final budget (band: 95% CI across seeds)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def plot_learning_curves(path: str, runs: Any, thetas: tuple[float, ...]) -> None:
+    """Per theta: IQM validation-return curves of every trained method, and theta_hat converging from its prior."""
+    plt = pyplot()
+    figure, axes = plt.subplots(2, len(thetas), figsize=(4.2 * len(thetas), 7), squeeze=False, sharex=True)
+    trained = [m for m in (METHOD_B, METHOD_A, *PAPER_HP_METHODS, PRIOR_METHOD) if m in set(runs["method"])]
+    for column, theta in enumerate(thetas):
+        returns_axis, theta_axis = axes[0][column], axes[1][column]
+        for method in trained:
+            plot_iqm_curve(returns_axis, runs, METHODS[method].label, method=method, theta=theta)
+            if METHODS[method].algo == "adherence_dqn":
+                plot_iqm_curve(theta_axis, runs, METHODS[method].label, "theta_hat", method=method, theta=theta)
+        returns_axis.set(title=f"theta = {theta:g}", ylabel="validation return (IQM)")
+        returns_axis.legend(fontsize=6)
+        theta_axis.axhline(theta, color="gray", linestyle="--", label="true theta")
+        theta_axis.set(xlabel="training steps", ylabel="theta_hat (IQM)", ylim=(0, 1))
+        theta_axis.legend(fontsize=6)
+    figure.suptitle("Learning curves and the compliance estimate (band: 95% CI across seeds)")
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -366,6 +382,7 @@ def write_report(
         plot_heatmap(os.path.join(output_dir, f"{prefix}_heatmap.png"), cells, present_thetas, budgets)
     if present_thetas:
         plot_profiles(os.path.join(output_dir, f"{prefix}_profiles.png"), runs, present_thetas)
+        plot_learning_curves(os.path.join(output_dir, f"{prefix}_curves.png"), runs, present_thetas)
     if efficiency:
         plot_sample_efficiency(os.path.join(output_dir, f"{prefix}_sample_efficiency.png"), efficiency)
     markdown = "\n".join(lines)

@@ -798,7 +798,8 @@ def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: di
     return markdown
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
+    """Matplotlib's pyplot on the file-only Agg backend (the benchmarks write figures, they never show them)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -807,25 +808,30 @@ def _pyplot() -> Any:
     return plt
 
 
+def plot_iqm_curve(
+    axis: Any, runs: Any, label: str, metric: str = "return", style: dict[str, Any] | None = None, **where: Any
+) -> None:
+    """One IQM validation curve of the matching runs with its 95% bootstrap band (nothing without runs).
+
+    :param style: matplotlib line keywords (colour, line style)
+    :param where: the runs: ``column=value`` of the tidy table
+    """
+    steps, curves = stats.run_curves(runs, metric, split="validation", **where)
+    if len(curves) == 0:
+        return
+    iqm, low, high = stats.iqm_curve(curves)
+    (line,) = axis.plot(steps, iqm, marker="o", markersize=3, label=f"{label} (n={len(curves)})", **(style or {}))
+    axis.fill_between(steps, low, high, alpha=0.2, color=line.get_color())
+
+
 def plot_curves(output_dir: str, preset_name: str, runs: Any, theta: float = PAPER_THETA) -> None:
     """IQM learning curves (validation return; band: 95% bootstrap CI across seeds) and theta_hat."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, (returns_axis, theta_axis) = plt.subplots(1, 2, figsize=(12, 4.5))
     for method in TABLE_METHODS:
-        if method == "baseline":
-            continue
-        steps, curves = stats.run_curves(runs, "return", method=method, theta=theta, split="validation")
-        if len(curves) == 0:
-            continue
-        iqm, low, high = stats.iqm_curve(curves)
-        label = f"{METHODS[method].label} (n={len(curves)})"
-        (line,) = returns_axis.plot(steps, iqm, marker="o", markersize=3, label=label)
-        returns_axis.fill_between(steps, low, high, alpha=0.2, color=line.get_color())
-        if method == "adherence_dqn":
-            steps, thetas = stats.run_curves(runs, "theta_hat", method=method, theta=theta, split="validation")
-            iqm, low, high = stats.iqm_curve(thetas)
-            theta_axis.plot(steps, iqm, marker="o", markersize=3, label=f"theta_hat, IQM (n={len(thetas)})")
-            theta_axis.fill_between(steps, low, high, alpha=0.2)
+        if method != "baseline":
+            plot_iqm_curve(returns_axis, runs, METHODS[method].label, method=method, theta=theta)
+    plot_iqm_curve(theta_axis, runs, "theta_hat, IQM", "theta_hat", method="adherence_dqn", theta=theta)
     baseline = stats.run_scores(runs, "return", method="baseline", theta=theta, split="validation")
     if len(baseline):
         returns_axis.axhline(baseline.mean(), color="gray", linestyle="--", label="Baseline (driver alone)")
@@ -860,7 +866,7 @@ def write_sweep(output_dir: str, preset_name: str, runs: Any, run_provenance: di
     header = ["theta", *(f"{METHODS[m].label}: {label}" for m in SWEEP_METHODS for label in plot_metrics.values()),
               "P(AdherenceDQN > Regular DQN), return"]  # fmt: skip
     rows, csv_rows = [], []
-    plt = _pyplot()
+    plt = pyplot()
     figure, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     # Offsets keep the error bars of the three methods apart.
     for offset, method in zip((-0.01, 0.0, 0.01), SWEEP_METHODS, strict=True):

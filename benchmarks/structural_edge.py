@@ -62,6 +62,8 @@ from paper_table import (  # noqa: E402
     learn_with_curve,
     make_env,
     make_specs,
+    plot_iqm_curve,
+    pyplot,
     resolve_dirs,
     run_all,
     spec_record,
@@ -500,25 +502,20 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
 
 def plot_curves(path: str, transfer: Any, offline: Any, preset: EdgePreset) -> None:
     """IQM validation curves on each new driver (and after the recorded drives) against training from scratch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     panels = [(f"new driver theta = {t:g}", transfer, t, (("regular_dqn", "regular_dqn_transfer"),
               ("adherence_dqn", "adherence_dqn_transfer"))) for t in preset.new_thetas]  # fmt: skip
     panels.append(("recorded drives, theta = 0.5", offline, PAPER_THETA,
                    (("adherence_dqn", "adherence_dqn_offline_finetuned"),)))  # fmt: skip
+    # Each method's start in a solid line, its training from scratch dashed, in the same colour.
     figure, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 3.8), squeeze=False)
     for axis, (title, runs, theta, pairs) in zip(axes[0], panels, strict=True):
-        for methods in pairs:
-            for method in methods:
-                steps, curves = stats.run_curves(runs, "return", method=method, theta=theta, split="validation")
-                if len(curves) == 0:
-                    continue
-                iqm, low, high = stats.iqm_curve(curves)
-                (line,) = axis.plot(steps, iqm, marker="o", label=f"{LABELS[method]} (n={len(curves)})")
-                axis.fill_between(steps, low, high, alpha=0.2, color=line.get_color())
+        for scratch, started in pairs:
+            color = "C0" if scratch == "regular_dqn" else "C1"
+            plot_iqm_curve(axis, runs, f"{LABELS[scratch]}, from scratch", style={"color": color, "linestyle": "--"},
+                           method=scratch, theta=theta)  # fmt: skip
+            plot_iqm_curve(axis, runs, LABELS[started], style={"color": color}, method=started, theta=theta)
         axis.set(title=title, xlabel="steps on this driver", ylabel="validation return (IQM)")
         axis.legend(fontsize=7)
     figure.suptitle("Fine-tuning from a start against training from scratch (band: 95% CI across seeds)")

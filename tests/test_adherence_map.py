@@ -45,7 +45,7 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
 
     summary = (tmp_path / "adherence_map_tiny.md").read_text()
     assert "IQM return difference" in summary and "Sample efficiency" in summary
-    for figure in ("heatmap", "sample_efficiency", "profiles"):
+    for figure in ("heatmap", "sample_efficiency", "profiles", "curves"):
         assert (tmp_path / f"adherence_map_tiny_{figure}.png").stat().st_size > 0
 
 
