@@ -226,6 +226,34 @@ class TransferSpec(RunSpec):
         return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
 
+#: Offline value estimates over the recorded states (every reward of LaneChange-v0 is <= 0, so is every true value).
+VALUE_COLUMNS = ("q_max", "q_executed")
+
+
+def value_estimates(model: Any, dataset: Any) -> dict[str, float]:
+    """Mean ``max_u Q(x, u)`` and mean ``Q(x, executed action)`` over the recorded states."""
+    import torch as th
+
+    with th.no_grad():
+        q_values = model.q_net(th.as_tensor(dataset.observations, device=model.device)).cpu().numpy()
+    executed = q_values[np.arange(len(q_values)), dataset.executed_actions]
+    return {"q_max": float(q_values.max(axis=1).mean()), "q_executed": float(executed.mean())}
+
+
+def driver_value(dataset: Any, gamma: float) -> float:
+    """Mean discounted return-to-go of the recorded drives: the value of the driver alone at the recorded states.
+
+    Drives cut by the time limit are cut here too (their value after the cut is not in the data).
+    """
+    values, following, episode = np.zeros(len(dataset)), 0.0, None
+    for row in range(len(dataset) - 1, -1, -1):
+        if dataset.episode_ids[row] != episode:
+            following, episode = 0.0, dataset.episode_ids[row]
+        following = dataset.rewards[row] + gamma * following
+        values[row] = following
+    return float(values.mean())
+
+
 @dataclass(frozen=True)
 class OfflineSpec(RunSpec):
     """Record drives of the driver alone, train on them offline, optionally fine-tune online.
@@ -248,7 +276,7 @@ class OfflineSpec(RunSpec):
 
     def stage_inputs(self) -> tuple[Any, ...]:
         """The recorded data, the offline training and the fine-tuning (in the cache key)."""
-        return ("offline", self.n_drives, self.gradient_steps, self.conservative_weight, self.fine_tune)
+        return ("offline", self.n_drives, self.gradient_steps, self.conservative_weight, self.fine_tune, "values")
 
     def execute(self) -> dict[str, Any]:
         """Do the run: record, learn offline with a curve on validation episodes, test, then fine-tune if asked."""
@@ -273,9 +301,10 @@ class OfflineSpec(RunSpec):
                                 add_dataset=done == 0)  # fmt: skip
             done = point
             point_record = curve_point(model, validation_env, budget.validation_seeds, 0, evaluate)
-            curve.append({**point_record, "gradient_steps": point})
+            curve.append({**point_record, "gradient_steps": point, **value_estimates(model, dataset)})
         test = evaluate(model, make_env(self.theta, env_kwargs), budget.test_seeds)
         stages = [_stage(self, "adherence_dqn_offline", self.theta, model, curve, test, 0)]
+        stages[0].update({key: curve[-1][key] for key in VALUE_COLUMNS})
         if self.fine_tune:
             fine_curve, _, _ = learn_with_curve(
                 model, n_timesteps, budget.curve(n_timesteps), validation_env, budget.validation_seeds, evaluate
@@ -288,7 +317,9 @@ class OfflineSpec(RunSpec):
         record = spec_record(self)
         record["spec"].update(conservative_weight=self.conservative_weight, fine_tune=self.fine_tune,
                               gradient_steps=list(self.gradient_steps), n_drives=self.n_drives)  # fmt: skip
-        record.update(stages=stages, n_transitions=len(dataset), n_timesteps=n_timesteps)
+        record.update(stages=stages, n_transitions=len(dataset), n_timesteps=n_timesteps,
+                      driver_value=driver_value(dataset, model.gamma),
+                      max_reward=float(dataset.rewards.max()))  # fmt: skip
         return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
 
@@ -351,9 +382,15 @@ def result_rows(result: dict[str, Any], baseline_thetas: tuple[float, ...]) -> l
         points = [*stage["curve"], {}]  # the test row last
         for row, point in zip(stage_rows, points, strict=True):
             row["pretrain_theta"] = PAPER_THETA if method.endswith("_transfer") else np.nan
+            if method.endswith("_transfer") and row["timesteps"] == 0 and "initial_theta" in stage:
+                # The stage record is written after fine-tuning; zero-shot, the model acted with the prior.
+                row["theta_hat"] = stage["initial_theta"]
             if offline:
                 row["conservative_weight"] = spec["conservative_weight"]
                 row["gradient_steps"] = point.get("gradient_steps", spec["gradient_steps"][-1])
+                row["driver_value"], row["max_reward"] = result["driver_value"], result["max_reward"]
+                for key in VALUE_COLUMNS:
+                    row[key] = point.get(key, stage.get(key, np.nan))
         rows += stage_rows
     return rows
 
@@ -448,17 +485,19 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
     last = preset.offline_gradient_steps[-1]
 
     def row(label: str, **where: Any) -> dict[str, Any]:
-        validation = stats.run_scores(runs, "return", split="validation", gradient_steps=last, **where)
+        def cell(metric: str, digits: int = 2, split: str = "test", **extra: Any) -> str:
+            scores = stats.run_scores(runs, metric, split=split, **where, **extra)
+            return stats.aggregate(scores).format(digits) if np.isfinite(scores).any() else ""
+
         return {
             "CQL weight": label,
             "n": len(stats.run_scores(runs, "return", split="test", **where)),
-            f"validation return ({last} gradient steps)":
-                stats.aggregate(validation).format() if len(validation) else "",
-            "test return": stats.aggregate(stats.run_scores(runs, "return", split="test", **where)).format(),
+            f"validation return ({last} gradient steps)": cell("return", split="validation", gradient_steps=last),
+            "test return": cell("return"),
             "test travel time vs driver alone (%)":
                 stats.aggregate(relative_travel_time(runs, PAPER_THETA, **where)).format(1),
-            "driver-unsupported recommendations (test)":
-                stats.aggregate(stats.run_scores(runs, UNSUPPORTED, split="test", **where)).format(3),
+            "driver-unsupported recommendations (test)": cell(UNSUPPORTED, 3),
+            "mean max_u Q(x, u), recorded states": cell("q_max", 1),
         }  # fmt: skip
 
     rows = [
@@ -473,7 +512,12 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
         f"{preset.n_drives} recorded drives per training seed (their own seeds), {last} gradient steps offline at the "
         f"compliance the recommender will face ({PAPER_THETA}), no env interaction. The CQL weight is chosen on the "
         "validation episodes (highest IQM return); 'driver-unsupported': the share of recommendations the driver "
-        f"itself makes with probability < {UNSUPPORTED_PROBABILITY:g} at that state.",
+        f"itself makes with probability < {UNSUPPORTED_PROBABILITY:g} at that state. The largest recorded reward is "
+        f"{np.nanmax(runs['max_reward']):.2f}"
+        + (" (every reward is <= 0, so is every true value: a mean max_u Q above 0 is extrapolation)"
+           if np.nanmax(runs["max_reward"]) <= 0 else "")
+        + f"; the driver's own discounted value at the recorded states is {np.nanmean(runs['driver_value']):.1f} "
+        "(mean over the datasets).",
         "",
         stats.markdown_table(pd.DataFrame(rows)),
         "",
