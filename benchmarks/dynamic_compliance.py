@@ -47,9 +47,9 @@ from paper_table import (  # noqa: E402
     Budget,
     RunSpec,
     add_run_arguments,
+    apply_run_arguments,
     load_all,
     make_specs,
-    resolve_dirs,
     run_all,
     tidy_table,
 )
@@ -219,8 +219,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}.")
-    cache_dir, output_dir = resolve_dirs(args)
-    stats.REPS = args.bootstrap_reps
+    cache_dir, output_dir = apply_run_arguments(args)
     started = time.perf_counter()
     run_provenance = provenance()
 

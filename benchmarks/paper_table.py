@@ -924,12 +924,13 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--results-dir", default=None, help="write reports and the run cache to this folder")
 
 
-def resolve_dirs(args: argparse.Namespace) -> tuple[str, str]:
-    """(cache dir, output dir) of a call.
+def apply_run_arguments(args: argparse.Namespace) -> tuple[str, str]:
+    """Apply the options of :func:`add_run_arguments` (the bootstrap size) and return (cache dir, output dir).
 
     The run cache stays in ``benchmarks/results/runs`` unless ``--results-dir`` is given, so a scratch call and a
     later ``--output`` share their runs; reports go to the scratch folder unless asked.
     """
+    stats.REPS = args.bootstrap_reps
     if args.results_dir:
         directory = os.path.abspath(args.results_dir)
         return directory, directory
@@ -943,8 +944,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-sweep", action="store_true", help="skip the theta sweep")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    cache_dir, output_dir = resolve_dirs(args)
-    stats.REPS = args.bootstrap_reps
+    cache_dir, output_dir = apply_run_arguments(args)
     preset = PRESETS[args.preset]
     started = time.perf_counter()
     run_provenance = provenance()  # the code that runs is the code at the start

@@ -56,6 +56,7 @@ from paper_table import (  # noqa: E402
     RunSpec,
     add_run_arguments,
     algorithm_kwargs,
+    apply_run_arguments,
     build_model,
     curve_point,
     greedy_policy,
@@ -64,7 +65,6 @@ from paper_table import (  # noqa: E402
     make_specs,
     plot_iqm_curve,
     pyplot,
-    resolve_dirs,
     run_all,
     spec_record,
     tidy_rows,
@@ -574,8 +574,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default="full")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    cache_dir, output_dir = resolve_dirs(args)
-    stats.REPS = args.bootstrap_reps
+    cache_dir, output_dir = apply_run_arguments(args)
     preset = PRESETS[args.preset]
     started = time.perf_counter()
     run_provenance = provenance()
