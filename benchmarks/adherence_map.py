@@ -35,7 +35,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stats  # noqa: E402
-from common import provenance, provenance_markdown  # noqa: E402
+from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
@@ -296,13 +296,11 @@ def write_report(
     present_thetas = tuple(theta for theta in preset.thetas if theta in trained_thetas)
     runs = tidy_table(results, baseline_thetas=present_thetas)
     runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
-    commits = sorted(set(runs["commit"]))
     lines = [
         f"# Adherence map on {ENV_ID} (preset `{preset_name}`)",
         "",
         provenance_markdown(run_provenance).rstrip(),
-        f"- runs made at commit(s): {', '.join(commits)}"
-        + (" (MIXED: rerun the older runs before drawing conclusions)" if len(commits) > 1 else ""),
+        run_commits_markdown(result["commit"] for result in results),
         "",
         f"Tuned hyperparameters (`zoo_configs/{preset.budget.zoo_set}/`), {preset.budget.n_timesteps} training steps; "
         f"learning curves on {preset.budget.n_validation_episodes} validation episodes per point, final models on "

@@ -7,6 +7,8 @@ import os
 import platform
 import subprocess
 import sys
+from collections import Counter
+from collections.abc import Iterable
 
 
 def provenance() -> dict[str, str]:
@@ -41,6 +43,22 @@ def provenance() -> dict[str, str]:
 def provenance_markdown(recorded: dict[str, str] | None = None) -> str:
     """Provenance as markdown lines: ``recorded`` (e.g. taken when a long run started), or the current one."""
     return "\n".join(f"- {key}: `{value}`" for key, value in (recorded or provenance()).items()) + "\n"
+
+
+def run_commits_markdown(commits: Iterable[str]) -> str:
+    """A markdown line naming the commit(s) that made a report's cached runs, with the number of runs of each.
+
+    Cached runs are reused while their inputs (budget, method, env config, zoo file) match, whatever the code, so a
+    report may hold runs of several commits; the line says so, and what a reader should check then.
+    """
+    counts = Counter(str(commit) for commit in commits)
+    line = "- runs made at commit(s): " + ", ".join(f"{commit} ({n})" for commit, n in sorted(counts.items()))
+    if len(counts) > 1:
+        line += (
+            " (runs are reused across commits while their inputs match; the code is not in the cache key, so "
+            "a run redone at the current commit should reproduce its cached result)"
+        )
+    return line
 
 
 def write_report(path: str | os.PathLike, text: str) -> None:

@@ -39,7 +39,7 @@ from typing import Any
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stats  # noqa: E402
 from adherence_map import estimate_text  # noqa: E402
-from common import provenance, provenance_markdown  # noqa: E402
+from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
@@ -180,13 +180,11 @@ def write_report(
     prefix = "dynamic_compliance" if preset_name == "full" else f"dynamic_compliance_{preset_name}"
     runs = runs_table(results)
     runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
-    commits = sorted(set(runs["commit"])) if len(runs) else []
     lines = [
         f"# Dynamic compliance on {ENV_ID} (preset `{preset_name}`)",
         "",
         provenance_markdown(run_provenance).rstrip(),
-        f"- runs made at commit(s): {', '.join(commits)}"
-        + (" (MIXED: rerun the older runs before drawing conclusions)" if len(commits) > 1 else ""),
+        run_commits_markdown(result["commit"] for result in results),
         "",
         f"Drivers: config key `compliance` of {ENV_ID} (theta {PAPER_THETA}). Tuned hyperparameters "
         f"(`zoo_configs/{budget.zoo_set}/`), {budget.n_timesteps} training steps; final models on "

@@ -42,7 +42,7 @@ import numpy as np
 BENCHMARKS = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, BENCHMARKS)
 import stats  # noqa: E402
-from common import provenance, provenance_markdown  # noqa: E402
+from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
 
 from sb3_adherence.contract import (  # noqa: E402
     BASELINE_ACTION,
@@ -771,8 +771,8 @@ def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: di
         f"# Paper table on {ENV_ID} (preset `{preset_name}`)",
         "",
         provenance_markdown(run_provenance).rstrip(),
-        f"- training runs: {trained['run_seconds'].sum() / 60:.1f} CPU-min in all; made at commit(s) "
-        f"{', '.join(sorted(set(tested['commit'])))}",
+        f"- training runs: {trained['run_seconds'].sum() / 60:.1f} CPU-min in all",
+        run_commits_markdown(tested["commit"]),
         "",
         f"True theta {PAPER_THETA}; {n_timesteps} training steps per run with the `zoo_configs/{budget.zoo_set}/` "
         f"hyperparameters; {int(seeds.drop('baseline').min())} training seeds per method; {budget.n_test_episodes} "

@@ -43,7 +43,7 @@ from stable_baselines3 import DQN
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stats  # noqa: E402
-from common import provenance, provenance_markdown  # noqa: E402
+from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
@@ -598,8 +598,8 @@ def main(argv: list[str] | None = None) -> None:
         f"# Structural edge of the executed-action Q on {ENV_ID} (preset `{args.preset}`)",
         "",
         provenance_markdown(run_provenance).rstrip(),
-        f"- runs: {len(results)}, {cpu_minutes:.0f} CPU-min in all; made at commit(s) "
-        f"{', '.join(sorted({str(r.get('commit')) for r in results}))}",
+        f"- runs: {len(results)}, {cpu_minutes:.0f} CPU-min in all",
+        run_commits_markdown(result.get("commit") for result in results),
         "",
         f"Tuned hyperparameters (`zoo_configs/{preset.budget.zoo_set}/`), {preset.budget.n_timesteps} steps for every "
         f"online training; {preset.n_seeds} training seeds ({preset.first_seed}+) per method; learning curves on "

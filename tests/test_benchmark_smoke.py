@@ -78,3 +78,13 @@ def test_compliance_drift_benchmark_runs_on_a_short_drift(tmp_path):
     # One row per method, each phase's error as mean [CI] across the two seeds.
     rows = [line for line in result.stdout.splitlines() if line.startswith(("| constant", "| contextual"))]
     assert len(rows) == 5 and all("(n=2)" in row for row in rows)
+
+
+def test_a_report_names_every_commit_of_its_runs_with_their_count():
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    from common import run_commits_markdown
+
+    assert run_commits_markdown(["abc1234"] * 3) == "- runs made at commit(s): abc1234 (3)"
+    mixed = run_commits_markdown(["bbb2222", "abc1234", "bbb2222"])
+    assert mixed.startswith("- runs made at commit(s): abc1234 (1), bbb2222 (2) (")
+    assert "should reproduce" in mixed
