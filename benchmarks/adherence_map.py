@@ -56,6 +56,9 @@ from paper_table import (  # noqa: E402
 METHOD_A, METHOD_B = "adherence_dqn", "regular_dqn"
 PAPER_HP_METHODS = ("regular_dqn_paper_hp", "adherence_dqn_paper_hp")
 PRIOR_METHOD = "adherence_dqn_initial_theta_0.9"
+#: Ranges of theta over which P(A > B) is also reported as one estimate: low compliance, where theory says
+#: adherence-awareness pays most, and high compliance short of 1 (at 1 the two methods are one algorithm).
+POOLED_RANGES = {"theta <= 0.3": (0.1, 0.2, 0.3), "0.7 <= theta <= 0.9": (0.7, 0.9)}
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,21 @@ def _cells(runs: Any, thetas: tuple[float, ...], budgets: tuple[int, ...]) -> li
                 cell["improvement"] = stats.probability_of_improvement(scores_a, scores_b)
             cells.append(cell)
     return cells
+
+
+def _pooled_improvement(runs: Any, thetas: tuple[float, ...]) -> stats.Estimate | None:
+    """P(A > B) on the test episodes over ``thetas`` at once, each theta a task; None unless all have >= 2 seeds."""
+    test = stats.select(runs, split="test")
+    by_seed = {
+        method: test[test["method"] == method].pivot_table(index="seed", columns="theta", values="return")
+        for method in (METHOD_A, METHOD_B)
+    }
+    if not all(theta in table.columns for table in by_seed.values() for theta in thetas):
+        return None
+    scores = {method: table[list(thetas)].dropna().to_numpy() for method, table in by_seed.items()}
+    if min(len(matrix) for matrix in scores.values()) < 2:
+        return None
+    return stats.probability_of_improvement(scores[METHOD_A], scores[METHOD_B])
 
 
 def _sample_efficiency(runs: Any, theta: float) -> dict[str, Any] | None:
@@ -331,6 +349,16 @@ def write_report(
     import pandas as pd
 
     lines += [stats.markdown_table(pd.DataFrame(table)), ""]
+    pooled = {name: estimate for name, thetas in POOLED_RANGES.items()
+              if (estimate := _pooled_improvement(runs, thetas)) is not None}  # fmt: skip
+    if pooled:
+        lines += [
+            "P(A > B) on the test episodes over a range of theta at once (rliable's average over tasks of each "
+            "theta's P(A > B); the bootstrap resamples each theta's seeds on their own):",
+            "",
+            *(f"- {name}: {estimate.format()} (n = {estimate.n} seeds per theta)" for name, estimate in pooled.items()),
+            "",
+        ]
     efficiency = {theta: e for theta in present_thetas if (e := _sample_efficiency(runs, theta)) is not None}
     lines += [
         "## Sample efficiency (validation curves)",

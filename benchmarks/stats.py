@@ -86,13 +86,15 @@ def _seeded_global_rng(seed: int) -> Iterator[np.random.RandomState]:
 def _as_runs(scores: np.ndarray) -> np.ndarray:
     """Per-run scores as rliable's (runs, tasks) matrix, NaN runs left out.
 
-    (A run whose drives all crashed has no travel time.)
+    One score per run (any shape but 2-D) is one task; a 2-D array is already (runs, tasks), and the bootstrap
+    resamples the runs of each task on their own. (A run whose drives all crashed has no travel time.)
     """
-    scores = np.asarray(scores, dtype=float).reshape(-1)
-    scores = scores[np.isfinite(scores)]
+    scores = np.asarray(scores, dtype=float)
+    scores = scores if scores.ndim == 2 else scores.reshape(-1, 1)
+    scores = scores[np.isfinite(scores).all(axis=1)]
     if len(scores) == 0:
         raise ValueError("No finite per-run score to aggregate: every run is missing or NaN.")
-    return scores[:, None]
+    return scores
 
 
 def _interval(scores: np.ndarray | tuple[np.ndarray, ...], func: Callable, seed: int, reps: int) -> tuple[float, ...]:
@@ -130,7 +132,10 @@ def difference(
 def probability_of_improvement(
     scores_a: np.ndarray, scores_b: np.ndarray, seed: int = SEED, reps: int | None = None
 ) -> Estimate:
-    """P(A > B): the probability that a run of A scores above a run of B (ties count half), with its CI."""
+    """P(A > B): the probability that a run of A scores above a run of B (ties count half), with its CI.
+
+    With (runs, tasks) arrays, rliable's average over the tasks of each task's P(A > B).
+    """
     runs_a, runs_b = _as_runs(scores_a), _as_runs(scores_b)
     func = lambda a, b: np.array([metrics.probability_of_improvement(a, b)])  # noqa: E731
     estimate = _interval((runs_a, runs_b), func, seed, reps or REPS)

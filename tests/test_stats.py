@@ -59,6 +59,16 @@ def test_identical_distributions_give_probability_one_half():
     assert not stats.difference(normal_runs(0.0, 20, 4), normal_runs(0.0, 20, 5), reps=REPS).excludes(0.0)
 
 
+def test_probability_of_improvement_over_several_tasks_averages_the_tasks():
+    # Task 1: A's runs all beat B's (P = 1); task 2: the same runs for both (P = 0.5). Averaged: 0.75.
+    better, worse, same = normal_runs(5.0, 10, 7), normal_runs(0.0, 10, 8), normal_runs(0.0, 10, 9)
+    pooled = stats.probability_of_improvement(
+        np.column_stack([better, same]), np.column_stack([worse, same.copy()]), reps=REPS
+    )
+    assert pooled.point == pytest.approx(0.75) and pooled.n == 10
+    assert pooled.low <= 0.75 <= pooled.high
+
+
 def test_bootstrap_is_reproducible_and_leaves_the_global_rng_alone():
     scores = normal_runs(0.0, 10, 6)
     np.random.seed(123)
