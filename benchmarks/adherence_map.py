@@ -94,6 +94,18 @@ MAP_PRESETS = {
         (0.5,),
         first_seed=100,
     ),
+    # The sample-efficiency question at low compliance with 100 validation episodes per curve point instead of 20:
+    # the same training seeds as `full` (so the same training runs) and its test episodes.
+    "dense_validation": MapPreset(
+        Budget(
+            "tuned", 40_000, 100, 100, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000), test_seed_start=4_000_000
+        ),
+        (0.1, 0.3),
+        10,
+        (),
+        (),
+        first_seed=100,
+    ),
     # Every kind of run, a few hundred steps each (with gradient steps from step 50), for the test suite.
     "tiny": MapPreset(
         Budget(
