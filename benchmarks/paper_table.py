@@ -180,6 +180,12 @@ METHODS: dict[str, Method] = {
     "regular_dqn_paper_hp": Method("Regular DQN (paper hyperparameters)", "dqn", zoo_set="paper"),
     "adherence_dqn_paper_hp": Method("AdherenceDQN (paper hyperparameters)", "adherence_dqn", zoo_set="paper"),
     "adherence_dqn_initial_theta_0.9": Method("AdherenceDQN (theta_hat from 0.9)", "adherence_dqn", initial_theta=0.9),
+    # Of the algorithm variants (benchmarks/algorithm_variants.py): double Q for both, exploration for AdherenceDQN.
+    "regular_dqn_double": Method("Regular DQN (double Q)", "dqn", overrides=(("double_q", True),)),
+    "adherence_dqn_double": Method("AdherenceDQN (double Q)", "adherence_dqn", overrides=(("double_q", True),)),
+    "adherence_dqn_informative_exploration": Method(
+        "AdherenceDQN (informative exploration)", "adherence_dqn", overrides=(("exploration", "informative"),)
+    ),
     # Of the dynamic-compliance benchmark (benchmarks/dynamic_compliance.py):
     "adherence_dqn_contextual": Method(
         "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
@@ -330,7 +336,7 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
     import torch as th
     from stable_baselines3 import DQN
 
-    from sb3_adherence import AdherenceDQN
+    from sb3_adherence import AdherenceDQN, DoubleDQN
 
     th.set_num_threads(1)  # runs go in parallel, one per core
     method = spec.definition
@@ -348,7 +354,8 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
             kwargs["initial_theta"] = method.initial_theta
         algorithm_class: type = AdherenceDQN
     else:
-        algorithm_class = DQN
+        # double_q is AdherenceDQN's option; for SB3's DQN it means the same change, DoubleDQN.
+        algorithm_class = DoubleDQN if kwargs.pop("double_q", False) else DQN
     model = algorithm_class("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
 

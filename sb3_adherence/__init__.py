@@ -11,6 +11,7 @@ from sb3_adherence.buffers import AdherenceDictReplayBuffer, AdherenceReplayBuff
 from sb3_adherence.compliance import HumanComplianceWrapper, SimulatedDriver
 from sb3_adherence.compliance_model import ComplianceNet
 from sb3_adherence.contract import AdherenceInfoError
+from sb3_adherence.double_dqn import DoubleDQN
 from sb3_adherence.estimator import ComplianceEstimator
 from sb3_adherence.human_compliance import (
     ConstantCompliance,
@@ -41,6 +42,7 @@ __all__ = [
     "ComplianceNet",
     "ConstantCompliance",
     "ContextualCompliance",
+    "DoubleDQN",
     "DriftingCompliance",
     "HumanCompliance",
     "HumanComplianceWrapper",

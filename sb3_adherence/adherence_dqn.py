@@ -8,6 +8,9 @@ Q is learnt on the EXECUTED action, and the value of the next state mixes the tw
     B(x') = Q_target(x', next_baseline_action)                 (baseline_target="sampled", the paper's form)
           = sum_a p_b(a | x') * Q_target(x', a)                (baseline_target="expected", lower variance)
 
+With ``double_q=True`` the greedy term is ``Q_target(x', argmax_a Q(x', a))`` (double Q, see
+:mod:`sb3_adherence.double_dqn`).
+
 Acting greedily on this Q gives the best recommendation: recommending a gives theta * Q(x, a) + (1 - theta) * B(x),
 which is maximal at argmax_a Q(x, a).
 
@@ -46,6 +49,7 @@ from sb3_adherence.buffers import (
 )
 from sb3_adherence.compliance_model import COMPLIANCE_MODELS, ComplianceNet, recommendation_values
 from sb3_adherence.contract import check_discrete_action_space, check_theta
+from sb3_adherence.double_dqn import gradient_step, greedy_next_q_values
 from sb3_adherence.estimator import ComplianceEstimator
 
 if TYPE_CHECKING:
@@ -54,6 +58,7 @@ if TYPE_CHECKING:
 SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
 
 BASELINE_TARGETS = ("sampled", "expected")
+EXPLORATIONS = ("uniform", "informative")
 
 
 def _batch_size(obs_tensor: th.Tensor | dict[str, th.Tensor]) -> int:
@@ -124,6 +129,14 @@ class AdherenceDQN(DQN):
         Its calibration is logged as ``train/compliance_log_loss`` and ``train/compliance_brier``.
     :param compliance_model_kwargs: keyword arguments of the ComplianceNet (``learning_rate``, ``net_arch``, ...);
         the features extractor defaults to the policy's
+    :param double_q: pick the next state's greedy action with the online network and value it with the target
+        network (double Q, van Hasselt et al. 2016) instead of ``max_a Q_target(x', a)``;
+        :class:`sb3_adherence.DoubleDQN` is the same change to SB3's DQN
+    :param exploration: how an exploratory recommendation is drawn while collecting experience:
+        ``"uniform"`` (default, DQN's epsilon-greedy) or ``"informative"``: uniformly among the actions other than
+        the human's own choice at that step (the last step's ``next_baseline_action``; uniform at an episode's
+        first step, where it is not known yet). Recommending the human's own choice teaches nothing about the
+        compliance level, and the human executes it anyway.
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
@@ -137,6 +150,9 @@ class AdherenceDQN(DQN):
     #: Weight of :meth:`conservative_penalty` in the loss; set by :func:`sb3_adherence.learn_offline` for its
     #: gradient steps only (a class default, so models saved before it existed load unchanged).
     conservative_weight: float = 0.0
+    # Class defaults too, so that models saved before these options existed load with their behaviour.
+    double_q: bool = False
+    exploration: str = "uniform"
 
     def __init__(
         self,
@@ -173,6 +189,8 @@ class AdherenceDQN(DQN):
         exploration_decay: float | None = None,
         compliance_model: str = "constant",
         compliance_model_kwargs: dict[str, Any] | None = None,
+        double_q: bool = False,
+        exploration: str = "uniform",
         _init_setup_model: bool = True,
     ) -> None:
         if isinstance(env, str):
@@ -190,6 +208,8 @@ class AdherenceDQN(DQN):
             raise ValueError(f"baseline_target must be one of {BASELINE_TARGETS} or None, got {baseline_target!r}.")
         if exploration_decay is not None and not 0.0 < exploration_decay <= 1.0:
             raise ValueError(f"exploration_decay must be in (0, 1] (per-episode factor), got {exploration_decay!r}.")
+        if exploration not in EXPLORATIONS:
+            raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {exploration!r}.")
         if compliance_model not in COMPLIANCE_MODELS:
             raise ValueError(f"compliance_model must be one of {COMPLIANCE_MODELS}, got {compliance_model!r}.")
         if compliance_model == "contextual" and theta is not None:
@@ -239,6 +259,10 @@ class AdherenceDQN(DQN):
         self.compliance_model = compliance_model
         self.compliance_model_kwargs = {} if compliance_model_kwargs is None else dict(compliance_model_kwargs)
         self.compliance_net: ComplianceNet | None = None
+        self.double_q = bool(double_q)
+        self.exploration = exploration
+        # The human's own choice at each env's current observation, -1 where unknown (informative exploration).
+        self._next_baseline_actions: np.ndarray | None = None
 
         if _init_setup_model:
             self._setup_model()
@@ -259,6 +283,10 @@ class AdherenceDQN(DQN):
                 **self.compliance_model_kwargs,
             }
             self.compliance_net = ComplianceNet(self.observation_space, self.action_space, **kwargs).to(self.device)
+
+    def _excluded_save_params(self) -> list[str]:
+        # Belongs to the env's current step, not to the model.
+        return [*super()._excluded_save_params(), "_next_baseline_actions"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -372,6 +400,24 @@ class AdherenceDQN(DQN):
         steps = replay_buffer.last_steps  # type: ignore[attr-defined]  (an AdherenceReplayBuffer, see _setup_model)
         self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
         self.n_finished_episodes += int(np.count_nonzero(dones))
+        # After an episode's end, next_baseline_action refers to the terminal observation, not to the reset one.
+        self._next_baseline_actions = np.where(dones, -1, steps.next_baseline_actions)
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if self.exploration == "uniform" or self._next_baseline_actions is None:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        # Epsilon-greedy as in DQN.predict (every action random before learning_starts, as in SB3), but a random
+        # recommendation is one of the n - 1 actions the human would not take anyway, where that choice is known.
+        epsilon = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
+        greedy_actions, _ = self.predict(self._last_obs, deterministic=True)
+        baseline_actions = self._next_baseline_actions
+        n_actions = int(self.action_space.n)
+        other_actions = (baseline_actions + np.random.randint(1, n_actions, size=n_envs)) % n_actions
+        random_actions = np.where(baseline_actions >= 0, other_actions, np.random.randint(n_actions, size=n_envs))
+        actions = np.where(np.random.rand(n_envs) < epsilon, random_actions, greedy_actions)
+        return actions, actions
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -399,8 +445,8 @@ class AdherenceDQN(DQN):
         theta_hat = self.theta_hat
         with th.no_grad():
             next_q_values = self.q_net_target(replay_data.next_observations)
-            greedy_next_q_values = next_q_values.max(dim=1).values.reshape(-1, 1)
-            next_values = theta_hat * greedy_next_q_values
+            greedy_values = greedy_next_q_values(self, replay_data.next_observations, next_q_values, self.double_q)
+            next_values = theta_hat * greedy_values
             if theta_hat < 1.0:
                 next_values = next_values + (1.0 - theta_hat) * self._baseline_next_q_values(next_q_values, replay_data)
             return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
@@ -427,7 +473,9 @@ class AdherenceDQN(DQN):
         with th.no_grad():
             next_q_values = self.q_net_target(replay_data.next_observations)
             theta, baseline_probs = self.compliance_net.probabilities(replay_data.next_observations)
-            values = recommendation_values(next_q_values, theta, baseline_probs)
+            # With double Q the online network picks u' and the target network values it, as in the constant case.
+            selecting_q_values = self.q_net(replay_data.next_observations) if self.double_q else next_q_values
+            values = recommendation_values(selecting_q_values, theta, baseline_probs)
             recommended = values.argmax(dim=1, keepdim=True)
             theta = th.gather(theta, dim=1, index=recommended)
             next_values = theta * th.gather(next_q_values, dim=1, index=recommended) + (
@@ -457,12 +505,7 @@ class AdherenceDQN(DQN):
             loss = F.smooth_l1_loss(current_q_values, target_q_values)
             if self.conservative_weight > 0.0:
                 loss = loss + self.conservative_weight * self.conservative_penalty(q_values, replay_data)
-            losses.append(loss.item())
-
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+            losses.append(gradient_step(self, loss))
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
@@ -500,6 +543,7 @@ class AdherenceDQN(DQN):
         """
         if reset_num_timesteps:
             self.n_finished_episodes = 0
+            self._next_baseline_actions = None  # the env is reset
         final_timesteps = total_timesteps + (0 if reset_num_timesteps else self.num_timesteps)
         if final_timesteps <= self.learning_starts:
             warnings.warn(

@@ -1,0 +1,317 @@
+"""Algorithm variants where the map says adherence-awareness should pay more: chosen on validation, then replicated.
+
+The adherence map (``adherence_map.py``) shows AdherenceDQN ahead of Regular DQN at low compliance at the final
+budget, but not the small-budget lead theory predicts. Two changes are tried, each against its regular-DQN
+counterpart at equal budgets (the map's zoo files and 40k steps):
+
+- **double Q** for both methods (``AdherenceDQN(double_q=True)`` against :class:`sb3_adherence.DoubleDQN`);
+- **informative exploration** for AdherenceDQN (``exploration="informative"``: a random recommendation is never
+  the human's own choice, which it would execute anyway), against Regular DQN.
+
+Stages (``--stage``):
+
+- ``selection``: theta 0.2 and 0.3, the map's first 5 training seeds, the map's 20 validation episodes per curve
+  point. The plain pair's runs ARE the map's (same inputs, read from its cache). The rule, fixed before any
+  variant ran: a variant is chosen if the IQM of its pair difference in validation AUC (the mean validation
+  return over the budget) beats the plain pair's at both thetas; of several, the largest mean over the two thetas.
+  Only validation episodes are reported.
+- ``replication``: the chosen variant, its counterpart and the plain pair on 10 training seeds (500-509), 50
+  validation episodes per curve point and 300 test episodes, none of which any earlier result used.
+
+    python benchmarks/algorithm_variants.py --stage selection --output
+    python benchmarks/algorithm_variants.py --stage replication --output
+
+Outputs: ``algorithm_variants_<stage>.md``, ``algorithm_variants_<stage>_runs.csv`` (the tidy per-run table) and
+``algorithm_variants_<stage>_curves.png`` in ``benchmarks/results/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import stats  # noqa: E402
+from adherence_map import MAP_PRESETS, estimate_text  # noqa: E402
+from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
+from paper_table import (  # noqa: E402
+    ENV_ID,
+    METHODS,
+    Budget,
+    RunSpec,
+    add_run_arguments,
+    apply_run_arguments,
+    load_all,
+    make_specs,
+    plot_iqm_curve,
+    pyplot,
+    run_all,
+    tidy_table,
+)
+
+#: name -> (AdherenceDQN method, its regular-DQN counterpart); "plain" is the map's pair.
+PAIRS = {
+    "plain": ("adherence_dqn", "regular_dqn"),
+    "double Q": ("adherence_dqn_double", "regular_dqn_double"),
+    "informative exploration": ("adherence_dqn_informative_exploration", "regular_dqn"),
+}
+#: The pairs the replication runs (the plain pair and the selection's choice).
+REPLICATED_PAIRS = ("plain",)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """What a stage runs.
+
+    :param budget: what each run does
+    :param thetas: true compliance levels
+    :param first_seed: the training seeds are ``first_seed .. first_seed + n_seeds - 1``
+    :param n_seeds: training seeds per method and theta
+    :param pairs: the compared pairs (keys of :data:`PAIRS`)
+    :param split: the episodes the report shows: ``validation`` only (selection) or also ``test``
+    :param shared_preset: the cache folder of the plain pair's runs when they are another benchmark's (None: own)
+    """
+
+    budget: Budget
+    thetas: tuple[float, ...]
+    first_seed: int
+    n_seeds: int
+    pairs: tuple[str, ...]
+    split: str
+    shared_preset: str | None = None
+
+
+MAP_BUDGET = MAP_PRESETS["full"].budget
+STAGES = {
+    "selection": Stage(MAP_BUDGET, (0.2, 0.3), 100, 5, tuple(PAIRS), "validation", shared_preset="full"),
+    "replication": Stage(
+        Budget(
+            "tuned",
+            MAP_BUDGET.n_timesteps,
+            300,
+            50,
+            curve_timesteps=MAP_BUDGET.curve_timesteps,
+            test_seed_start=8_000_000,
+            validation_seed_start=9_000_000,
+        ),
+        (0.2, 0.3),
+        500,
+        10,
+        REPLICATED_PAIRS,
+        "test",
+    ),  # fmt: skip
+    # Every kind of run, a few hundred steps each, for the test suite.
+    "tiny": Stage(MAP_PRESETS["tiny"].budget, (0.3,), 0, 2, tuple(PAIRS), "test"),
+}
+
+
+def stage_specs(stage_name: str) -> list[RunSpec]:
+    """The runs of a stage: each pair's two methods at each theta and seed (a method shared by pairs once)."""
+    stage = STAGES[stage_name]
+    seeds = range(stage.first_seed, stage.first_seed + stage.n_seeds)
+    methods = dict.fromkeys(method for pair in stage.pairs for method in PAIRS[pair])
+    specs = []
+    for method in methods:
+        shared = stage.shared_preset is not None and method in PAIRS["plain"]
+        preset = stage.shared_preset if shared else f"algorithm_variants_{stage_name}"
+        specs += make_specs(preset, stage.budget, method, stage.thetas, seeds)
+    return specs
+
+
+# ---------------------------------------------------------------------------------------------------- reports
+
+
+def _auc(runs: Any, method: str, theta: float) -> np.ndarray:
+    """Each run's mean validation return over the budget (normalized area under its learning curve)."""
+    steps, curves = stats.run_curves(runs, "return", method=method, theta=theta, split="validation")
+    return stats.area_under_curve(steps, curves) if len(curves) and len(steps) >= 2 else np.array([])
+
+
+def _scores(runs: Any, measure: str, method: str, theta: float, budget: int) -> np.ndarray:
+    if measure == "AUC":
+        return _auc(runs, method, theta)
+    split = "test" if measure == "test" else "validation"
+    return stats.run_scores(runs, "return", method=method, theta=theta, split=split, timesteps=budget)
+
+
+def pair_rows(runs: Any, stage: Stage) -> list[dict[str, Any]]:
+    """Per pair, theta and measure: A - B (IQM difference [95% CI]) and P(A > B)."""
+    budget = stage.budget.curve_timesteps[-1]
+    measures = ("AUC", "final validation", *(("test",) if stage.split == "test" else ()))
+    rows = []
+    for pair in stage.pairs:
+        method_a, method_b = PAIRS[pair]
+        for theta in stage.thetas:
+            for measure in measures:
+                a, b = (_scores(runs, measure, m, theta, budget) for m in (method_a, method_b))
+                row = {"pair": pair, "theta": theta, "measure": measure, "n (A/B)": f"{len(a)}/{len(b)}"}
+                if len(a) >= 2 and len(b) >= 2:
+                    row["difference"] = stats.difference(a, b)
+                    row["improvement"] = stats.probability_of_improvement(a, b)
+                rows.append(row)
+    return rows
+
+
+def selection_choice(rows: list[dict[str, Any]], thetas: tuple[float, ...]) -> str:
+    """The pre-registered rule: the pair whose AUC difference beats the plain pair's at every theta, or ``none``.
+
+    Of several such pairs, the one with the largest mean difference over the thetas.
+    """
+    auc = {(r["pair"], r["theta"]): r["difference"].point for r in rows if r["measure"] == "AUC" and "difference" in r}
+    better = {
+        pair: float(np.mean([auc[(pair, t)] for t in thetas]))
+        for pair in {pair for pair, _ in auc} - {"plain"}
+        if all((pair, t) in auc and (("plain", t) in auc) and auc[(pair, t)] > auc[("plain", t)] for t in thetas)
+    }
+    return max(better, key=better.get) if better else "none"
+
+
+def method_rows(runs: Any, stage: Stage) -> list[dict[str, Any]]:
+    """Every method's own IQM return [95% CI] per theta: validation AUC and final point, and test if shown."""
+    budget = stage.budget.curve_timesteps[-1]
+    rows = []
+    for method in dict.fromkeys(m for pair in stage.pairs for m in PAIRS[pair]):
+        for theta in stage.thetas:
+            auc = _auc(runs, method, theta)
+            final = _scores(runs, "final validation", method, theta, budget)
+            row = {
+                "method": METHODS[method].label,
+                "theta": f"{theta:g}",
+                "n": len(final),
+                "validation AUC": stats.aggregate(auc).format() if len(auc) >= 2 else "n/a",
+                f"validation at {budget / 1000:g}k": stats.aggregate(final).format() if len(final) >= 2 else "n/a",
+            }
+            if stage.split == "test":
+                test = _scores(runs, "test", method, theta, budget)
+                row["test"] = stats.aggregate(test).format() if len(test) >= 2 else "n/a"
+            rows.append(row)  # fmt: skip
+    return rows
+
+
+def sample_efficiency_rows(runs: Any, stage: Stage) -> list[dict[str, Any]]:
+    """Per pair and theta: the steps A's IQM validation curve needs to reach B's final IQM, over the budget."""
+    rows = []
+    for pair in stage.pairs:
+        method_a, method_b = PAIRS[pair]
+        for theta in stage.thetas:
+            steps, curves_a = stats.run_curves(runs, "return", method=method_a, theta=theta, split="validation")
+            _, curves_b = stats.run_curves(runs, "return", method=method_b, theta=theta, split="validation")
+            if min(len(curves_a), len(curves_b)) >= 2 and len(steps) >= 2:
+                needed = stats.sample_efficiency(steps, curves_a, curves_b)
+                ratio = stats.Estimate(*(v / steps[-1] for v in (needed.point, needed.low, needed.high)), needed.n)
+                rows.append({"pair": pair, "theta": f"{theta:g}", "steps needed / budget": ratio.format()})
+    return rows
+
+
+def plot_curves(path: str, runs: Any, stage: Stage) -> None:
+    """IQM validation curves of every method, per theta (band: 95% CI across seeds)."""
+    plt = pyplot()
+    figure, axes = plt.subplots(1, len(stage.thetas), figsize=(5.5 * len(stage.thetas), 4.2), squeeze=False)
+    for axis, theta in zip(axes[0], stage.thetas, strict=True):
+        for method in dict.fromkeys(m for pair in stage.pairs for m in PAIRS[pair]):
+            plot_iqm_curve(axis, runs, METHODS[method].label, method=method, theta=theta)
+        axis.set(title=f"theta = {theta:g}", xlabel="training steps", ylabel="validation return (IQM)")
+        axis.legend(fontsize=7)
+    figure.suptitle("Algorithm variants: learning curves (band: 95% CI across seeds)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def write_report(output_dir: str, stage_name: str, results: list[dict[str, Any]], run_provenance: dict[str, str],
+                 timing: str) -> str:  # fmt: skip
+    """The tidy CSV, the markdown and the curves of a stage; return the markdown."""
+    import pandas as pd
+
+    stage = STAGES[stage_name]
+    prefix = f"algorithm_variants_{stage_name}"
+    runs = tidy_table(results)
+    if stage.split == "validation":
+        runs = runs[runs["split"] == "validation"]  # the selection never looks at test episodes
+    runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
+    pairs = pair_rows(runs, stage)
+    table = [{**{k: v for k, v in row.items() if k not in ("difference", "improvement")},
+              "IQM A - B": row["difference"].format() if "difference" in row else "n/a (< 2 seeds)",
+              "CI excludes 0": ("yes" if row["difference"].excludes(0.0) else "no") if "difference" in row else "",
+              "P(A > B)": row["improvement"].format() if "improvement" in row else ""} for row in pairs]  # fmt: skip
+    lines = [
+        f"# Algorithm variants on {ENV_ID}, stage `{stage_name}`",
+        "",
+        provenance_markdown(run_provenance).rstrip(),
+        run_commits_markdown(result["commit"] for result in results),
+        "",
+        f"Tuned hyperparameters, {stage.budget.n_timesteps} training steps, thetas {list(stage.thetas)}, training "
+        f"seeds {stage.first_seed}-{stage.first_seed + stage.n_seeds - 1}; learning curves on "
+        f"{stage.budget.n_validation_episodes} validation episodes per point "
+        f"(seeds {stage.budget.validation_seed_start}+)"
+        + (f", final models on {stage.budget.n_test_episodes} test episodes (seeds {stage.budget.test_seed_start}+)"
+           if stage.split == "test" else "; test episodes not shown (selection)")
+        + ". Episodes averaged within each run; IQM and 95% stratified-bootstrap CIs across training seeds "
+        f"(rliable). AUC: each run's mean validation return over the budget. Per-run table: [{prefix}_runs.csv]"
+        f"({prefix}_runs.csv).",
+        "",
+        "## Pairs: A (AdherenceDQN variant) - B (its regular-DQN counterpart)",
+        "",
+        *(f"- {name}: A = {METHODS[PAIRS[name][0]].label}, B = {METHODS[PAIRS[name][1]].label}"
+          for name in stage.pairs),
+        "",
+        stats.markdown_table(pd.DataFrame(table)),
+        "",
+    ]  # fmt: skip
+    if stage_name == "selection":
+        choice = selection_choice(pairs, stage.thetas)
+        lines += [f"**Choice by the pre-registered rule** (module docstring): {choice}", ""]
+    efficiency = sample_efficiency_rows(runs, stage)
+    lines += [
+        "## Every method: IQM return [95% CI]",
+        "",
+        stats.markdown_table(pd.DataFrame(method_rows(runs, stage))),
+        "",
+        "## Sample efficiency: steps A's IQM validation curve needs to reach B's final IQM, over the budget",
+        "",
+        stats.markdown_table(pd.DataFrame(efficiency)) if efficiency else "Not enough runs yet.",
+        "",
+        "## Time",
+        "",
+        timing,
+        "",
+    ]  # fmt: skip
+    plot_curves(os.path.join(output_dir, f"{prefix}_curves.png"), runs, stage)
+    markdown = "\n".join(lines)
+    with open(os.path.join(output_dir, f"{prefix}.md"), "w") as file:
+        file.write(markdown)
+    return markdown
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run a stage from the command line (cached as it goes) and report on its runs."""
+    parser = argparse.ArgumentParser(description="AdherenceDQN variants against their regular-DQN counterparts.")
+    parser.add_argument("--stage", choices=sorted(STAGES), default="selection")
+    parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    cache_dir, output_dir = apply_run_arguments(args)
+    started = time.perf_counter()
+    run_provenance = provenance()
+
+    specs = stage_specs(args.stage)
+    if not args.estimate_only:
+        run_all(specs, cache_dir, args.workers, args.executor, args.address, run_provenance)
+    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
+    results, missing = load_all(specs, cache_dir)
+    timing = estimate_text(results, specs, missing, args.workers, what="stage") if results else "No run yet."
+    print(timing)
+    if results:
+        os.makedirs(output_dir, exist_ok=True)
+        print(write_report(output_dir, args.stage, results, run_provenance, timing))
+        print(f"Reports in {output_dir}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""benchmarks/algorithm_variants.py: which runs each stage makes and reuses, the selection rule, the models built."""
+
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+import algorithm_variants  # noqa: E402
+import stats  # noqa: E402
+from adherence_map import map_specs  # noqa: E402
+from paper_table import build_model, inputs_fingerprint  # noqa: E402
+
+from sb3_adherence import AdherenceDQN, DoubleDQN  # noqa: E402
+
+
+def test_selection_reuses_the_maps_runs_of_the_plain_pair_and_runs_the_variants_apart():
+    specs = algorithm_variants.stage_specs("selection")
+    map_runs = {(s.method, s.theta, s.seed): inputs_fingerprint(s) for s in map_specs("full")}
+    plain = [s for s in specs if s.method in algorithm_variants.PAIRS["plain"]]
+    assert plain and all(s.preset == "full" for s in plain)
+    assert all(map_runs[(s.method, s.theta, s.seed)] == inputs_fingerprint(s) for s in plain)
+    variants = [s for s in specs if s not in plain]
+    assert {s.preset for s in variants} == {"algorithm_variants_selection"}
+    # 3 variant methods (regular_dqn is shared by two pairs and run once), 2 thetas, 5 seeds.
+    assert len(variants) == 3 * 2 * 5 and len(set(variants)) == len(variants)
+
+
+def test_replication_uses_seeds_and_episodes_no_other_benchmark_used():
+    stage = algorithm_variants.STAGES["replication"]
+    others = [s for s in map_specs("full")]
+    assert stage.first_seed > max(s.seed for s in others)
+    assert stage.budget.test_seed_start not in {s.budget.test_seed_start for s in others}
+    assert stage.budget.validation_seed_start != others[0].budget.validation_seed_start
+
+
+def row(pair, theta, point):
+    difference = stats.Estimate(point, point - 1, point + 1, 5)
+    return {"pair": pair, "theta": theta, "measure": "AUC", "difference": difference}
+
+
+@pytest.mark.parametrize(
+    ("double", "exploration", "expected"),
+    [((3.0, 3.0), (2.0, 2.0), "double Q"), ((3.0, 0.0), (2.0, 2.0), "informative exploration"),
+     ((0.0, 0.5), (0.5, 0.0), "none")],
+)  # fmt: skip
+def test_selection_rule_needs_a_gain_over_the_plain_pair_at_every_theta(double, exploration, expected):
+    rows = [row("plain", 0.2, 1.0), row("plain", 0.3, 1.0)]
+    rows += [row("double Q", t, v) for t, v in zip((0.2, 0.3), double, strict=True)]
+    rows += [row("informative exploration", t, v) for t, v in zip((0.2, 0.3), exploration, strict=True)]
+    assert algorithm_variants.selection_choice(rows, (0.2, 0.3)) == expected
+
+
+def test_each_variant_builds_the_model_it_names():
+    specs = {s.method: s for s in algorithm_variants.stage_specs("tiny") if s.seed == 0}
+    regular_double = build_model(specs["regular_dqn_double"])[0]
+    assert type(regular_double) is DoubleDQN
+    adherence_double = build_model(specs["adherence_dqn_double"])[0]
+    assert isinstance(adherence_double, AdherenceDQN) and adherence_double.double_q
+    informative = build_model(specs["adherence_dqn_informative_exploration"])[0]
+    assert informative.exploration == "informative" and not informative.double_q
