@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stats  # noqa: E402
-from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
+from common import provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
@@ -43,12 +42,10 @@ from paper_table import (  # noqa: E402
     Budget,
     RunSpec,
     add_run_arguments,
-    apply_run_arguments,
-    load_all,
     make_specs,
     plot_iqm_curve,
     pyplot,
-    run_all,
+    run_and_report,
     tidy_table,
 )
 
@@ -474,22 +471,16 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--thetas must be among the preset's thetas {preset.thetas}, got {args.thetas}.")
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}.")
-    cache_dir, output_dir = apply_run_arguments(args)
-    started = time.perf_counter()
-    run_provenance = provenance()
-
     to_run = map_specs(args.preset, tuple(args.thetas) if args.thetas else None, args.seeds, args.methods)
-    if not args.estimate_only:
-        run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
-    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
     all_specs = list(dict.fromkeys(map_specs(args.preset) + to_run))
-    results, missing = load_all(all_specs, cache_dir)
-    timing = timing_report(results, all_specs, missing, args.full_map_cores) if results else "No run yet."
-    print(timing)
-    if results:
-        os.makedirs(output_dir, exist_ok=True)
-        print(write_report(output_dir, args.preset, results, run_provenance, timing))
-        print(f"Reports in {output_dir}")
+    run_and_report(
+        args, to_run, all_specs,
+        lambda results, missing: timing_report(results, all_specs, missing, args.full_map_cores),
+        lambda output_dir, results, run_provenance, timing: write_report(
+            output_dir, args.preset, results, run_provenance, timing
+        ),
+        args.estimate_only,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

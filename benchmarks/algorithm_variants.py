@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,19 +38,17 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stats  # noqa: E402
 from adherence_map import MAP_PRESETS, estimate_text  # noqa: E402
-from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
+from common import provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
     Budget,
     RunSpec,
     add_run_arguments,
-    apply_run_arguments,
-    load_all,
     make_specs,
     plot_iqm_curve,
     pyplot,
-    run_all,
+    run_and_report,
     tidy_table,
 )
 
@@ -296,21 +293,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    cache_dir, output_dir = apply_run_arguments(args)
-    started = time.perf_counter()
-    run_provenance = provenance()
-
     specs = stage_specs(args.stage)
-    if not args.estimate_only:
-        run_all(specs, cache_dir, args.workers, args.executor, args.address, run_provenance)
-    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
-    results, missing = load_all(specs, cache_dir)
-    timing = estimate_text(results, specs, missing, args.workers, what="stage") if results else "No run yet."
-    print(timing)
-    if results:
-        os.makedirs(output_dir, exist_ok=True)
-        print(write_report(output_dir, args.stage, results, run_provenance, timing))
-        print(f"Reports in {output_dir}")
+    run_and_report(
+        args, specs, specs,
+        lambda results, missing: estimate_text(results, specs, missing, args.workers, what="stage"),
+        lambda output_dir, results, run_provenance, timing: write_report(
+            output_dir, args.stage, results, run_provenance, timing
+        ),
+        args.estimate_only,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -32,14 +32,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from dataclasses import dataclass
 from typing import Any
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import stats  # noqa: E402
 from adherence_map import estimate_text  # noqa: E402
-from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
+from common import provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
@@ -47,10 +46,8 @@ from paper_table import (  # noqa: E402
     Budget,
     RunSpec,
     add_run_arguments,
-    apply_run_arguments,
-    load_all,
     make_specs,
-    run_all,
+    run_and_report,
     tidy_table,
 )
 
@@ -217,20 +214,15 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}.")
-    cache_dir, output_dir = apply_run_arguments(args)
-    started = time.perf_counter()
-    run_provenance = provenance()
-
     to_run = dynamic_specs(args.preset, args.drivers, args.seeds, args.methods)
-    run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
-    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
-    all_specs = list(dict.fromkeys(dynamic_specs(args.preset) + to_run))
-    results, missing = load_all(all_specs, cache_dir)
-    timing = estimate_text(results, dynamic_specs("full"), missing, args.estimate_cores, "full benchmark")
-    print(timing)
-    os.makedirs(output_dir, exist_ok=True)
-    print(write_report(output_dir, args.preset, results, run_provenance, timing))
-    print(f"Reports in {output_dir}")
+    run_and_report(
+        args, to_run, dynamic_specs(args.preset),
+        lambda results, missing: estimate_text(results, dynamic_specs("full"), missing, args.estimate_cores,
+                                               "full benchmark"),
+        lambda output_dir, results, run_provenance, timing: write_report(
+            output_dir, args.preset, results, run_provenance, timing
+        ),
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -944,6 +944,36 @@ def apply_run_arguments(args: argparse.Namespace) -> tuple[str, str]:
     return RESULTS, RESULTS if args.output else SCRATCH
 
 
+def run_and_report(
+    args: argparse.Namespace,
+    to_run: list[RunSpec],
+    all_specs: list[RunSpec],
+    timing: Callable[[list[dict[str, Any]], list[RunSpec]], str],
+    report: Callable[[str, list[dict[str, Any]], dict[str, str], str], str],
+    estimate_only: bool = False,
+) -> None:
+    """The end of a resumable benchmark's ``main``: run ``to_run``, then report on every cached run of ``all_specs``.
+
+    :param args: the parsed options of :func:`add_run_arguments`
+    :param timing: ``(cached results, missing specs) -> text`` on the time taken and still needed
+    :param report: ``(output dir, results, provenance, timing text) -> markdown``; it writes the report files
+    :param estimate_only: run nothing, only report
+    """
+    cache_dir, output_dir = apply_run_arguments(args)
+    started = time.perf_counter()
+    run_provenance = provenance()  # the code that runs is the code at the start
+    if not estimate_only:
+        run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
+    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
+    results, missing = load_all(list(dict.fromkeys(all_specs + to_run)), cache_dir)
+    timing_text = timing(results, missing) if results else "No run yet."
+    print(timing_text)
+    if results:
+        os.makedirs(output_dir, exist_ok=True)
+        print(report(output_dir, results, run_provenance, timing_text))
+        print(f"Reports in {output_dir}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark from the command line."""
     parser = argparse.ArgumentParser(description="Reproduce the paper's Table II on LaneChange-v0.")
