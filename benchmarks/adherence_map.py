@@ -350,10 +350,7 @@ def write_report(
     for cell in cells:
         table.append({
             "theta": f"{cell['theta']:g}", "split": cell["split"], "steps": cell["timesteps"],
-            "n (A/B)": f"{cell['n_a']}/{cell['n_b']}",
-            "IQM difference": cell["difference"].format() if "difference" in cell else "n/a (< 2 seeds)",
-            "CI excludes 0": ("yes" if cell["difference"].excludes(0.0) else "no") if "difference" in cell else "",
-            "P(A > B)": cell["improvement"].format() if "improvement" in cell else "",
+            "n (A/B)": f"{cell['n_a']}/{cell['n_b']}", **stats.comparison_columns(cell),
         })  # fmt: skip
     import pandas as pd
 

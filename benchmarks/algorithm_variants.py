@@ -234,9 +234,7 @@ def write_report(output_dir: str, stage_name: str, results: list[dict[str, Any]]
     runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
     pairs = pair_rows(runs, stage)
     table = [{**{k: v for k, v in row.items() if k not in ("difference", "improvement")},
-              "IQM A - B": row["difference"].format() if "difference" in row else "n/a (< 2 seeds)",
-              "CI excludes 0": ("yes" if row["difference"].excludes(0.0) else "no") if "difference" in row else "",
-              "P(A > B)": row["improvement"].format() if "improvement" in row else ""} for row in pairs]  # fmt: skip
+              **stats.comparison_columns(row, "IQM A - B")} for row in pairs]  # fmt: skip
     lines = [
         f"# Algorithm variants on {ENV_ID}, stage `{stage_name}`",
         "",

@@ -23,6 +23,7 @@ import contextlib
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -67,6 +68,21 @@ class Estimate:
         if self.n < 2:
             return f"{self.point:.{digits}f}"
         return f"{self.point:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
+
+
+def comparison_columns(comparison: dict[str, Any], difference_label: str = "IQM difference") -> dict[str, str]:
+    """Table columns of an A-against-B comparison: the difference, whether its CI excludes 0, and P(A > B).
+
+    :param comparison: holds ``difference`` and ``improvement`` Estimates, or neither (fewer than 2 runs)
+    """
+    if "difference" not in comparison:
+        return {difference_label: "n/a (< 2 seeds)", "CI excludes 0": "", "P(A > B)": ""}
+    difference = comparison["difference"]
+    return {
+        difference_label: difference.format(),
+        "CI excludes 0": "yes" if difference.excludes(0.0) else "no",
+        "P(A > B)": comparison["improvement"].format(),
+    }
 
 
 @contextlib.contextmanager

@@ -161,3 +161,13 @@ def test_tidy_table_selection_gives_one_score_per_run_and_whole_curves():
     np.testing.assert_allclose(steps, [100, 200])
     np.testing.assert_allclose(curves, [[0, 1], [1, 2], [2, 3]])
     assert stats.markdown_table(runs.head(1)).splitlines()[1] == "|---|---|---|---|---|---|"
+
+
+def test_comparison_columns_say_whether_the_ci_excludes_zero_and_mark_missing_runs():
+    comparison = {"difference": stats.Estimate(1.5, 0.2, 3.0, 5), "improvement": stats.Estimate(0.8, 0.6, 0.95, 5)}
+    assert stats.comparison_columns(comparison) == {
+        "IQM difference": "1.50 [0.20, 3.00]", "CI excludes 0": "yes", "P(A > B)": "0.80 [0.60, 0.95]"
+    }  # fmt: skip
+    straddling = {**comparison, "difference": stats.Estimate(1.5, -0.2, 3.0, 5)}
+    assert stats.comparison_columns(straddling, "A - B")["CI excludes 0"] == "no"
+    assert stats.comparison_columns({})["IQM difference"] == "n/a (< 2 seeds)"
