@@ -1,8 +1,10 @@
 """benchmarks/algorithm_variants.py: which runs each stage makes and reuses, the selection rule, the models built."""
 
 import os
+import subprocess
 import sys
 
+import pandas as pd
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
@@ -59,3 +61,24 @@ def test_each_variant_builds_the_model_it_names():
     assert isinstance(adherence_double, AdherenceDQN) and adherence_double.double_q
     informative = build_model(specs["adherence_dqn_informative_exploration"])[0]
     assert informative.exploration == "informative" and not informative.double_q
+
+
+def test_tiny_stage_runs_every_variant_end_to_end_and_reports_from_its_cache(tmp_path):
+    command = [sys.executable, "benchmarks/algorithm_variants.py", "--stage", "tiny", "--results-dir", str(tmp_path),
+               "--bootstrap-reps", "100"]  # fmt: skip
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    result = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=500)
+    assert result.returncode == 0, result.stderr[-3000:]
+    cache = tmp_path / "runs" / "algorithm_variants_tiny"
+    made = {name: os.path.getmtime(cache / name) for name in os.listdir(cache)}
+    assert len(made) == 5 * 2  # 5 methods (regular_dqn shared by two pairs), 2 seeds
+
+    runs = pd.read_csv(tmp_path / "algorithm_variants_tiny_runs.csv")
+    assert set(runs["method"]) == {m for pair in algorithm_variants.PAIRS.values() for m in pair}
+    assert set(runs["split"]) == {"validation", "test"} and {"commit", "command", "machine"} <= set(runs.columns)
+    report = (tmp_path / "algorithm_variants_tiny.md").read_text()
+    assert all(f"| {pair} | 0.3 | AUC |" in report for pair in algorithm_variants.PAIRS)
+    assert (tmp_path / "algorithm_variants_tiny_curves.png").stat().st_size > 0
+
+    again = subprocess.run([*command, "--estimate-only"], cwd=root, capture_output=True, text=True, timeout=200)
+    assert again.returncode == 0 and {name: os.path.getmtime(cache / name) for name in made} == made
