@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pandas as pd
+from timeouts import BENCHMARK_TIMEOUT_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -12,7 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def run_map(results_dir, *extra):
     command = [sys.executable, "benchmarks/adherence_map.py", "--preset", "tiny", "--results-dir", str(results_dir),
                "--bootstrap-reps", "100", *extra]  # fmt: skip
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=400)
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     return result
 

@@ -12,6 +12,7 @@ import algorithm_variants  # noqa: E402
 import stats  # noqa: E402
 from adherence_map import map_specs  # noqa: E402
 from paper_table import build_model, inputs_fingerprint  # noqa: E402
+from timeouts import BENCHMARK_TIMEOUT_S
 
 from sb3_adherence import AdherenceDQN, DoubleDQN  # noqa: E402
 
@@ -67,7 +68,7 @@ def test_tiny_stage_runs_every_variant_end_to_end_and_reports_from_its_cache(tmp
     command = [sys.executable, "benchmarks/algorithm_variants.py", "--stage", "tiny", "--results-dir", str(tmp_path),
                "--bootstrap-reps", "100"]  # fmt: skip
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    result = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=500)
+    result = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     cache = tmp_path / "runs" / "algorithm_variants_tiny"
     made = {name: os.path.getmtime(cache / name) for name in os.listdir(cache)}
@@ -80,5 +81,7 @@ def test_tiny_stage_runs_every_variant_end_to_end_and_reports_from_its_cache(tmp
     assert all(f"| {pair} | 0.3 | AUC |" in report for pair in algorithm_variants.PAIRS)
     assert (tmp_path / "algorithm_variants_tiny_curves.png").stat().st_size > 0
 
-    again = subprocess.run([*command, "--estimate-only"], cwd=root, capture_output=True, text=True, timeout=200)
+    again = subprocess.run(
+        [*command, "--estimate-only"], cwd=root, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S
+    )
     assert again.returncode == 0 and {name: os.path.getmtime(cache / name) for name in made} == made

@@ -7,6 +7,7 @@ import sys
 
 import pandas as pd
 import pytest
+from timeouts import BENCHMARK_TIMEOUT_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
@@ -15,7 +16,7 @@ TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adhere
 def run_smoke(results_dir, *extra):
     command = [sys.executable, "benchmarks/paper_table.py", "--preset", "smoke", "--results-dir", str(results_dir)]
     command += ["--bootstrap-reps", "200"]  # CIs of two seeds: a small bootstrap is as good and much faster
-    result = subprocess.run([*command, *extra], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    result = subprocess.run([*command, *extra], cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     return result
 
@@ -73,7 +74,7 @@ def test_a_run_without_gradient_steps_warns():
 def test_compliance_drift_benchmark_runs_on_a_short_drift(tmp_path):
     command = [sys.executable, "benchmarks/compliance_drift.py", "--seeds", "2", "--steps", "600", "--drift-begin",
                "200", "--drift-duration", "100", "--every", "50", "--workers", "1"]  # fmt: skip
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     # One row per method, each phase's error as mean [CI] across the two seeds.
     rows = [line for line in result.stdout.splitlines() if line.startswith(("| constant", "| contextual"))]

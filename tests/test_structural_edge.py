@@ -12,6 +12,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 import structural_edge  # noqa: E402
+from timeouts import BENCHMARK_TIMEOUT_S  # noqa: E402
 
 import sb3_adherence  # noqa: E402, F401  (registers LaneChange-v0)
 
@@ -19,7 +20,7 @@ import sb3_adherence  # noqa: E402, F401  (registers LaneChange-v0)
 def run_tiny(results_dir):
     command = [sys.executable, "benchmarks/structural_edge.py", "--preset", "tiny", "--results-dir", str(results_dir),
                "--bootstrap-reps", "100"]  # fmt: skip
-    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     return result
 

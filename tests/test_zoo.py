@@ -23,6 +23,7 @@ import yaml
 from mdps import agreeing_env
 from stable_baselines3 import DQN
 from stable_baselines3.common.logger import Logger
+from timeouts import BENCHMARK_TIMEOUT_S
 
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.callbacks import EpisodeMetricsCallback
@@ -33,7 +34,7 @@ CONFIGS_DIR = TESTS_DIR.parent / "zoo_configs"
 # One state, episodes of ~10 steps: training a few hundred steps takes a second.
 SMALL_ENV_ID = "AdherenceAgreeing-v0"
 LANE_CHANGE_ID = "LaneChange-v0"
-SUBPROCESS_TIMEOUT_S = 180
+SUBPROCESS_TIMEOUT_S = BENCHMARK_TIMEOUT_S
 ZOO_ONLY_KEYS = {"n_timesteps", "policy", "env_kwargs", "callback", "n_envs"}
 ALGO_CLASSES = {"adherence_dqn": AdherenceDQN, "dqn": DQN}
 
