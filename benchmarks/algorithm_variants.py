@@ -16,7 +16,10 @@ Stages (``--stage``):
   return over the budget) beats the plain pair's at both thetas; of several, the largest mean over the two thetas.
   Only validation episodes are reported.
 - ``replication``: the chosen variant, its counterpart and the plain pair on 10 training seeds (500-509), 50
-  validation episodes per curve point and 300 test episodes, none of which any earlier result used.
+  validation episodes per curve point and 300 test episodes, none of which any earlier result used, at theta 0.1
+  too (the map's theta 0.1 test gain did not carry over to another 100 episodes). The selection chose no
+  variant (``algorithm_variants_selection.md``), so it replicates the plain pair: the map's claim at theta <= 0.3
+  on fresh seeds and three times the test episodes.
 
     python benchmarks/algorithm_variants.py --stage selection --output
     python benchmarks/algorithm_variants.py --stage replication --output
@@ -58,7 +61,7 @@ PAIRS = {
     "double Q": ("adherence_dqn_double", "regular_dqn_double"),
     "informative exploration": ("adherence_dqn_informative_exploration", "regular_dqn"),
 }
-#: The pairs the replication runs (the plain pair and the selection's choice).
+#: The pairs the replication runs: the plain pair and the selection's choice (none was chosen).
 REPLICATED_PAIRS = ("plain",)
 
 
@@ -97,7 +100,7 @@ STAGES = {
             test_seed_start=8_000_000,
             validation_seed_start=9_000_000,
         ),
-        (0.2, 0.3),
+        (0.1, 0.2, 0.3),
         500,
         10,
         REPLICATED_PAIRS,
