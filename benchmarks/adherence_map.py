@@ -156,21 +156,6 @@ def _cells(runs: Any, thetas: tuple[float, ...], budgets: tuple[int, ...]) -> li
     return cells
 
 
-def _pooled_improvement(runs: Any, thetas: tuple[float, ...]) -> stats.Estimate | None:
-    """P(A > B) on the test episodes over ``thetas`` at once, each theta a task; None unless all have >= 2 seeds."""
-    test = stats.select(runs, split="test")
-    by_seed = {
-        method: test[test["method"] == method].pivot_table(index="seed", columns="theta", values="return")
-        for method in (METHOD_A, METHOD_B)
-    }
-    if not all(theta in table.columns for table in by_seed.values() for theta in thetas):
-        return None
-    scores = {method: table[list(thetas)].dropna().to_numpy() for method, table in by_seed.items()}
-    if min(len(matrix) for matrix in scores.values()) < 2:
-        return None
-    return stats.probability_of_improvement(scores[METHOD_A], scores[METHOD_B])
-
-
 def _sample_efficiency(runs: Any, theta: float) -> dict[str, Any] | None:
     steps, curves_a = stats.run_curves(runs, "return", method=METHOD_A, theta=theta, split="validation")
     _, curves_b = stats.run_curves(runs, "return", method=METHOD_B, theta=theta, split="validation")
@@ -356,7 +341,7 @@ def write_report(
 
     lines += [stats.markdown_table(pd.DataFrame(table)), ""]
     pooled = {name: estimate for name, thetas in POOLED_RANGES.items()
-              if (estimate := _pooled_improvement(runs, thetas)) is not None}  # fmt: skip
+              if (estimate := stats.pooled_improvement(runs, METHOD_A, METHOD_B, thetas)) is not None}  # fmt: skip
     if pooled:
         lines += [
             "P(A > B) on the test episodes over a range of theta at once (rliable's average over tasks of each "

@@ -190,6 +190,8 @@ def method_rows(runs: Any, stage: Stage) -> list[dict[str, Any]]:
             if stage.split == "test":
                 test = _scores(runs, "test", method, theta, budget)
                 row["test"] = stats.aggregate(test).format() if len(test) >= 2 else "n/a"
+                travel = stats.run_scores(runs, "travel_time", method=method, theta=theta, split="test")
+                row["test travel time (s)"] = stats.aggregate(travel).format() if len(travel) >= 2 else "n/a"
             rows.append(row)  # fmt: skip
     return rows
 
@@ -262,6 +264,16 @@ def write_report(output_dir: str, stage_name: str, results: list[dict[str, Any]]
         stats.markdown_table(pd.DataFrame(table)),
         "",
     ]  # fmt: skip
+    pooled = {pair: estimate for pair in stage.pairs if stage.split == "test" and len(stage.thetas) > 1
+              and (estimate := stats.pooled_improvement(runs, *PAIRS[pair], stage.thetas)) is not None}  # fmt: skip
+    if pooled:
+        lines += [
+            f"P(A > B) on the test episodes over theta in {list(stage.thetas)} at once (as in the map: rliable's "
+            "average over tasks of each theta's P(A > B), each theta's seeds resampled on their own):",
+            "",
+            *(f"- {pair}: {estimate.format()} (n = {estimate.n} seeds per theta)" for pair, estimate in pooled.items()),
+            "",
+        ]
     if stage_name == "selection":
         choice = selection_choice(pairs, stage.thetas)
         lines += [f"**Choice by the pre-registered rule** (module docstring): {choice}", ""]

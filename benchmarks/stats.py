@@ -286,6 +286,30 @@ def run_curves(runs: pd.DataFrame, metric: str, **where: object) -> tuple[np.nda
     return table.columns.to_numpy(dtype=float), table.to_numpy(dtype=float)
 
 
+def pooled_improvement(
+    runs: pd.DataFrame,
+    method_a: str,
+    method_b: str,
+    thetas: tuple[float, ...],
+    split: str = "test",
+    reps: int | None = None,
+) -> Estimate | None:
+    """P(A > B) over ``thetas`` at once, each theta a task: rliable's average of the tasks' P(A > B).
+
+    The bootstrap resamples each theta's seeds on their own. None unless every theta has >= 2 runs of both.
+    """
+    rows = select(runs, split=split)
+    matrices = []
+    for method in (method_a, method_b):
+        table = rows[rows["method"] == method].pivot_table(index="seed", columns="theta", values="return")
+        if not all(theta in table.columns for theta in thetas):
+            return None
+        matrices.append(table[list(thetas)].dropna().to_numpy())
+    if min(len(matrix) for matrix in matrices) < 2:
+        return None
+    return probability_of_improvement(*matrices, reps=reps)
+
+
 def markdown_table(frame: pd.DataFrame) -> str:
     """A DataFrame as a GitHub markdown table (no extra dependency)."""
     header = "| " + " | ".join(str(column) for column in frame.columns) + " |"

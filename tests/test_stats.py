@@ -171,3 +171,20 @@ def test_comparison_columns_say_whether_the_ci_excludes_zero_and_mark_missing_ru
     straddling = {**comparison, "difference": stats.Estimate(1.5, -0.2, 3.0, 5)}
     assert stats.comparison_columns(straddling, "A - B")["CI excludes 0"] == "no"
     assert stats.comparison_columns({})["IQM difference"] == "n/a (< 2 seeds)"
+
+
+def test_pooled_improvement_reads_each_theta_of_the_tidy_table_as_a_task():
+    # theta 0.1: A's runs all beat B's; theta 0.3: the same scores for both. Averaged over the thetas: 0.75.
+    better, worse, same = normal_runs(5.0, 10, 7), normal_runs(0.0, 10, 8), normal_runs(0.0, 10, 9)
+    rows = [
+        {"method": method, "theta": theta, "seed": seed, "split": "test", "return": score}
+        for method, by_theta in (("a", {0.1: better, 0.3: same}), ("b", {0.1: worse, 0.3: same}))
+        for theta, scores in by_theta.items()
+        for seed, score in enumerate(scores)
+    ]
+    runs = pd.DataFrame(rows + [{**rows[0], "split": "validation", "return": -100.0}])  # other splits are ignored
+    pooled = stats.pooled_improvement(runs, "a", "b", (0.1, 0.3), reps=REPS)
+    assert pooled.point == pytest.approx(0.75) and pooled.n == 10
+    assert stats.pooled_improvement(runs, "a", "b", (0.1, 0.2)) is None  # a theta without runs
+    assert stats.pooled_improvement(runs[runs["seed"] > 0], "a", "b", (0.1,), reps=REPS).n == 9
+    assert stats.pooled_improvement(runs[runs["seed"] == 0], "a", "b", (0.1,)) is None  # one seed: no CI
