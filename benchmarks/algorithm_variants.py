@@ -21,6 +21,9 @@ Stages (``--stage``):
   variant (``algorithm_variants_selection.md``), so it replicates the plain pair: the map's claim at theta <= 0.3
   on fresh seeds and three times the test episodes.
 
+Every stage also reports the driver alone on its own episodes (one run, the map's for the selection), which says
+how hard those episodes are without recommendations.
+
     python benchmarks/algorithm_variants.py --stage selection --output
     python benchmarks/algorithm_variants.py --stage replication --output
 
@@ -45,6 +48,7 @@ from common import provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
+    PAPER_THETA,
     Budget,
     RunSpec,
     add_run_arguments,
@@ -112,15 +116,16 @@ STAGES = {
 
 
 def stage_specs(stage_name: str) -> list[RunSpec]:
-    """The runs of a stage: each pair's two methods at each theta and seed (a method shared by pairs once)."""
+    """The runs of a stage: the driver alone, then each pair's methods at each theta and seed (shared ones once)."""
     stage = STAGES[stage_name]
     seeds = range(stage.first_seed, stage.first_seed + stage.n_seeds)
     methods = dict.fromkeys(method for pair in stage.pairs for method in PAIRS[pair])
-    specs = []
+    own = f"algorithm_variants_{stage_name}"
+    # The driver alone ignores every recommendation: one run, with no training seed, serves every theta.
+    specs = make_specs(stage.shared_preset or own, stage.budget, "baseline", [PAPER_THETA], [0])
     for method in methods:
         shared = stage.shared_preset is not None and method in PAIRS["plain"]
-        preset = stage.shared_preset if shared else f"algorithm_variants_{stage_name}"
-        specs += make_specs(preset, stage.budget, method, stage.thetas, seeds)
+        specs += make_specs(stage.shared_preset if shared else own, stage.budget, method, stage.thetas, seeds)
     return specs
 
 
@@ -211,6 +216,22 @@ def sample_efficiency_rows(runs: Any, stage: Stage) -> list[dict[str, Any]]:
     return rows
 
 
+def driver_alone_text(runs: Any, stage: Stage) -> str:
+    """The driver alone's episode means on each split shown: how hard these episodes are without recommendations."""
+    n_episodes = {"validation": stage.budget.n_validation_episodes, "test": stage.budget.n_test_episodes}
+    parts = []
+    for split in ("validation", "test") if stage.split == "test" else ("validation",):
+        where = {"method": "baseline", "theta": stage.thetas[0], "split": split}
+        returns, travel_times = (stats.run_scores(runs, metric, **where) for metric in ("return", "travel_time"))
+        if len(returns):
+            parts.append(f"return {returns[0]:.2f}, travel time {travel_times[0]:.2f} s on the {n_episodes[split]} "
+                         f"{split} episodes")  # fmt: skip
+    if not parts:
+        return "The driver alone: not run yet."
+    return ("The driver alone (one run: it ignores every recommendation, so it has no training seed and no CI): "
+            + "; ".join(parts) + ".")  # fmt: skip
+
+
 def plot_curves(path: str, runs: Any, stage: Stage) -> None:
     """IQM validation curves of every method, per theta (band: 95% CI across seeds)."""
     plt = pyplot()
@@ -218,6 +239,9 @@ def plot_curves(path: str, runs: Any, stage: Stage) -> None:
     for axis, theta in zip(axes[0], stage.thetas, strict=True):
         for method in dict.fromkeys(m for pair in stage.pairs for m in PAIRS[pair]):
             plot_iqm_curve(axis, runs, METHODS[method].label, method=method, theta=theta)
+        driver_alone = stats.run_scores(runs, "return", method="baseline", theta=theta, split="validation")
+        if len(driver_alone):
+            axis.axhline(driver_alone.mean(), color="gray", linestyle="--", label="the driver alone")
         axis.set(title=f"theta = {theta:g}", xlabel="training steps", ylabel="validation return (IQM)")
         axis.legend(fontsize=7)
     figure.suptitle("Algorithm variants: learning curves (band: 95% CI across seeds)")
@@ -233,7 +257,7 @@ def write_report(output_dir: str, stage_name: str, results: list[dict[str, Any]]
 
     stage = STAGES[stage_name]
     prefix = f"algorithm_variants_{stage_name}"
-    runs = tidy_table(results)
+    runs = tidy_table(results, baseline_thetas=stage.thetas)
     if stage.split == "validation":
         runs = runs[runs["split"] == "validation"]  # the selection never looks at test episodes
     runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
@@ -282,6 +306,8 @@ def write_report(output_dir: str, stage_name: str, results: list[dict[str, Any]]
         "## Every method: IQM return [95% CI]",
         "",
         stats.markdown_table(pd.DataFrame(method_rows(runs, stage))),
+        "",
+        driver_alone_text(runs, stage),
         "",
         "## Sample efficiency: steps A's IQM validation curve needs to reach B's final IQM, over the budget",
         "",
