@@ -37,7 +37,19 @@ REPS = 2000
 #: Seed of every bootstrap: the same table gives the same intervals.
 SEED = 0
 
-AGGREGATES: dict[str, Callable[[np.ndarray], float]] = {"iqm": metrics.aggregate_iqm, "mean": metrics.aggregate_mean}
+
+def iqm(scores: np.ndarray) -> float:
+    """The interquartile mean of all scores: rliable's ``metrics.aggregate_iqm`` (25 % trimmed mean), computed here.
+
+    The same statistic without scipy's per-call argument handling, which took most of the reports' bootstrap
+    time (a bootstrap calls it once per replication); ``tests/test_stats.py`` checks it against rliable's.
+    """
+    flat = np.sort(np.asarray(scores, dtype=float), axis=None)
+    cut = int(0.25 * flat.size)
+    return float(flat[cut : flat.size - cut].mean())
+
+
+AGGREGATES: dict[str, Callable[[np.ndarray], float]] = {"iqm": iqm, "mean": metrics.aggregate_mean}
 
 
 @dataclass(frozen=True)
@@ -188,7 +200,7 @@ def iqm_curve(
     with _seeded_global_rng(seed) as random_state:
         points, intervals = library.get_interval_estimates(
             {"x": curves[:, None, :]},
-            lambda x: np.array([metrics.aggregate_iqm(x[..., point]) for point in range(x.shape[-1])]),
+            lambda x: np.array([iqm(x[..., point]) for point in range(x.shape[-1])]),
             reps=reps or REPS,
             confidence_interval_size=CONFIDENCE,
             random_state=random_state,
@@ -236,8 +248,8 @@ def sample_efficiency(
         )
 
     def needed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        iqm_a = [metrics.aggregate_iqm(a[:, point]) for point in range(a.shape[1])]
-        return np.array([steps_to_reach(steps, np.array(iqm_a), metrics.aggregate_iqm(b[:, -1]))])
+        iqm_a = [iqm(a[:, point]) for point in range(a.shape[1])]
+        return np.array([steps_to_reach(steps, np.array(iqm_a), iqm(b[:, -1]))])
 
     point = float(needed(curves_a, curves_b)[0])
     replicates = IndependentSamplesBootstrap(curves_a, curves_b, seed=seed).apply(needed, reps or REPS)[:, 0]

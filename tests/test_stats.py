@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import scipy.stats
+from rliable import metrics
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
 import stats  # noqa: E402
@@ -24,6 +25,12 @@ def test_iqm_is_the_quarter_trimmed_mean_and_ignores_one_wild_seed():
     assert estimate.point == pytest.approx(scipy.stats.trim_mean(scores, 0.25))
     assert estimate.point < 10 < stats.aggregate(scores, "mean", reps=REPS).point
     assert estimate.low <= estimate.point <= estimate.high and estimate.n == 8
+
+
+@pytest.mark.parametrize("shape", [(1,), (3,), (7,), (10,), (10, 3), (5, 1, 4)])
+def test_iqm_is_rliables_on_every_shape_the_bootstraps_pass(shape):
+    scores = np.random.default_rng(len(shape)).normal(0.0, 10.0, shape)
+    assert stats.iqm(scores) == pytest.approx(metrics.aggregate_iqm(scores), rel=1e-12, abs=1e-12)
 
 
 def test_ci_across_runs_covers_the_true_mean_and_shrinks_with_more_runs():
