@@ -22,7 +22,8 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 test: lint
-	$(PYTHON) -m pytest
+	# A pytest worker per logical CPU (pytest-xdist): the suite's time is mostly training runs, one process each.
+	$(PYTHON) -m pytest -n logical --dist worksteal
 
 bench: $(STAMP)
 	$(PYTHON) benchmarks/train_overhead.py
