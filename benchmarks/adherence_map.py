@@ -38,10 +38,10 @@ from common import provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
-    PAPER_THETA,
     Budget,
     RunSpec,
     add_run_arguments,
+    driver_alone_specs,
     make_specs,
     plot_iqm_curve,
     pyplot,
@@ -123,8 +123,7 @@ def map_specs(
     preset = MAP_PRESETS[preset_name]
     thetas = preset.thetas if thetas is None else thetas
     seeds = range(preset.first_seed, preset.first_seed + (preset.n_seeds if n_seeds is None else n_seeds))
-    # The driver alone ignores every recommendation: one run serves every theta.
-    specs = make_specs(preset_name, preset.budget, "baseline", [PAPER_THETA], [0])
+    specs = driver_alone_specs(preset_name, preset.budget)
     for method in (METHOD_B, METHOD_A):
         specs += make_specs(preset_name, preset.budget, method, thetas, seeds)
     for method in PAPER_HP_METHODS:

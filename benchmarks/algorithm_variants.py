@@ -48,10 +48,10 @@ from common import provenance_markdown, run_commits_markdown  # noqa: E402
 from paper_table import (  # noqa: E402
     ENV_ID,
     METHODS,
-    PAPER_THETA,
     Budget,
     RunSpec,
     add_run_arguments,
+    driver_alone_specs,
     make_specs,
     plot_iqm_curve,
     pyplot,
@@ -121,8 +121,7 @@ def stage_specs(stage_name: str) -> list[RunSpec]:
     seeds = range(stage.first_seed, stage.first_seed + stage.n_seeds)
     methods = dict.fromkeys(method for pair in stage.pairs for method in PAIRS[pair])
     own = f"algorithm_variants_{stage_name}"
-    # The driver alone ignores every recommendation: one run, with no training seed, serves every theta.
-    specs = make_specs(stage.shared_preset or own, stage.budget, "baseline", [PAPER_THETA], [0])
+    specs = driver_alone_specs(stage.shared_preset or own, stage.budget)
     for method in methods:
         shared = stage.shared_preset is not None and method in PAIRS["plain"]
         specs += make_specs(stage.shared_preset if shared else own, stage.budget, method, stage.thetas, seeds)

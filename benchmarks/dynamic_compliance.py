@@ -46,6 +46,7 @@ from paper_table import (  # noqa: E402
     Budget,
     RunSpec,
     add_run_arguments,
+    driver_alone_specs,
     make_specs,
     run_and_report,
     tidy_table,
@@ -108,7 +109,7 @@ def dynamic_specs(
     preset = PRESETS[preset_name]
     folder = cache_preset(preset_name)
     seeds = range(preset.first_seed, preset.first_seed + (preset.n_seeds if n_seeds is None else n_seeds))
-    specs = make_specs(folder, preset.budget, "baseline", [PAPER_THETA], [0])
+    specs = driver_alone_specs(folder, preset.budget)
     for driver in DRIVERS if drivers is None else drivers:
         for method in TRAINED_METHODS:
             specs += make_specs(folder, preset.budget, method, [PAPER_THETA], seeds, DRIVERS[driver])

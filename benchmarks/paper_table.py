@@ -261,6 +261,11 @@ def make_specs(
     ]
 
 
+def driver_alone_specs(preset: str, budget: Budget) -> list[RunSpec]:
+    """The driver alone's run: it ignores every recommendation, so one run with no training seed serves every theta."""
+    return make_specs(preset, budget, "baseline", [PAPER_THETA], [0])
+
+
 def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
     """The algorithm kwargs, env kwargs and ``n_timesteps`` of ``zoo_configs/<zoo_set>/<algo>.yml``."""
     return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), ENV_ID)
@@ -986,12 +991,12 @@ def main(argv: list[str] | None = None) -> None:
     started = time.perf_counter()
     run_provenance = provenance()  # the code that runs is the code at the start
 
-    specs = [
+    specs = driver_alone_specs(args.preset, preset.budget) + [
         spec
         for method in TABLE_METHODS
-        for spec in make_specs(args.preset, preset.budget, method, [PAPER_THETA],
-                               range(1 if method == "baseline" else preset.n_seeds))
-    ]  # fmt: skip
+        if method != "baseline"
+        for spec in make_specs(args.preset, preset.budget, method, [PAPER_THETA], range(preset.n_seeds))
+    ]
     sweep_thetas = () if args.no_sweep else preset.sweep_thetas
     # The driver alone ignores recommendations whatever theta: the table's baseline run serves every theta.
     for method in SWEEP_METHODS[1:]:

@@ -59,6 +59,7 @@ from paper_table import (  # noqa: E402
     apply_run_arguments,
     build_model,
     curve_point,
+    driver_alone_specs,
     greedy_policy,
     learn_with_curve,
     make_env,
@@ -337,7 +338,7 @@ def transfer_specs(preset_name: str) -> list[RunSpec]:
 
     preset, folder = PRESETS[preset_name], cache_preset(preset_name)
     seeds = range(preset.first_seed, preset.first_seed + preset.n_seeds)
-    specs = make_specs(folder, preset.budget, "baseline", [PAPER_THETA], [0])
+    specs = driver_alone_specs(folder, preset.budget)
     for method in ("regular_dqn", "adherence_dqn"):
         specs += [
             structural_edge.TransferSpec(folder, method, PAPER_THETA, seed, preset.budget, METHODS[method],
