@@ -41,7 +41,7 @@ from paper_table import (  # noqa: E402
     make_env,
 )
 
-from sb3_adherence.envs.lane_change.compliance import contextual_theta  # noqa: E402
+from sb3_adherence.envs.lane_change.human import contextual_theta  # noqa: E402
 from sb3_adherence.evaluation import run_episodes  # noqa: E402
 from sb3_adherence.tabular import recommendation_values  # noqa: E402
 

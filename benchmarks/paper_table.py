@@ -44,6 +44,7 @@ sys.path.insert(0, BENCHMARKS)
 import stats  # noqa: E402
 from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
 
+from sb3_adherence.adherence_dqn.offline import RESET_BASELINE_PROBS  # noqa: E402
 from sb3_adherence.contract import (  # noqa: E402
     BASELINE_ACTION,
     COMPLIANCE_PROBABILITY,
@@ -51,7 +52,6 @@ from sb3_adherence.contract import (  # noqa: E402
     RECOMMENDED_ACTION,
 )
 from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes  # noqa: E402
-from sb3_adherence.offline import RESET_BASELINE_PROBS  # noqa: E402
 
 ROOT = os.path.dirname(BENCHMARKS)
 #: The committed results (written only with ``--output``) and the default run cache (``runs/``, committed too).

@@ -6,14 +6,18 @@ when the environment is made).
 
 import gymnasium as gym
 
-from sb3_adherence.adherence_dqn import AdherenceDQN
-from sb3_adherence.buffers import AdherenceDictReplayBuffer, AdherenceReplayBuffer, AdherenceReplayBufferSamples
-from sb3_adherence.compliance import HumanComplianceWrapper, SimulatedDriver
-from sb3_adherence.compliance_model import ComplianceNet
+from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
+from sb3_adherence.adherence_dqn.buffers import (
+    AdherenceDictReplayBuffer,
+    AdherenceReplayBuffer,
+    AdherenceReplayBufferSamples,
+)
+from sb3_adherence.adherence_dqn.compliance_net import ComplianceNet
+from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
+from sb3_adherence.adherence_dqn.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
+from sb3_adherence.adherence_dqn.targets import DoubleDQN
 from sb3_adherence.contract import AdherenceInfoError
-from sb3_adherence.double_dqn import DoubleDQN
-from sb3_adherence.estimator import ComplianceEstimator
-from sb3_adherence.human_compliance import (
+from sb3_adherence.human.compliance import (
     ConstantCompliance,
     ContextualCompliance,
     DriftingCompliance,
@@ -21,7 +25,8 @@ from sb3_adherence.human_compliance import (
     TrustCompliance,
     linear_drift,
 )
-from sb3_adherence.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
+from sb3_adherence.human.driver import SimulatedDriver
+from sb3_adherence.human.wrapper import HumanComplianceWrapper
 
 __version__ = "0.1.0"
 

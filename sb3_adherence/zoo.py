@@ -39,7 +39,7 @@ import rl_zoo3.utils
 from rl_zoo3.enjoy import enjoy
 from rl_zoo3.train import train
 
-from sb3_adherence.adherence_dqn import AdherenceDQN
+from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
 from sb3_adherence.hyperparams import convert_adherence_dqn_params, sample_adherence_dqn_params
 
 ALGO_NAME = "adherence_dqn"

@@ -20,7 +20,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_adherence import AdherenceDQN, AdherenceReplayBuffer, HumanComplianceWrapper
-from sb3_adherence.buffers import AdherenceDictReplayBuffer
+from sb3_adherence.adherence_dqn.buffers import AdherenceDictReplayBuffer
 
 ALGORITHMS = [DQN, AdherenceDQN]
 SMALL = {"learning_starts": 50, "buffer_size": 1000, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}

@@ -5,9 +5,9 @@ from gymnasium.vector import AutoresetMode
 
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 from sb3_adherence import AdherenceDQN
-from sb3_adherence.compliance import sample_actions
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv, make_sb3_vec_env
+from sb3_adherence.human.driver import sample_actions
 
 # Short episodes, so that every sub-env resets several times within the test.
 CONFIG = {"time_limit_s": 12.0}

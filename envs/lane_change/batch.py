@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from sb3_adherence.compliance import SimulatedDriver, comply, sample_actions
 from sb3_adherence.contract import (
     BASELINE_ACTION,
     COMPLIANCE_PROBABILITY,
@@ -26,8 +25,8 @@ from sb3_adherence.contract import (
     check_baseline_probs,
 )
 from sb3_adherence.envs.lane_change import kinematics as k
-from sb3_adherence.envs.lane_change.compliance import contextual_theta, human_compliance
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
+from sb3_adherence.envs.lane_change.human import contextual_theta, human_compliance
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     N_ACTIONS,
@@ -40,6 +39,7 @@ from sb3_adherence.envs.lane_change.logic import (
     paper_baseline,
 )
 from sb3_adherence.envs.lane_change.traffic import EGO, TrafficBatch
+from sb3_adherence.human.driver import SimulatedDriver, comply, sample_actions
 
 # Float tolerance on the time limit, so that 120 steps of 1 s end an episode of 120 s.
 TIME_LIMIT_TOLERANCE = 1e-9  # [s]

@@ -3,7 +3,7 @@
 The pieces: :class:`~sb3_adherence.envs.lane_change.config.LaneChangeConfig` (every key, checked),
 :class:`~sb3_adherence.envs.lane_change.traffic.TrafficModel` (the vehicles and their motion),
 :mod:`~sb3_adherence.envs.lane_change.logic` (observation, reward, masking, baselines), the human
-(:class:`~sb3_adherence.compliance.SimulatedDriver`) and the renderer (loaded only to render, with highway-env).
+(:class:`~sb3_adherence.human.driver.SimulatedDriver`) and the renderer (loaded only to render, with highway-env).
 """
 
 from __future__ import annotations
@@ -14,11 +14,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_adherence.compliance import SimulatedDriver
 from sb3_adherence.contract import check_action, check_baseline_probs
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
-from sb3_adherence.envs.lane_change.compliance import same_human
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.human import same_human
 from sb3_adherence.envs.lane_change.logic import (
     N_ACTIONS,
     OBSERVATION_BOUND,
@@ -28,6 +27,7 @@ from sb3_adherence.envs.lane_change.logic import (
     TrafficSnapshot,
 )
 from sb3_adherence.envs.lane_change.traffic import EGO, TrafficModel
+from sb3_adherence.human.driver import SimulatedDriver
 
 
 def env_config(

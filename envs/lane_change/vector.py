@@ -29,8 +29,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
-from sb3_adherence.envs.lane_change.compliance import same_human
 from sb3_adherence.envs.lane_change.env import env_config, observation_space
+from sb3_adherence.envs.lane_change.human import same_human
 from sb3_adherence.envs.lane_change.logic import N_ACTIONS
 
 

@@ -2,7 +2,7 @@
 
 A recorded drive of the driver alone still trains ``Q(x, executed action)``: every executed action is the
 human's own choice, and the adherence-aware target needs no more than the executed action, the reward, the next
-observation and the human's own choice there (see :mod:`sb3_adherence.adherence_dqn`). The compliance level the
+observation and the human's own choice there (see :mod:`.adherence_dqn`). The compliance level the
 recommender will face is not in such data; the user gives it.
 
 - :func:`record_driver_drives` records such drives from any env that follows the info contract
@@ -30,8 +30,8 @@ from gymnasium import spaces
 from stable_baselines3.common.utils import configure_logger, polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_adherence.adherence_dqn import AdherenceDQN
-from sb3_adherence.buffers import AdherenceReplayBuffer
+from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
+from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBuffer
 from sb3_adherence.contract import (
     PROBS_SUM_ATOL,
     check_baseline_probs,

@@ -1,12 +1,10 @@
-"""A simulated human who follows recommendations only part of the time, and a wrapper that adds one to any env."""
+"""A simulated human who follows recommendations only part of the time: the one implementation of its response."""
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Callable
-from typing import Any, SupportsFloat
+from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from sb3_adherence.contract import (
@@ -16,11 +14,9 @@ from sb3_adherence.contract import (
     NEXT_BASELINE_ACTION,
     NEXT_BASELINE_PROBS,
     RECOMMENDED_ACTION,
-    check_action,
     check_baseline_probs,
-    check_discrete_action_space,
 )
-from sb3_adherence.human_compliance import ComplianceFunction, ConstantCompliance, HumanCompliance, make_compliance
+from sb3_adherence.human.compliance import ComplianceFunction, ConstantCompliance, HumanCompliance, make_compliance
 
 #: A baseline policy maps an observation to the human's own action distribution (one probability per action).
 BaselinePolicy = Callable[[Any], np.ndarray]
@@ -61,7 +57,7 @@ class SimulatedDriver:
     ``next_baseline_action`` reported for a state is the ``baseline_action`` of the step taken from it.
 
     :param theta: probability of executing the recommendation: a number, a callable
-        ``theta(situation, recommended_action)``, or a model of :mod:`sb3_adherence.human_compliance`
+        ``theta(situation, recommended_action)``, or a model of :mod:`sb3_adherence.human.compliance`
         (drifting, trust); ``situation`` is what :meth:`observe` was given
     :param n_actions: number of actions
     :param source: what gives the baseline distributions, named in error messages (e.g. the policy and the env)
@@ -173,71 +169,3 @@ class SimulatedDriver:
             NEXT_BASELINE_PROBS: self.baseline_probs.copy(),
             COMPLIANCE_PROBABILITY: self.compliance_probability,
         }
-
-
-class HumanComplianceWrapper(gym.Wrapper):
-    """Turn an env with a Discrete action space into one with a partially compliant human in the loop.
-
-    The action given to ``step`` is a recommendation. With probability ``theta`` the human executes it,
-    otherwise a draw from ``baseline_policy``; the wrapped env receives the executed action.
-    Every step's info then meets the adherence contract (see :mod:`sb3_adherence.contract`).
-    The human's draws are seeded from the seed given to ``reset``, so seeded runs repeat exactly.
-
-    :param env: the environment, with a Discrete action space
-    :param baseline_policy: maps an observation to the human's own action distribution
-        (an array of ``n`` probabilities), or to a single action (a deterministic human)
-    :param theta: probability that the human executes the recommendation, in [0, 1]; or a callable
-        ``theta(observation, recommended_action) -> probability`` (checked at every step); or a model of
-        :mod:`sb3_adherence.human_compliance` (drifting, trust). The value that applied is in each step's
-        ``info["compliance_probability"]``.
-    """
-
-    def __init__(
-        self,
-        env: gym.Env,
-        baseline_policy: BaselinePolicy,
-        theta: float | ComplianceFunction | HumanCompliance = 0.5,
-    ) -> None:
-        super().__init__(env)
-        self.n_actions = check_discrete_action_space(env.action_space)
-        if not callable(baseline_policy):
-            raise TypeError(f"baseline_policy must be callable (observation -> probabilities), got {baseline_policy!r}")
-        self.baseline_policy = baseline_policy
-        # Error messages name the env, so that a bad baseline is found among several.
-        self.env_name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
-        self.driver = SimulatedDriver(theta, self.n_actions, f"The output of baseline_policy on {self.env_name}")
-
-    @property
-    def theta(self) -> float:
-        """The true compliance level of the simulated human (constant models only; see ``SimulatedDriver.theta``)."""
-        return self.driver.theta
-
-    def _baseline_probs(self, observation: Any) -> np.ndarray:
-        output = self.baseline_policy(observation)
-        if isinstance(output, (numbers.Number, np.generic, np.ndarray)) and np.ndim(output) == 0:
-            probs = np.zeros(self.n_actions)
-            what = f"The action returned by baseline_policy on {self.env_name}"
-            probs[check_action(output, self.n_actions, what)] = 1.0
-            return probs
-        return output  # SimulatedDriver.observe checks it, naming the env
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        """Reset the env and the human; seeding the env seeds the human too."""
-        observation, info = self.env.reset(seed=seed, options=options)
-        if seed is not None or self.driver.baseline_action is None:
-            self.driver.seed(seed)
-        self.driver.start_episode(self._baseline_probs(observation), observation)
-        return observation, info
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Let the human respond to the recommended ``action`` and step the env with what it executes."""
-        recommended_action = check_action(action, self.n_actions, "The recommended action")
-        executed_action = self.driver.respond(recommended_action)
-        observation, reward, terminated, truncated, info = self.env.step(executed_action)
-        info = dict(info)
-        info.update(
-            self.driver.transition_info(
-                recommended_action, executed_action, self._baseline_probs(observation), observation, float(reward)
-            )
-        )
-        return observation, reward, terminated, truncated, info

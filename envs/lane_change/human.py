@@ -12,11 +12,11 @@
   observation alone and an agent can learn it from the observation (``AdherenceDQN(compliance_model=
   "contextual")``). The own lane's follower, which the env's lane speed also averages, is not observed.
 - ``"drift"``: theta moves linearly from ``theta`` to ``compliance_drift_final_theta`` over
-  ``compliance_drift_episodes`` episodes (a :class:`~sb3_adherence.human_compliance.DriftingCompliance` on
+  ``compliance_drift_episodes`` episodes (a :class:`~sb3_adherence.human.compliance.DriftingCompliance` on
   episodes), constant within an episode. The clock counts the human's episodes (resets) since the env was made:
   a seeded reset reseeds the human's draws but does not turn back its clock (the drift is the human's history,
   not part of the episode). Each sub-env of the vector env counts its own.
-- ``"trust"``: a :class:`~sb3_adherence.human_compliance.TrustCompliance` starting at ``theta``: after each step
+- ``"trust"``: a :class:`~sb3_adherence.human.compliance.TrustCompliance` starting at ``theta``: after each step
   where the human followed the recommendation, trust moves ``compliance_trust_learning_rate`` of the way to 1 if
   the step's reward reached ``compliance_trust_reward_threshold`` (following paid off), else to 0 (within
   TrustCompliance's floor 0.05 and ceiling 0.95: a human never ignores or follows everything). Trust is the
@@ -35,7 +35,7 @@ import numpy as np
 
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.logic import KEEP, LEFT
-from sb3_adherence.human_compliance import (
+from sb3_adherence.human.compliance import (
     EPISODE,
     ContextualCompliance,
     DriftingCompliance,
@@ -81,7 +81,7 @@ def drift_schedule(config: LaneChangeConfig) -> Any:
 
 
 def human_compliance(config: LaneChangeConfig) -> float | HumanCompliance:
-    """The compliance model of one scene's :class:`~sb3_adherence.compliance.SimulatedDriver`.
+    """The compliance model of one scene's :class:`~sb3_adherence.human.driver.SimulatedDriver`.
 
     The batch computes the contextual theta for all its scenes at once (:func:`contextual_theta`); the driver's
     model is the same function of one observation, for users who ask the driver.

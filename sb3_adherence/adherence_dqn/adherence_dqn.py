@@ -9,13 +9,13 @@ Q is learnt on the EXECUTED action, and the value of the next state mixes the tw
           = sum_a p_b(a | x') * Q_target(x', a)                (baseline_target="expected", lower variance)
 
 With ``double_q=True`` the greedy term is ``Q_target(x', argmax_a Q(x', a))`` (double Q, see
-:mod:`sb3_adherence.double_dqn`).
+:mod:`sb3_adherence.adherence_dqn.targets`).
 
 Acting greedily on this Q gives the best recommendation: recommending a gives theta * Q(x, a) + (1 - theta) * B(x),
 which is maximal at argmax_a Q(x, a).
 
 With ``compliance_model="contextual"`` theta depends on the state and the recommendation, theta(x, u), learnt
-online with the human's own distribution p_hat(b | x) (see :mod:`sb3_adherence.compliance_model`)::
+online with the human's own distribution p_hat(b | x) (see :mod:`sb3_adherence.adherence_dqn.compliance_net`)::
 
     y = r + gamma * (1 - done) * max_u' [theta_hat(x', u') * Q_target(x', u') + (1 - theta_hat(x', u')) * B(x')]
 
@@ -41,19 +41,19 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, MultiInputPolicy
 from torch.nn import functional as F
 
-from sb3_adherence.buffers import (
+from sb3_adherence.adherence_dqn.buffers import (
     AdherenceDictReplayBuffer,
     AdherenceReplayBuffer,
     AdherenceReplayBufferSamples,
     check_replay_buffer_class,
 )
-from sb3_adherence.compliance_model import COMPLIANCE_MODELS, ComplianceNet, recommendation_values
+from sb3_adherence.adherence_dqn.compliance_net import COMPLIANCE_MODELS, ComplianceNet, recommendation_values
+from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
+from sb3_adherence.adherence_dqn.targets import gradient_step, greedy_next_q_values
 from sb3_adherence.contract import check_discrete_action_space, check_theta
-from sb3_adherence.double_dqn import gradient_step, greedy_next_q_values
-from sb3_adherence.estimator import ComplianceEstimator
 
 if TYPE_CHECKING:
-    from sb3_adherence.offline import OfflineDataset
+    from sb3_adherence.adherence_dqn.offline import OfflineDataset
 
 SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
 
@@ -124,7 +124,7 @@ class AdherenceDQN(DQN):
         SB3's linear schedule.
     :param compliance_model: ``"constant"`` (default): one theta for every state and recommendation (the paper);
         ``"contextual"``: learn theta_hat(x, u) and the human's own distribution p_hat(b | x) online from the replay
-        buffer (a :class:`~sb3_adherence.compliance_model.ComplianceNet`, saved with the model), use them in the
+        buffer (a :class:`~.compliance_net.ComplianceNet`, saved with the model), use them in the
         target and recommend ``argmax_u theta_hat(x, u) Q(x, u) + (1 - theta_hat(x, u)) B_hat(x)``.
         Its calibration is logged as ``train/compliance_log_loss`` and ``train/compliance_brier``.
     :param compliance_model_kwargs: keyword arguments of the ComplianceNet (``learning_rate``, ``net_arch``, ...);
@@ -565,13 +565,13 @@ class AdherenceDQN(DQN):
     ) -> SelfAdherenceDQN:
         """Train on recorded drives of the driver alone, with no env interaction.
 
-        See :func:`sb3_adherence.offline.learn_offline` for the parameters (``theta``, ``conservative_weight``, ...).
+        See :func:`~sb3_adherence.adherence_dqn.offline.learn_offline` for the parameters.
 
         :param dataset: the recorded drives
         :param gradient_steps: number of gradient steps
-        :param kwargs: keyword arguments of :func:`sb3_adherence.offline.learn_offline`
+        :param kwargs: keyword arguments of :func:`sb3_adherence.adherence_dqn.offline.learn_offline`
         :return: the trained model
         """
-        from sb3_adherence.offline import learn_offline
+        from sb3_adherence.adherence_dqn.offline import learn_offline
 
         return learn_offline(self, dataset, gradient_steps, **kwargs)

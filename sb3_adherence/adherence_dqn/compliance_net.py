@@ -27,7 +27,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_adherence.buffers import AdherenceReplayBufferSamples
+from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
 from sb3_adherence.contract import check_discrete_action_space, check_theta
 
 COMPLIANCE_MODELS = ("constant", "contextual")
