@@ -1,7 +1,7 @@
 """sb3-adherence: adherence-aware reinforcement learning for Stable-Baselines3.
 
-``import sb3_adherence`` registers the gymnasium environment ``LaneChange-v0`` (highway-env is imported only
-when the environment is made).
+``import sb3_adherence`` registers the gymnasium environment ``LaneChange-v0`` (its package is imported only when
+the environment is made).
 """
 
 import gymnasium as gym

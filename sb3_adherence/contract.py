@@ -15,6 +15,10 @@ Every ``step`` of such an environment returns, in its ``info`` dict:
   recommendation, theta(x, u) at this step (the simulated humans report it, so evaluations can check estimates;
   AdherenceDQN does not read it).
 
+An env whose human chooses at the first state too (LaneChange-v0) reports that choice in its ``reset`` info:
+``baseline_action`` (the human's own choice at the first observation) and ``baseline_probs`` (its distribution
+there); the wrapper leaves the reset info to the wrapped env.
+
 This module is the one place that names these keys and checks them.
 """
 
@@ -34,6 +38,7 @@ EXECUTED_ACTION = "executed_action"
 NEXT_BASELINE_ACTION = "next_baseline_action"
 NEXT_BASELINE_PROBS = "next_baseline_probs"
 COMPLIANCE_PROBABILITY = "compliance_probability"
+BASELINE_PROBS = "baseline_probs"
 
 REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
 
@@ -172,6 +177,23 @@ def _as_probability_array(probs: Any, n_actions: int, where: str) -> np.ndarray:
             f"{where} must hold one probability per action ({n_actions} values), got shape {array.shape}."
         )
     return array.astype(np.float64)
+
+
+def info_values(columns: dict[str, Any]) -> dict[str, Any]:
+    """One env's info from columns read at its row: numpy scalars as Python ones, arrays copied, dicts of floats.
+
+    :param columns: {key: a numpy scalar, an array or a dict of numbers}
+    :return: the info dict
+    """
+    info: dict[str, Any] = {}
+    for key, value in columns.items():
+        if isinstance(value, dict):
+            info[key] = {name: float(item) for name, item in value.items()}
+        elif isinstance(value, np.ndarray) and value.ndim:
+            info[key] = value.copy()
+        else:
+            info[key] = np.asarray(value).item()
+    return info
 
 
 def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> AdherenceSteps:

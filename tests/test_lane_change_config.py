@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 from sb3_adherence.envs.lane_change import LaneChangeConfig, LaneChangeEnv
 
-KEYS = LaneChangeConfig.keys()
+KEYS = LaneChangeConfig.names()
 CHECKS = {spec.name: spec.metadata["check"] for spec in dataclasses.fields(LaneChangeConfig)}
 
 

@@ -153,8 +153,8 @@ def test_import_is_light_and_registration_is_by_entry_point():
     code = (
         "import sys, gymnasium as gym, sb3_adherence;"
         "assert 'highway_env' not in sys.modules and 'rl_zoo3' not in sys.modules, 'heavy import';"
-        "env = gym.make('LaneChange-v0'); env.reset(seed=0); env.step(1);"
-        "assert 'highway_env' not in sys.modules, 'highway-env is for drawing only';"
+        "env = gym.make('LaneChange-v0', render_mode='rgb_array'); env.reset(seed=0); env.step(1); env.render();"
+        "assert 'highway_env' not in sys.modules, 'highway-env is for the fidelity tests only';"
         "print(env.unwrapped.__class__.__name__)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -5,8 +5,10 @@
 - :mod:`.traffic`: :class:`TrafficModel`, the vehicles (spawn, decide, step, snapshot), one scene of a ``TrafficBatch``;
 - :mod:`.logic`: observation, reward terms, masking, gap safety and baseline drivers on a ``TrafficSnapshot``;
 - :mod:`.batch`: ``ScenarioBatch``, one env step for N scenes in a few kernel calls;
+- :mod:`.human`: the scenario's humans from the config (compliance models, a ``SimulatedHumans`` per batch);
 - :mod:`.env`: :class:`LaneChangeEnv`, the gym env (one scene); :mod:`.vector`: its batched vector env (N scenes);
-- :mod:`.renderer`: the drawing (the only part that imports highway-env and pygame).
+- :mod:`.renderer`: the drawing (the only part that imports pygame; no part imports highway-env, whose models the
+  kernels re-implement and ``tests/test_lane_change_fidelity.py`` checks against).
 """
 
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig

@@ -1,11 +1,12 @@
 """N LaneChange-v0 episodes stepped together: what one step of the env does, for all scenes in a few kernel calls.
 
-:class:`ScenarioBatch` holds the traffic of N scenes (:class:`~.traffic.TrafficBatch`), one simulated human per
-scene and the episodes' bookkeeping. A step is: the humans' draws (one generator per scene), the egos' masking and
-safety check (:func:`~.kinematics.decide_egos`), the traffic's decisions and motion, the reward terms and the next
-observations and baseline probabilities, each stage one numba call over all scenes. Scene ``e`` draws only from its
-own generators, so it is bit-identical to a one-scene batch (the single :class:`~.env.LaneChangeEnv`) reset with the
-same seed and given the same actions.
+:class:`ScenarioBatch` holds the traffic of N scenes (:class:`~.traffic.TrafficBatch`), their N simulated humans
+(one :class:`~sb3_adherence.human.driver.SimulatedHumans`, the wrapper's code) and the episodes' bookkeeping. A
+step is: the humans respond (one generator per scene), the egos' masking and safety check
+(:func:`~.kinematics.decide_egos`), the traffic's decisions and motion, the reward terms and the next observations
+and baseline probabilities, each stage one numba call over all scenes, then the humans observe the new states.
+Scene ``e`` draws only from its own generators, so it is bit-identical to a one-scene batch (the single
+:class:`~.env.LaneChangeEnv`) reset with the same seed and given the same actions.
 """
 
 from __future__ import annotations
@@ -15,18 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from sb3_adherence.contract import (
-    BASELINE_ACTION,
-    COMPLIANCE_PROBABILITY,
-    EXECUTED_ACTION,
-    NEXT_BASELINE_ACTION,
-    NEXT_BASELINE_PROBS,
-    RECOMMENDED_ACTION,
-    check_baseline_probs,
-)
+from sb3_adherence.contract import check_baseline_probs, info_values
 from sb3_adherence.envs.lane_change import kinematics as k
-from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
-from sb3_adherence.envs.lane_change.human import contextual_theta, human_compliance
+from sb3_adherence.envs.lane_change.config import KMH, MS_TO_KMH, LaneChangeConfig
+from sb3_adherence.envs.lane_change.human import lane_change_humans, same_human
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     N_ACTIONS,
@@ -35,15 +28,15 @@ from sb3_adherence.envs.lane_change.logic import (
     REWARD_TERMS,
     STRAIGHT,
     BaselineDriver,
+    TrafficSnapshot,
     mobil_baseline,
     paper_baseline,
 )
 from sb3_adherence.envs.lane_change.traffic import EGO, TrafficBatch
-from sb3_adherence.human.driver import SimulatedDriver, comply, sample_actions
+from sb3_adherence.human.driver import SimulatedHumans
 
 # Float tolerance on the time limit, so that 120 steps of 1 s end an episode of 120 s.
 TIME_LIMIT_TOLERANCE = 1e-9  # [s]
-MS_TO_KMH = 3.6
 
 
 def baseline_driver(config: LaneChangeConfig) -> BaselineDriver:
@@ -83,67 +76,75 @@ class ScenarioBatch:
 
     :param config: the env's config
     :param n_scenes: number of scenes
-    :param drivers: the humans to keep (e.g. across a config change), one per scene; new ones by default
+    :param humans: the humans to keep (e.g. across a config change), one per scene; new ones by default
     """
 
-    def __init__(
-        self, config: LaneChangeConfig, n_scenes: int, drivers: list[SimulatedDriver] | None = None
-    ) -> None:
+    def __init__(self, config: LaneChangeConfig, n_scenes: int, humans: SimulatedHumans | None = None) -> None:
         self.config, self.n_scenes = config, n_scenes
         self.layout, self.weights = config.layout(), config.reward_weights()
         self.traffic = TrafficBatch(config, n_scenes)
-        self.drivers = drivers or [SimulatedDriver(human_compliance(config), N_ACTIONS) for _ in range(n_scenes)]
+        self.humans = humans or lane_change_humans(config, n_scenes)
         self.params = kernel_parameters(config)
         kinds = {"paper": k.PAPER_BASELINE, "mobil": k.MOBIL_BASELINE}
         self.baseline_kind = -1 if callable(config.baseline) else kinds[config.baseline]
         self.baseline = baseline_driver(config)
         n = n_scenes
-        self.observed = np.zeros(n, dtype=bool)  # whether a scene's human has drawn a baseline action yet
         self.time, self.lane_changes = np.zeros(n), np.zeros(n, dtype=np.int64)
         self.episode_components = np.zeros((n, len(REWARD_TERMS)))
         self.observations = np.zeros((n, OBSERVATION_SIZE), dtype=np.float32)
-        self.baseline_probs, self.baseline_actions = np.zeros((n, N_ACTIONS)), np.zeros(n, dtype=np.int64)
+        # The baseline distributions at the observations, as the kernels (or the callable baseline) give them.
+        self.baseline_probs = np.zeros((n, N_ACTIONS))
         self.ego_lanes = np.zeros(n, dtype=np.int64)
-        # The last step: what the humans were told and did, the outcome, the reward terms (and their sum, last).
-        self.recommended, self.executed = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        self.previous_baseline_actions = np.zeros(n, dtype=np.int64)
+        # The last step: the outcome of what the humans executed, the reward terms (and their sum, last).
         self.outcome = np.zeros((n, 5), dtype=np.int64)  # applied, masked, refused, left allowed, right allowed
         self.costs = np.zeros((n, 2))
         self.components = np.zeros((n, len(REWARD_TERMS) + 1))
         self.terminated, self.truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-        self._uniforms = np.zeros((n, 2))
-        # The theta of each scene's drift or trust model (updated at resets and steps), the one that applied at
-        # its last step, and whether its human complied then.
-        self.model_theta = np.full(n, config.theta)
-        self.compliance_probabilities = np.full(n, config.theta)
-        self.complied = np.zeros(n, dtype=bool)
+
+    def reconfigured(self, config: LaneChangeConfig) -> ScenarioBatch:
+        """The batch for ``config``: this one if unchanged, else a new one, with the same humans if it can.
+
+        The humans (their generators, drift clocks, trust) are kept unless a compliance key changed.
+
+        :param config: the new config
+        :return: the batch to use
+        """
+        if config is self.config:
+            return self
+        return ScenarioBatch(config, self.n_scenes, self.humans if same_human(self.config, config) else None)
+
+    def checked_baseline_probs(self, snapshot: TrafficSnapshot) -> np.ndarray:
+        """The configured baseline's distribution at ``snapshot``, checked against the contract.
+
+        Probabilities within the contract's tolerance are renormalized, so that e.g. float32 softmaxes can be
+        sampled.
+
+        :param snapshot: the state
+        :return: probabilities over (left, keep, right), float64
+        """
+        where = "the baseline of LaneChangeEnv (config key 'baseline')"
+        probs = check_baseline_probs(self.baseline(snapshot, self.layout), N_ACTIONS, where=where)
+        return probs / probs.sum()
 
     # ----------------------------------------------------------------- reset
     def reset(self, scenes: list[int], rngs: list[np.random.Generator], seeds: list[int | None]) -> None:
         """Start new episodes in ``scenes``: their traffic from ``rngs``, their humans seeded by ``seeds``.
 
-        A human is reseeded when its seed is not None or it has never drawn (as the single env does).
+        A human is reseeded when its seed is not None or it has never drawn (see
+        :meth:`SimulatedHumans.start_episodes`).
 
-        :param scenes: the rows to reset
+        :param scenes: the rows to reset, in increasing order
         :param rngs: the traffic generator of each
         :param seeds: the reset seed of each (None: the human's stream goes on)
         """
         rows = np.zeros(self.n_scenes, dtype=bool)
-        for scene, rng, seed in zip(scenes, rngs, seeds, strict=True):
+        for scene, rng in zip(scenes, rngs, strict=True):
             self.traffic.populate(scene, rng)
-            if seed is not None or not self.observed[scene]:
-                self.drivers[scene].seed(seed)
-            if self.config.compliance in ("drift", "trust"):  # their state outlives episodes and seeded resets
-                model = self.drivers[scene].compliance
-                model.start_episode()  # the drift clock counts resets
-                self.model_theta[scene] = model.probability(None, KEEP)
             rows[scene] = True
         self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
         self.terminated[rows] = self.truncated[rows] = False
-        uniforms = np.zeros(self.n_scenes)
-        for scene in scenes:
-            uniforms[scene] = self.drivers[scene].rng.random()
-        self._observe(rows, scenes, uniforms[rows])
+        self._observe(rows, scenes)
+        self.humans.start_episodes(rows, self.baseline_probs, seeds)
 
     # ----------------------------------------------------------------- step
     def decide(self, recommended: np.ndarray, rows: np.ndarray) -> None:
@@ -152,30 +153,14 @@ class ScenarioBatch:
         :param recommended: one recommendation per scene (the others' are ignored)
         :param rows: the scenes to step (bool mask)
         """
-        scenes = np.flatnonzero(rows).tolist()
-        for scene in scenes:  # both draws of the step: whether it complies, then its next own choice
-            self._uniforms[scene] = self.drivers[scene].rng.random(2)
-        self.recommended[rows] = recommended[rows]
-        theta = self._compliance_probabilities(recommended)
-        self.compliance_probabilities[rows] = theta[rows] if np.ndim(theta) else theta
-        complied, executed = comply(recommended, self.baseline_actions, self._uniforms[:, 0], theta)
-        self.complied[rows], self.executed[rows] = complied[rows], executed[rows]
+        executed = self.humans.respond(rows, recommended, self.observations)
         traffic = self.traffic
         k.decide_egos(
-            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, self.executed,
-            self.params, self.outcome, self.costs,
+            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, executed, self.params,
+            self.outcome, self.costs,
         )  # fmt: skip
         self.lane_changes += rows & (self.outcome[:, 0] != KEEP)
         traffic.decide(self.time, rows)
-
-    def _compliance_probabilities(self, recommended: np.ndarray) -> float | np.ndarray:
-        """The theta of every scene for ``recommended`` at the current observations (a float when constant)."""
-        model = self.config.compliance
-        if model == "contextual":
-            return contextual_theta(self.observations, recommended, self.config)
-        if model in ("drift", "trust"):
-            return self.model_theta
-        return self.config.theta
 
     def advance(self, rows: np.ndarray, on_frame: Callable[[], Any] | None = None) -> None:
         """The second half of a step in ``rows``: simulate one decision period, score it, observe the result.
@@ -192,14 +177,8 @@ class ScenarioBatch:
                 traffic.step(1, rows)
                 on_frame()
         self.time[rows] += cfg.decision_period
-        self.previous_baseline_actions[rows] = self.baseline_actions[rows]
-        scenes = np.flatnonzero(rows).tolist()
-        self._observe(rows, scenes, self._uniforms[rows, 1], score=True)
-        if cfg.compliance == "trust":  # trust learns from the step's outcome
-            for scene in scenes:
-                model = self.drivers[scene].compliance
-                model.record_step(int(self.recommended[scene]), bool(self.complied[scene]), self.components[scene, -1])
-                self.model_theta[scene] = model.probability(None, KEEP)
+        self._observe(rows, np.flatnonzero(rows).tolist(), score=True)
+        self.humans.transition(rows, self.baseline_probs, self.components[:, -1])
         self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
         crashed = traffic.crashed[:, EGO]
         terminated = crashed | (traffic.x[:, EGO] >= cfg.road_length)
@@ -211,8 +190,8 @@ class ScenarioBatch:
         self.decide(recommended, rows)
         self.advance(rows)
 
-    def _observe(self, rows: np.ndarray, scenes: list[int], uniforms: np.ndarray, score: bool = False) -> None:
-        """Observations, baseline probabilities, the humans' next own choices in ``rows`` (``score``: rewards too)."""
+    def _observe(self, rows: np.ndarray, scenes: list[int], score: bool = False) -> None:
+        """Observations and baseline probabilities in ``rows`` (the scenes ``scenes``; ``score``: rewards too)."""
         traffic = self.traffic
         k.observe_rows(
             traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, traffic.crashed, rows,
@@ -221,25 +200,23 @@ class ScenarioBatch:
         )  # fmt: skip
         if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
             for scene in scenes:
-                probs = check_baseline_probs(
-                    self.baseline(traffic.snapshot(scene), self.layout),
-                    N_ACTIONS,
-                    where="the baseline of LaneChangeEnv (config key 'baseline')",
-                )
-                # Within the contract's tolerance, renormalized, so that e.g. float32 softmaxes can be sampled.
-                self.baseline_probs[scene] = probs / probs.sum()
-        self.baseline_actions[rows] = sample_actions(self.baseline_probs[rows], uniforms)
-        self.observed[rows] = True
+                self.baseline_probs[scene] = self.checked_baseline_probs(traffic.snapshot(scene))
 
     # ----------------------------------------------------------------- infos
     def reset_info(self, scene: int) -> dict[str, Any]:
         """The reset info of ``scene``: the human's baseline probabilities and action."""
-        probs, action = self.baseline_probs[scene].copy(), int(self.baseline_actions[scene])
-        return {"baseline_probs": probs, "baseline_action": action}
+        return info_values(self.humans.reset_columns(scene))
+
+    def reset_infos(self, rows: np.ndarray) -> dict[str, Any]:
+        """The reset infos of ``rows`` batched as gymnasium's vector envs do (with ``_key`` masks)."""
+        infos: dict[str, Any] = {}
+        for key, value in self.humans.reset_columns(slice(None)).items():
+            infos[key], infos[f"_{key}"] = _masked(value, rows, bool(rows.all())), rows.copy()
+        return infos
 
     def step_info(self, scene: int) -> dict[str, Any]:
         """The step info of ``scene`` (see the README, LaneChange-v0, for the keys)."""
-        return {key: _value(value) for key, value in self._step_columns(scene).items()}
+        return info_values(self._step_columns(scene))
 
     def step_infos(self, rows: np.ndarray, ended: np.ndarray | None = None) -> dict[str, Any]:
         """The step infos of ``rows`` batched as gymnasium's vector envs do (``_key`` masks; end keys in ``ended``).
@@ -277,12 +254,7 @@ class ScenarioBatch:
             "position": position,
             "time": time,
             "crashed": traffic.crashed[index, EGO],
-            RECOMMENDED_ACTION: self.recommended[index],
-            BASELINE_ACTION: self.previous_baseline_actions[index],
-            EXECUTED_ACTION: self.executed[index],
-            NEXT_BASELINE_ACTION: self.baseline_actions[index],
-            NEXT_BASELINE_PROBS: self.baseline_probs[index],
-            COMPLIANCE_PROBABILITY: self.compliance_probabilities[index],
+            **self.humans.step_columns(index),
         }
         if with_end is None:
             with_end = bool(self.terminated[index] or self.truncated[index])
@@ -314,15 +286,6 @@ END_KEYS = (
     "missed_route",
     "episode_reward_components",
 )
-
-
-def _value(value: Any) -> Any:
-    """One scene's info value as the single env gives it: Python scalars, arrays copied, dicts of floats."""
-    if isinstance(value, dict):
-        return {key: float(item) for key, item in value.items()}
-    if isinstance(value, np.ndarray) and value.ndim:
-        return value.copy()
-    return np.asarray(value).item()
 
 
 def _masked(value: Any, mask: np.ndarray, everywhere: bool) -> Any:

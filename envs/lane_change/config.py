@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,7 +24,8 @@ from sb3_adherence.envs.lane_change.logic import (
     RoadLayout,
 )
 
-KMH = 1.0 / 3.6  # [m/s] per km/h
+MS_TO_KMH = 3.6  # [km/h] per m/s
+KMH = 1.0 / MS_TO_KMH  # [m/s] per km/h
 BASELINE_NAMES = ("paper", "mobil")
 #: The human's compliance models (config key ``compliance``; see :mod:`.compliance`).
 COMPLIANCE_NAMES = ("constant", "contextual", "drift", "trust")
@@ -53,11 +54,12 @@ def _key(default: Any, unit: str, check: str, *, minimum: int | None = None, fac
 
 
 @dataclass(frozen=True)
-class LaneChangeConfig:
+class LaneChangeConfig(Mapping):
     """Every tunable of LaneChange-v0 (see the README, section LaneChange-v0, for what each one does).
 
-    Build it from keyword arguments or with :meth:`from_dict`; both check every value. ``config["key"]`` reads a
-    value as highway-env users expect.
+    Build it from keyword arguments or with :meth:`from_dict`; both check every value. It is a read-only mapping
+    of key to value, read as highway-env's config dicts are: ``config["key"]``, ``config.get("key")``, ``in``,
+    ``keys()``, ``items()``, and it equals a dict of the same items.
     """
 
     # Simulation
@@ -142,17 +144,17 @@ class LaneChangeConfig:
         :raises ValueError: on an unknown key or a bad value, saying what to change
         """
         overrides = dict(overrides or {})
-        unknown = sorted(set(overrides) - set(cls.keys()))
+        unknown = sorted(set(overrides) - set(cls.names()))
         if unknown:
             raise ValueError(
                 f"Unknown LaneChangeEnv config keys {unknown}. Use only keys of LaneChangeConfig "
-                f"(see the README, section LaneChange-v0): {sorted(cls.keys())}."
+                f"(see the README, section LaneChange-v0): {sorted(cls.names())}."
             )
         return dataclasses.replace(base or cls(), **overrides)
 
     @classmethod
-    def keys(cls) -> tuple[str, ...]:
-        """All config keys."""
+    def names(cls) -> tuple[str, ...]:
+        """All config keys (also on the class; an instance's ``keys()`` is the mapping's view of them)."""
         return tuple(spec.name for spec in dataclasses.fields(cls))
 
     @classmethod
@@ -162,12 +164,28 @@ class LaneChangeConfig:
 
     def as_dict(self) -> dict[str, Any]:
         """The config as a plain dict of key -> value."""
-        return {key: getattr(self, key) for key in self.keys()}
+        return {key: getattr(self, key) for key in _KEYS}
 
     def __getitem__(self, key: str) -> Any:
-        if key not in self.keys():
-            raise KeyError(f"No LaneChangeEnv config key {key!r}; the keys are {sorted(self.keys())}.")
+        if key not in _KEYS:
+            raise KeyError(f"No LaneChangeEnv config key {key!r}; the keys are {sorted(_KEYS)}.")
         return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_KEYS)
+
+    def __len__(self) -> int:
+        return len(_KEYS)
+
+    def __contains__(self, key: object) -> bool:
+        return key in _KEYS
+
+    def __eq__(self, other: object) -> bool:
+        # Equal to any mapping of the same items (a dict too), as the Mapping it is; the dataclass's own __eq__
+        # would only compare configs.
+        if not isinstance(other, Mapping):
+            return NotImplemented
+        return self.as_dict() == dict(other.items())
 
     @property
     def speed_limit(self) -> float:
@@ -260,6 +278,8 @@ class LaneChangeConfig:
                     f"keep it at least {VEHICLE_LENGTH} m (a vehicle length) away."
                 )
 
+
+_KEYS = LaneChangeConfig.names()
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))

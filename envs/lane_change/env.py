@@ -3,7 +3,8 @@
 The pieces: :class:`~sb3_adherence.envs.lane_change.config.LaneChangeConfig` (every key, checked),
 :class:`~sb3_adherence.envs.lane_change.traffic.TrafficModel` (the vehicles and their motion),
 :mod:`~sb3_adherence.envs.lane_change.logic` (observation, reward, masking, baselines), the human
-(:class:`~sb3_adherence.human.driver.SimulatedDriver`) and the renderer (loaded only to render, with highway-env).
+(:class:`~sb3_adherence.human.driver.SimulatedHumans`, a group of one) and the renderer (pygame, loaded only to
+render).
 """
 
 from __future__ import annotations
@@ -14,10 +15,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_adherence.contract import check_action, check_baseline_probs
+from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig
-from sb3_adherence.envs.lane_change.human import same_human
 from sb3_adherence.envs.lane_change.logic import (
     N_ACTIONS,
     OBSERVATION_BOUND,
@@ -56,8 +56,9 @@ class LaneChangeEnv(gym.Env):
     (``executed_action``); the vehicle keeps its lane instead of an
     impossible change (``action_masked``) or one the safety module refuses (``safety_refused``), reported as
     ``applied_action``. See the README (LaneChange-v0) for the scenario, the observation, the reward and the
-    info keys. highway-env is used to draw the road only: the traffic is :attr:`traffic`. A step is that of a
-    one-scene :class:`~.batch.ScenarioBatch`, the code the batched vector env runs on all its scenes.
+    info keys. The traffic is :attr:`traffic` (highway-env's vehicle models as numba kernels); the renderer draws
+    it with pygame. A step is that of a one-scene :class:`~.batch.ScenarioBatch`, the code the batched vector env
+    runs on all its scenes.
 
     :param config: overrides of the defaults of :class:`LaneChangeConfig` (a dict or a config)
     :param render_mode: None, "rgb_array" or "human"
@@ -113,8 +114,8 @@ class LaneChangeEnv(gym.Env):
 
     @property
     def driver(self) -> SimulatedDriver:
-        """The simulated human (its compliance ``theta`` and random generator)."""
-        return self._batch.drivers[0]
+        """The simulated human (its compliance ``theta`` and random generator): the batch's one human."""
+        return SimulatedDriver.of(self._batch.humans, 0)
 
     @property
     def time(self) -> float:
@@ -135,13 +136,7 @@ class LaneChangeEnv(gym.Env):
         :param snapshot: the state
         :return: probabilities (float64, summing to 1)
         """
-        snapshot = snapshot or self.snapshot()
-        probs = check_baseline_probs(
-            self._batch.baseline(snapshot, self._batch.layout),
-            N_ACTIONS,
-            where="the baseline of LaneChangeEnv (config key 'baseline')",
-        )
-        return probs / probs.sum()
+        return self._batch.checked_baseline_probs(snapshot or self.snapshot())
 
     def _traffic(self) -> TrafficModel:
         if self.traffic is None:
@@ -159,11 +154,7 @@ class LaneChangeEnv(gym.Env):
         super().reset(seed=seed)
         if options and "config" in options:
             self.configure(options["config"])
-        if self._batch.config is not self.config:
-            old = self._batch
-            keep = same_human(old.config, self.config)  # the human's stream goes on unless its compliance changed
-            self._batch = ScenarioBatch(self.config, 1, old.drivers if keep else None)
-            self._batch.observed[:] = keep and old.observed
+        self._batch = self._batch.reconfigured(self.config)
         self.traffic = TrafficModel(self.config, self.np_random, self._batch.traffic)
         self._batch.reset([0], [self.np_random], [seed])
         self._episode_over, self._last_actions, self._last_theta = False, None, None
@@ -191,8 +182,8 @@ class LaneChangeEnv(gym.Env):
         batch = self._batch
         batch.decide(np.full(1, recommended), self._row)
         # What the frames of this step show (in "human" mode, every simulation frame).
-        self._last_actions = (recommended, int(batch.executed[0]), int(batch.outcome[0, 0]))
-        self._last_theta = float(batch.compliance_probabilities[0])
+        self._last_actions = (recommended, int(batch.humans.executed[0]), int(batch.outcome[0, 0]))
+        self._last_theta = float(batch.humans.compliance_probabilities[0])
         batch.advance(self._row, self.render if self.render_mode == "human" else None)
         terminated, truncated = bool(batch.terminated[0]), bool(batch.truncated[0])
         self._episode_over = terminated or truncated

@@ -1,4 +1,4 @@
-"""The compliance models of LaneChange-v0's human (config key ``compliance``), vectorized over scenes.
+"""LaneChange-v0's humans from the config: their compliance models (config key ``compliance``) and their group.
 
 - ``"constant"``: theta everywhere, always (the paper's model).
 - ``"contextual"``: theta(x, u), a function of what the observation shows. Keeping the lane is followed with
@@ -24,32 +24,36 @@
   history, which the observation does not show.
 
 Every model's draw comes from the human's generator (seeded with the env); the theta that applied at a step is
-the step info's ``compliance_probability``.
+the step info's ``compliance_probability``. The humans of a batch of scenes are one
+:class:`~sb3_adherence.human.driver.SimulatedHumans` (:func:`lane_change_humans`), the same code as the
+wrapper's human.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
-from sb3_adherence.envs.lane_change.logic import KEEP, LEFT
+from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, N_ACTIONS, OBSERVATION_FIELDS
 from sb3_adherence.human.compliance import (
     EPISODE,
-    ContextualCompliance,
+    ConstantCompliance,
     DriftingCompliance,
     HumanCompliance,
     TrustCompliance,
     linear_drift,
 )
+from sb3_adherence.human.driver import SimulatedHumans
 
-# Indices in the observation (see logic.observation and the README's table): the ego's speed / limit, then the
-# speeds / limit of the leaders in its own, the left and the right lane.
-OBS_EGO_SPEED = 1
-OBS_LEADER_SPEED = 4
-OBS_LEFT_LEADER_SPEED = 7
-OBS_RIGHT_LEADER_SPEED = 13
+# What the contextual model reads in the observation: the ego's speed / limit, and the speeds / limit of the
+# leaders in its own, the left and the right lane.
+EGO_SPEED, LEADER_SPEED, LEFT_LEADER_SPEED, RIGHT_LEADER_SPEED = (
+    OBSERVATION_FIELDS.index(field)
+    for field in ("ego_speed", "leader_speed", "left_leader_speed", "right_leader_speed")
+)
 
 
 def contextual_theta(observations: np.ndarray, recommended: np.ndarray, config: LaneChangeConfig) -> np.ndarray:
@@ -64,10 +68,10 @@ def contextual_theta(observations: np.ndarray, recommended: np.ndarray, config: 
     recommended = np.asarray(recommended)
     change = recommended != KEEP
     target_leader = np.where(
-        recommended == LEFT, observations[:, OBS_LEFT_LEADER_SPEED], observations[:, OBS_RIGHT_LEADER_SPEED]
+        recommended == LEFT, observations[:, LEFT_LEADER_SPEED], observations[:, RIGHT_LEADER_SPEED]
     )
-    slower = change & (target_leader < observations[:, OBS_LEADER_SPEED])
-    fast = change & (observations[:, OBS_EGO_SPEED] * config.speed_limit > config.compliance_high_speed_kmh * KMH)
+    slower = change & (target_leader < observations[:, LEADER_SPEED])
+    fast = change & (observations[:, EGO_SPEED] * config.speed_limit > config.compliance_high_speed_kmh * KMH)
     return (
         config.theta
         * np.where(slower, config.compliance_slower_lane_factor, 1.0)
@@ -75,36 +79,62 @@ def contextual_theta(observations: np.ndarray, recommended: np.ndarray, config: 
     )
 
 
+class LaneChangeContextualCompliance(HumanCompliance):
+    """The contextual model (config ``compliance="contextual"``): :func:`contextual_theta` of the observation.
+
+    Without state, so one model serves every human of a batch (one call for all scenes).
+
+    :param config: the env's config
+    """
+
+    def __init__(self, config: LaneChangeConfig) -> None:
+        self.config = config
+
+    def probability(self, situation: Any, recommended_action: int) -> float:
+        """theta(x, u) at one observation."""
+        return float(self.probabilities(np.asarray(situation)[None], np.array([recommended_action]))[0])
+
+    def probabilities(self, situations: Sequence[Any], recommended_actions: np.ndarray) -> np.ndarray:
+        """theta(x, u) at rows of observations."""
+        return contextual_theta(np.asarray(situations), recommended_actions, self.config)
+
+    def __repr__(self) -> str:
+        return f"LaneChangeContextualCompliance(theta={self.config.theta})"
+
+
 def drift_schedule(config: LaneChangeConfig) -> Any:
     """The drift model's theta as a function of the episode index (0 for the first episode)."""
     return linear_drift(config.theta, config.compliance_drift_final_theta, 0, config.compliance_drift_episodes)
 
 
-def human_compliance(config: LaneChangeConfig) -> float | HumanCompliance:
-    """The compliance model of one scene's :class:`~sb3_adherence.human.driver.SimulatedDriver`.
-
-    The batch computes the contextual theta for all its scenes at once (:func:`contextual_theta`); the driver's
-    model is the same function of one observation, for users who ask the driver.
+def compliance_models(config: LaneChangeConfig, n_humans: int) -> list[HumanCompliance]:
+    """The compliance model of each of ``n_humans`` humans: one shared model without state, or one each.
 
     :param config: the env's config
-    :return: theta (constant) or the model
+    :param n_humans: number of humans (scenes)
+    :return: one model per human
     """
-    if config.compliance == "contextual":
-
-        def function(observation: Any, recommended_action: int) -> float:
-            return float(contextual_theta(np.asarray(observation)[None], np.array([recommended_action]), config)[0])
-
-        return ContextualCompliance(function)
     if config.compliance == "drift":
-        return DriftingCompliance(drift_schedule(config), unit=EPISODE)
+        return [DriftingCompliance(drift_schedule(config), unit=EPISODE) for _ in range(n_humans)]
     if config.compliance == "trust":
-        return TrustCompliance(
-            config.theta, config.compliance_trust_learning_rate, config.compliance_trust_reward_threshold
-        )
-    return config.theta
+        learning_rate, threshold = config.compliance_trust_learning_rate, config.compliance_trust_reward_threshold
+        return [TrustCompliance(config.theta, learning_rate, threshold) for _ in range(n_humans)]
+    if config.compliance == "contextual":
+        return [LaneChangeContextualCompliance(config)] * n_humans
+    return [ConstantCompliance(config.theta)] * n_humans
 
 
-COMPLIANCE_KEYS = tuple(key for key in LaneChangeConfig.keys() if key == "theta" or key.startswith("compliance"))
+def lane_change_humans(config: LaneChangeConfig, n_humans: int) -> SimulatedHumans:
+    """The humans of ``n_humans`` scenes of LaneChange-v0 with this config.
+
+    :param config: the env's config
+    :param n_humans: number of scenes
+    :return: the humans, new (unseeded: the first reset seeds them)
+    """
+    return SimulatedHumans(compliance_models(config, n_humans), N_ACTIONS)
+
+
+COMPLIANCE_KEYS = tuple(key for key in LaneChangeConfig.names() if key == "theta" or key.startswith("compliance"))
 
 
 def same_human(old: LaneChangeConfig, new: LaneChangeConfig) -> bool:

@@ -256,8 +256,21 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, active,
 LEFT, KEEP, RIGHT = 0, 1, 2
 MIN_CLOSING_SPEED = 1e-6  # [m/s] below this closing speed a key vehicle's time headway counts as infinite
 LANE_CHANGE_DONE_OFFSET = 0.15  # [lane widths] a lane change is finished this close to the target lane's centre
-KEY_IS_LEADER = (True, True, False, True, False)  # leader, left leader, left follower, right leader, right follower
+#: The five key vehicles around the ego, in the order of the kernels and of the observation.
+KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
+KEY_IS_LEADER = (True, True, False, True, False)
 KEY_LANE_OFFSET = (0, -1, -1, 1, 1)
+#: The observation's entries, in order (see ``logic.observation`` and the README's table): the ego's, each key
+#: vehicle's, then the ego's lateral offset and its distance to the solid-line zone.
+OBSERVATION_FIELDS = (
+    ("ego_position", "ego_speed", "ego_lane")
+    + tuple(f"{name}_{quantity}" for name in KEY_VEHICLE_NAMES for quantity in ("position", "speed", "lane"))
+    + ("lateral_offset", "solid_zone_distance")
+)
+OBS_EGO_POSITION, OBS_EGO_SPEED, OBS_EGO_LANE = range(3)
+OBS_FIRST_KEY_VEHICLE = OBSERVATION_FIELDS.index("leader_position")  # then 3 entries per key vehicle
+OBS_LATERAL_OFFSET = OBSERVATION_FIELDS.index("lateral_offset")
+OBS_SOLID_ZONE_DISTANCE = OBSERVATION_FIELDS.index("solid_zone_distance")
 
 
 @numba.njit(cache=True)
@@ -295,12 +308,15 @@ def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out)
     lane_scale = max(int(n_lanes) - 1, 1)
     keys = key_vehicle_states(positions, speeds, lanes, ego, int(n_lanes), virtual_distance)
     vector = np.empty(out.size)
-    vector[0], vector[1], vector[2] = positions[ego] / road_length, speeds[ego] / speed_limit, lanes[ego] / lane_scale
+    vector[OBS_EGO_POSITION], vector[OBS_EGO_SPEED] = positions[ego] / road_length, speeds[ego] / speed_limit
+    vector[OBS_EGO_LANE] = lanes[ego] / lane_scale
     for row in range(5):
-        vector[3 + 3 * row] = (keys[row, 0] - positions[ego]) / virtual_distance
-        vector[4 + 3 * row] = keys[row, 1] / speed_limit
-        vector[5 + 3 * row] = keys[row, 2] / lane_scale
-    vector[18], vector[19] = lateral_offset, max(solid_start - positions[ego], 0.0) / road_length
+        first = OBS_FIRST_KEY_VEHICLE + 3 * row
+        vector[first] = (keys[row, 0] - positions[ego]) / virtual_distance
+        vector[first + 1] = keys[row, 1] / speed_limit
+        vector[first + 2] = keys[row, 2] / lane_scale
+    vector[OBS_LATERAL_OFFSET] = lateral_offset
+    vector[OBS_SOLID_ZONE_DISTANCE] = max(solid_start - positions[ego], 0.0) / road_length
     for k in range(out.size):
         out[k] = min(max(vector[k], -bound), bound)
 

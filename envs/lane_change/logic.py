@@ -1,4 +1,4 @@
-"""Decision logic of the lane-change environment, free of highway-env objects.
+"""Decision logic of the lane-change environment, on plain arrays (no simulator objects).
 
 Everything here is computed from a :class:`TrafficSnapshot` (plain numpy arrays of the vehicles' states) and a
 :class:`RoadLayout`: the key vehicles and the paper's virtual vehicles, the observation, the action masking, the
@@ -22,9 +22,11 @@ from sb3_adherence.envs.lane_change import kinematics
 from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the numbering of lanes and actions)
     ENTRANCE_LANE,
     KEEP,
+    KEY_VEHICLE_NAMES,
     LANE_CHANGE_DONE_OFFSET,
     LEFT,
     MIN_CLOSING_SPEED,
+    OBSERVATION_FIELDS,
     RIGHT,
     RIGHT_TURN,
     STRAIGHT,
@@ -32,9 +34,6 @@ from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the numbe
 )
 
 N_ACTIONS = 3
-
-#: Order of the five key vehicles in :func:`key_vehicles` and in the observation.
-KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
 
 
 @dataclass(frozen=True)
@@ -164,8 +163,8 @@ def key_vehicle_states(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_di
     return kinematics.key_vehicle_states(positions, speeds, lanes, snapshot.ego_index, layout.n_lanes, virtual_distance)
 
 
-#: Length of the observation vector of :func:`observation`.
-OBSERVATION_SIZE = 3 + 5 * 3 + 2
+#: Length of the observation vector of :func:`observation` (its entries: ``OBSERVATION_FIELDS``).
+OBSERVATION_SIZE = len(OBSERVATION_FIELDS)
 #: The observation is clipped to [-OBSERVATION_BOUND, OBSERVATION_BOUND].
 OBSERVATION_BOUND = 2.0
 

@@ -24,14 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 import pygame
 
-from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.config import MS_TO_KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.kinematics import VEHICLE_LENGTH, VEHICLE_WIDTH
 from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, RIGHT_TURN
 from sb3_adherence.envs.lane_change.traffic import EXIT_DISTANCE
 
 Color = tuple[int, int, int]
-
-MS_TO_KMH = 3.6
 
 # Layout of the frame.
 PANEL_WIDTH_FRACTION = 0.26  # share of the frame's width taken by the text panel on the right

@@ -30,7 +30,6 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
 from sb3_adherence.envs.lane_change.env import env_config, observation_space
-from sb3_adherence.envs.lane_change.human import same_human
 from sb3_adherence.envs.lane_change.logic import N_ACTIONS
 
 
@@ -92,16 +91,12 @@ class LaneChangeVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"Give one seed per sub-env ({self.num_envs}), got {len(seeds)}.")
         if options and "config" in options:
-            old = self.batch
-            config = type(old.config).from_dict(options["config"], base=old.config)
-            keep = same_human(old.config, config)
-            self.batch = ScenarioBatch(config, self.num_envs, old.drivers if keep else None)
-            self.batch.observed[:] = keep & old.observed
+            self.batch = self.batch.reconfigured(type(self.config).from_dict(options["config"], base=self.config))
         scenes = list(range(self.num_envs))
         self._reset_scenes(scenes, seeds)
         self._needs_reset[:] = False
         self._started = True
-        return self.batch.observations.copy(), self._reset_infos(np.ones(self.num_envs, dtype=bool))
+        return self.batch.observations.copy(), self.batch.reset_infos(np.ones(self.num_envs, dtype=bool))
 
     def _reset_scenes(self, scenes: list[int], seeds: list[int | None]) -> None:
         """Reset scenes as a single env's reset does: a seed (or a first reset) makes a new traffic generator."""
@@ -109,15 +104,6 @@ class LaneChangeVectorEnv(VectorEnv):
             if seed is not None or self._rngs[scene] is None:
                 self._rngs[scene] = seeding.np_random(seed)[0]
         self.batch.reset(scenes, [self._rngs[scene] for scene in scenes], seeds)
-
-    def _reset_infos(self, rows: np.ndarray) -> dict[str, Any]:
-        batch = self.batch
-        return {
-            "baseline_probs": np.where(rows[:, None], batch.baseline_probs, 0.0),
-            "_baseline_probs": rows.copy(),
-            "baseline_action": np.where(rows, batch.baseline_actions, 0),
-            "_baseline_action": rows.copy(),
-        }
 
     def _step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step (or, next-step autoreset, reset) every sub-env; infos are left to the callers.
@@ -161,10 +147,10 @@ class LaneChangeVectorEnv(VectorEnv):
             infos = self.batch.step_infos(stepped & ~ended)
             self._reset_scenes(np.flatnonzero(ended).tolist(), [None] * int(ended.sum()))
             observations = self.batch.observations.copy()
-            return observations, rewards, terminations, truncations, {**infos, **self._reset_infos(ended), **final}
+            return observations, rewards, terminations, truncations, {**infos, **self.batch.reset_infos(ended), **final}
         infos = self.batch.step_infos(stepped)
         if resetting.any():
-            infos.update(self._reset_infos(resetting))
+            infos.update(self.batch.reset_infos(resetting))
         return observations, rewards, terminations, truncations, infos
 
     def step_with_infos(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:

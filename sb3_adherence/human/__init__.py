@@ -1,7 +1,8 @@
 """The simulated human: what the learner meets and never sees inside.
 
 - :mod:`.compliance`: the human's compliance laws (constant, contextual, drifting, trust): the truth;
-- :mod:`.driver`: :class:`SimulatedDriver`, the one implementation of "the human responds to a recommendation";
+- :mod:`.driver`: :class:`SimulatedHumans`, the one implementation of "the human responds to a recommendation",
+  over N humans at once (the batched env's), and :class:`SimulatedDriver`, one of them (the wrapper's);
 - :mod:`.wrapper`: :class:`HumanComplianceWrapper`, which puts a simulated human in the loop of any Discrete env.
 """
 
@@ -13,7 +14,7 @@ from sb3_adherence.human.compliance import (
     TrustCompliance,
     linear_drift,
 )
-from sb3_adherence.human.driver import SimulatedDriver
+from sb3_adherence.human.driver import SimulatedDriver, SimulatedHumans
 from sb3_adherence.human.wrapper import HumanComplianceWrapper
 
 __all__ = [
@@ -23,6 +24,7 @@ __all__ = [
     "HumanCompliance",
     "HumanComplianceWrapper",
     "SimulatedDriver",
+    "SimulatedHumans",
     "TrustCompliance",
     "linear_drift",
 ]

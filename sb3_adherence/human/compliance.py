@@ -1,18 +1,22 @@
-"""How often the simulated human follows a recommendation: compliance models for :class:`SimulatedDriver`.
+"""How often the simulated human follows a recommendation: compliance models for :class:`SimulatedHumans`.
 
 A compliance model gives ``theta(situation, u)``, the probability that the human executes recommendation ``u``
-in the current situation (for :class:`~sb3_adherence.HumanComplianceWrapper` the situation is the observation).
-Models may change over time (:class:`DriftingCompliance`) or with experience (:class:`TrustCompliance`);
-the driver tells them when an episode starts and what happened at each step. The probability that applied at a
-step is reported in the step's info under ``compliance_probability`` (see :mod:`sb3_adherence.contract`).
+in the current situation (for :class:`~sb3_adherence.HumanComplianceWrapper` the situation is the observation),
+for one situation (:meth:`HumanCompliance.probability`) or for rows of them (:meth:`HumanCompliance.probabilities`,
+what the humans ask). Models may change over time (:class:`DriftingCompliance`) or with experience
+(:class:`TrustCompliance`); the humans tell them when an episode starts and what happened at each step. The
+probability that applied at a step is reported in the step's info under ``compliance_probability`` (see
+:mod:`sb3_adherence.contract`).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
+
+import numpy as np
 
 from sb3_adherence.contract import check_theta
 
@@ -47,9 +51,10 @@ def check_compliance_probability(value: Any, where: str) -> float:
 class HumanCompliance:
     """Base class: ``probability(situation, u)``, with hooks for models that change over time.
 
-    The driver calls :meth:`start_episode` at every reset, :meth:`probability` once per step before drawing
-    whether the human complies, and :meth:`record_step` after the step. Models are deterministic: the
-    draw itself comes from the driver's generator, which is seeded with the env.
+    The humans call :meth:`start_episode` at every reset, :meth:`probabilities` once per step before drawing
+    whether each complies, and :meth:`record_step` after the step. Models are deterministic: the draw itself
+    comes from each human's generator, which is seeded with the env. A model without state (constant,
+    contextual) may serve many humans at once; one with state (drifting, trust) belongs to one human.
     """
 
     def probability(self, situation: Any, recommended_action: int) -> float:
@@ -60,6 +65,16 @@ class HumanCompliance:
         :return: a probability in [0, 1]
         """
         raise NotImplementedError
+
+    def probabilities(self, situations: Sequence[Any], recommended_actions: np.ndarray) -> np.ndarray:
+        """:meth:`probability` for rows of situations and recommendations (models override it to vectorize).
+
+        :param situations: one situation per row (a sequence, or an array whose rows are the situations)
+        :param recommended_actions: one recommendation per row
+        :return: the probabilities, float64, one per row
+        """
+        pairs = zip(situations, recommended_actions, strict=True)
+        return np.array([self.probability(situation, int(action)) for situation, action in pairs], dtype=np.float64)
 
     def start_episode(self) -> None:
         """Called when an episode starts."""
@@ -85,6 +100,10 @@ class ConstantCompliance(HumanCompliance):
     def probability(self, situation: Any, recommended_action: int) -> float:
         """``theta``."""
         return self.theta
+
+    def probabilities(self, situations: Sequence[Any], recommended_actions: np.ndarray) -> np.ndarray:
+        """``theta`` on every row."""
+        return np.full(len(recommended_actions), self.theta)
 
     def __repr__(self) -> str:
         return f"ConstantCompliance({self.theta})"
@@ -211,7 +230,8 @@ class TrustCompliance(HumanCompliance):
         """Move trust towards 1 (paid off) or 0 (did not) after a followed recommendation."""
         if reward is None:
             raise ValueError(
-                "TrustCompliance learns from rewards: the env must pass reward= to SimulatedDriver.transition_info."
+                "TrustCompliance learns from rewards: the env must pass the step's rewards to "
+                "SimulatedHumans.transition (reward= to SimulatedDriver.transition_info)."
             )
         if complied:
             paid_off = float(reward >= self.reward_threshold)

@@ -1,20 +1,22 @@
-"""A simulated human who follows recommendations only part of the time: the one implementation of its response."""
+"""Simulated humans who follow recommendations only part of the time: the one implementation of their response."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from sb3_adherence.contract import (
     BASELINE_ACTION,
+    BASELINE_PROBS,
     COMPLIANCE_PROBABILITY,
     EXECUTED_ACTION,
     NEXT_BASELINE_ACTION,
     NEXT_BASELINE_PROBS,
     RECOMMENDED_ACTION,
     check_baseline_probs,
+    info_values,
 )
 from sb3_adherence.human.compliance import ComplianceFunction, ConstantCompliance, HumanCompliance, make_compliance
 
@@ -50,11 +52,158 @@ def sample_actions(probs: np.ndarray, uniforms: Any) -> np.ndarray:
     return (cdf <= np.asarray(uniforms)[..., None]).sum(axis=-1)
 
 
-class SimulatedDriver:
-    """The partially compliant human: executes the recommendation with probability ``theta``, else its own choice.
+class SimulatedHumans:
+    """N partially compliant humans: each executes a recommendation with probability theta, else its own choice.
 
-    The human's own (baseline) choice at a state is drawn once, when the state is observed, so that the
-    ``next_baseline_action`` reported for a state is the ``baseline_action`` of the step taken from it.
+    The one implementation of "the human responds to a recommendation", over arrays: the wrapper's and the
+    single env's human is a group of one (seen through :class:`SimulatedDriver`), the batched env's N humans one
+    group. Each human draws from its own generator only (seeded by :meth:`start_episodes`), so human ``i`` does
+    exactly what a group of one would do with the same inputs. Its own (baseline) choice at a state is drawn once,
+    when the state is observed, so that the ``next_baseline_action`` reported for a state is the
+    ``baseline_action`` of the step taken from it.
+
+    Arguments per human are arrays of ``n_humans`` rows (an array or a sequence for the situations), and ``rows``
+    (a bool mask) says which humans act; the other rows are ignored. Humans that share one compliance model are
+    asked together, in one :meth:`~.compliance.HumanCompliance.probabilities` call: share a model without state
+    (constant, contextual), never one with state (drifting, trust).
+
+    :param compliance: one compliance model per human (see :mod:`sb3_adherence.human.compliance`)
+    :param n_actions: number of actions
+    """
+
+    def __init__(self, compliance: Sequence[HumanCompliance], n_actions: int) -> None:
+        self.compliance = list(compliance)
+        self.n_humans, self.n_actions = len(self.compliance), n_actions
+        members: dict[int, list[int]] = {}
+        for index, model in enumerate(self.compliance):
+            members.setdefault(id(model), []).append(index)
+        self._groups = [(self.compliance[rows[0]], np.array(rows)) for rows in members.values()]
+        n = self.n_humans
+        self.rngs = [np.random.default_rng() for _ in range(n)]
+        self.observed = np.zeros(n, dtype=bool)  # whether a human has drawn a baseline action yet
+        self.episode_steps = np.zeros(n, dtype=np.int64)
+        # The current state: each human's baseline distribution and own choice there.
+        self.baseline_probs = np.zeros((n, n_actions))
+        self.baseline_actions = np.zeros(n, dtype=np.int64)
+        # The last step: the recommendation, the theta that applied, whether it complied, what it executed, and
+        # its own choice at the state the step was taken from.
+        self.recommended = np.zeros(n, dtype=np.int64)
+        self.compliance_probabilities = np.full(n, np.nan)
+        self.complied = np.zeros(n, dtype=bool)
+        self.executed = np.zeros(n, dtype=np.int64)
+        self.previous_baseline_actions = np.zeros(n, dtype=np.int64)
+
+    def seed(self, index: int, seed: int | None) -> None:
+        """Seed human ``index``'s generator (its own stream, so the env's draws are not shifted).
+
+        :param index: the human
+        :param seed: the env's seed; ``None`` draws fresh entropy
+        """
+        # A fixed spawn key separates this stream from any generator seeded with the same integer.
+        self.rngs[index] = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xADE,)))
+
+    def start_episodes(self, rows: np.ndarray, baseline_probs: np.ndarray, seeds: Sequence[int | None]) -> None:
+        """Start an episode for the humans in ``rows`` and observe its first state.
+
+        A human is reseeded when its seed is not None or it has never drawn (a reset without a seed goes on with
+        the stream); its compliance model is told that an episode starts.
+
+        :param rows: the humans (bool mask)
+        :param baseline_probs: the baseline distributions at the first states (see :meth:`observe`)
+        :param seeds: the reset seed of each human in ``rows``, in order
+        """
+        indices = np.flatnonzero(rows).tolist()
+        for index, seed in zip(indices, seeds, strict=True):
+            if seed is not None or not self.observed[index]:
+                self.seed(index, seed)
+            self.compliance[index].start_episode()
+        self.episode_steps[rows] = 0
+        self.observe(rows, baseline_probs)
+
+    def observe(self, rows: np.ndarray, baseline_probs: np.ndarray) -> None:
+        """Draw the own choice of the humans in ``rows`` at their newly observed states.
+
+        :param rows: the humans (bool mask)
+        :param baseline_probs: shape (n_humans, n_actions), distributions as
+            :func:`~sb3_adherence.contract.check_baseline_probs` returns them (whoever computes them checks them)
+        """
+        uniforms = [self.rngs[index].random() for index in np.flatnonzero(rows).tolist()]
+        self.baseline_probs[rows] = baseline_probs[rows]
+        self.baseline_actions[rows] = sample_actions(self.baseline_probs[rows], np.array(uniforms))
+        self.observed[rows] = True
+
+    def respond(self, rows: np.ndarray, recommended: np.ndarray, situations: Any) -> np.ndarray:
+        """Decide what the humans in ``rows`` execute at their current states.
+
+        :param rows: the humans (bool mask)
+        :param recommended: one recommendation per human, shape (n_humans,)
+        :param situations: what each human's compliance model sees (an array or a sequence of n_humans rows)
+        :return: the executed actions, shape (n_humans,) (this step's in ``rows``)
+        """
+        if not self.observed[rows].all():
+            raise RuntimeError("SimulatedHumans.respond() called before observe(): reset the environment first.")
+        uniforms = np.zeros(self.n_humans)
+        for index in np.flatnonzero(rows).tolist():
+            uniforms[index] = self.rngs[index].random()
+        theta = np.full(self.n_humans, np.nan)
+        for model, members in self._groups:
+            asked = members[rows[members]]
+            if not asked.size:
+                continue
+            try:
+                theta[asked] = model.probabilities(_take(situations, asked), recommended[asked])
+            except ValueError as error:
+                steps = self.episode_steps[asked]
+                when = f"At step {steps[0]} of the episode" if asked.size == 1 else f"At steps {steps.tolist()}"
+                raise ValueError(f"{when}, {model!r}: {error}") from None
+        complied, executed = comply(recommended[rows], self.baseline_actions[rows], uniforms[rows], theta[rows])
+        self.recommended[rows], self.compliance_probabilities[rows] = recommended[rows], theta[rows]
+        self.complied[rows], self.executed[rows] = complied, executed
+        return self.executed
+
+    def transition(self, rows: np.ndarray, next_baseline_probs: np.ndarray, rewards: np.ndarray | None) -> None:
+        """End the step of the humans in ``rows``: tell their compliance models, observe the next states.
+
+        :param rows: the humans (bool mask)
+        :param next_baseline_probs: the baseline distributions at the next states (see :meth:`observe`)
+        :param rewards: the step's reward of each human, shape (n_humans,), for models that learn from outcomes
+            (None when the env gives none)
+        """
+        for index in np.flatnonzero(rows).tolist():
+            reward = None if rewards is None else rewards[index]
+            self.compliance[index].record_step(int(self.recommended[index]), bool(self.complied[index]), reward)
+        self.episode_steps[rows] += 1
+        self.previous_baseline_actions[rows] = self.baseline_actions[rows]
+        self.observe(rows, next_baseline_probs)
+
+    def step_columns(self, index: Any) -> dict[str, Any]:
+        """The step info fields of the adherence contract at ``index`` (a human, or a slice for all), as arrays."""
+        return {
+            RECOMMENDED_ACTION: self.recommended[index],
+            BASELINE_ACTION: self.previous_baseline_actions[index],
+            EXECUTED_ACTION: self.executed[index],
+            NEXT_BASELINE_ACTION: self.baseline_actions[index],
+            NEXT_BASELINE_PROBS: self.baseline_probs[index],
+            COMPLIANCE_PROBABILITY: self.compliance_probabilities[index],
+        }
+
+    def reset_columns(self, index: Any) -> dict[str, Any]:
+        """The reset info fields of the adherence contract at ``index`` (a human, or a slice for all), as arrays."""
+        return {BASELINE_PROBS: self.baseline_probs[index], BASELINE_ACTION: self.baseline_actions[index]}
+
+
+def _take(situations: Any, indices: np.ndarray) -> Any:
+    """The rows ``indices`` of an array of situations, or the items of a sequence."""
+    if isinstance(situations, np.ndarray):
+        return situations[indices]
+    return [situations[index] for index in indices.tolist()]
+
+
+class SimulatedDriver:
+    """One partially compliant human: one row of :class:`SimulatedHumans`, with scalars in and out.
+
+    Built from a compliance, it is a group of one of its own (what :class:`~sb3_adherence.HumanComplianceWrapper`
+    uses); :meth:`of` shows one human of an existing group (what ``LaneChangeEnv.driver`` gives).
 
     :param theta: probability of executing the recommendation: a number, a callable
         ``theta(situation, recommended_action)``, or a model of :mod:`sb3_adherence.human.compliance`
@@ -69,17 +218,36 @@ class SimulatedDriver:
         n_actions: int,
         source: str = "the baseline policy's output",
     ) -> None:
-        self.compliance = make_compliance(theta)
-        self.n_actions = n_actions
-        self.source = source
-        self.rng = np.random.default_rng()
-        self.baseline_probs: np.ndarray | None = None
-        self.baseline_action: int | None = None
+        self._attach(SimulatedHumans([make_compliance(theta)], n_actions), 0, source)
+
+    @classmethod
+    def of(cls, humans: SimulatedHumans, index: int, source: str = "the baseline probabilities") -> SimulatedDriver:
+        """Human ``index`` of ``humans`` as a driver (reads and acts on that row).
+
+        :param humans: the group
+        :param index: the human's row
+        :param source: what gives its baseline distributions, for error messages
+        :return: the driver
+        """
+        driver = cls.__new__(cls)
+        driver._attach(humans, index, source)
+        return driver
+
+    def _attach(self, humans: SimulatedHumans, index: int, source: str) -> None:
+        self.humans, self.index, self.source = humans, index, source
+        self.n_actions = humans.n_actions
+        self._row = np.arange(humans.n_humans) == index
         self.situation: Any = None
-        #: The probability of compliance that applied at the last ``respond``, and whether the human complied.
-        self.compliance_probability: float | None = None
-        self.complied = False
-        self.episode_steps = 0
+
+    @property
+    def compliance(self) -> HumanCompliance:
+        """The human's compliance model."""
+        return self.humans.compliance[self.index]
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The human's random generator."""
+        return self.humans.rngs[self.index]
 
     @property
     def theta(self) -> float:
@@ -91,24 +259,47 @@ class SimulatedDriver:
             )
         return self.compliance.theta
 
+    @property
+    def baseline_probs(self) -> np.ndarray | None:
+        """The baseline distribution at the current state (None before the first observation)."""
+        return self.humans.baseline_probs[self.index] if self.humans.observed[self.index] else None
+
+    @property
+    def baseline_action(self) -> int | None:
+        """The human's own choice at the current state (None before the first observation)."""
+        return int(self.humans.baseline_actions[self.index]) if self.humans.observed[self.index] else None
+
+    @property
+    def compliance_probability(self) -> float | None:
+        """The probability of compliance that applied at the last :meth:`respond` (None before the first)."""
+        theta = float(self.humans.compliance_probabilities[self.index])
+        return None if np.isnan(theta) else theta
+
+    @property
+    def complied(self) -> bool:
+        """Whether the human complied at the last :meth:`respond`."""
+        return bool(self.humans.complied[self.index])
+
+    @property
+    def episode_steps(self) -> int:
+        """Steps done in the current episode."""
+        return int(self.humans.episode_steps[self.index])
+
     def seed(self, seed: int | None) -> None:
-        """Seed the driver's random generator (its own stream, so the env's draws are not shifted).
+        """Seed the driver's random generator (see :meth:`SimulatedHumans.seed`)."""
+        self.humans.seed(self.index, seed)
 
-        :param seed: the env's seed; ``None`` draws fresh entropy
-        """
-        # A fixed spawn key separates this stream from any generator seeded with the same integer.
-        self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xADE,)))
-
-    def start_episode(self, baseline_probs: np.ndarray, situation: Any = None) -> int:
-        """Start an episode (the compliance model is told) and observe its first state.
+    def start_episode(self, baseline_probs: np.ndarray, situation: Any = None, seed: int | None = None) -> int:
+        """Start an episode (see :meth:`SimulatedHumans.start_episodes`) and observe its first state.
 
         :param baseline_probs: the baseline distribution at the first state
         :param situation: what the compliance model sees there
+        :param seed: the reset's seed (None: the stream goes on, once the driver has drawn)
         :return: the baseline action
         """
-        self.compliance.start_episode()
-        self.episode_steps = 0
-        return self.observe(baseline_probs, situation)
+        self.situation = situation
+        self.humans.start_episodes(self._row, self._checked_rows(baseline_probs), [seed])
+        return int(self.humans.baseline_actions[self.index])
 
     def observe(self, baseline_probs: np.ndarray, situation: Any = None) -> int:
         """Draw the human's own choice at a newly observed state.
@@ -119,9 +310,8 @@ class SimulatedDriver:
         :return: the baseline action
         """
         self.situation = situation
-        self.baseline_probs = check_baseline_probs(baseline_probs, self.n_actions, where=self.source)
-        self.baseline_action = int(sample_actions(self.baseline_probs, self.rng.random()))
-        return self.baseline_action
+        self.humans.observe(self._row, self._checked_rows(baseline_probs))
+        return int(self.humans.baseline_actions[self.index])
 
     def respond(self, recommended_action: int) -> int:
         """Decide what the human executes at the current state.
@@ -129,43 +319,28 @@ class SimulatedDriver:
         :param recommended_action: the recommendation
         :return: the executed action
         """
-        if self.baseline_action is None:
+        if not self.humans.observed[self.index]:
             raise RuntimeError("SimulatedDriver.respond() called before observe(): reset the environment first.")
-        try:
-            theta = self.compliance.probability(self.situation, int(recommended_action))
-        except ValueError as error:
-            raise ValueError(f"At step {self.episode_steps} of the episode, {self.compliance!r}: {error}") from None
-        self.compliance_probability = theta
-        complied, executed = comply(int(recommended_action), self.baseline_action, self.rng.random(), theta)
-        self.complied = bool(complied)
-        return int(executed)
+        recommended = np.full(self.humans.n_humans, int(recommended_action), dtype=np.int64)
+        situations = [self.situation] * self.humans.n_humans
+        return int(self.humans.respond(self._row, recommended, situations)[self.index])
 
     def transition_info(
-        self,
-        recommended_action: int,
-        executed_action: int,
-        next_baseline_probs: np.ndarray,
-        next_situation: Any = None,
-        reward: float | None = None,
+        self, next_baseline_probs: np.ndarray, next_situation: Any = None, reward: float | None = None
     ) -> dict[str, Any]:
         """Observe the next state and return the step's info fields of the adherence contract.
 
-        :param recommended_action: the recommendation of this step
-        :param executed_action: what the human did (see ``executed_action`` in :mod:`sb3_adherence.contract`)
         :param next_baseline_probs: the baseline distribution at the returned observation
         :param next_situation: what the compliance model sees at the returned observation
         :param reward: the step's reward, for compliance models that learn from outcomes
         :return: the contract's info fields
         """
-        self.compliance.record_step(int(recommended_action), self.complied, reward)
-        self.episode_steps += 1
-        baseline_action = self.baseline_action
-        next_baseline_action = self.observe(next_baseline_probs, next_situation)
-        return {
-            RECOMMENDED_ACTION: int(recommended_action),
-            BASELINE_ACTION: baseline_action,
-            EXECUTED_ACTION: int(executed_action),
-            NEXT_BASELINE_ACTION: next_baseline_action,
-            NEXT_BASELINE_PROBS: self.baseline_probs.copy(),
-            COMPLIANCE_PROBABILITY: self.compliance_probability,
-        }
+        rewards = None if reward is None else np.full(self.humans.n_humans, reward)
+        self.situation = next_situation
+        self.humans.transition(self._row, self._checked_rows(next_baseline_probs), rewards)
+        return info_values(self.humans.step_columns(self.index))
+
+    def _checked_rows(self, baseline_probs: Any) -> np.ndarray:
+        """A checked distribution, on every row of an (n_humans, n_actions) array (the humans read this one's)."""
+        probs = check_baseline_probs(baseline_probs, self.n_actions, where=self.source)
+        return np.broadcast_to(probs, (self.humans.n_humans, self.n_actions))

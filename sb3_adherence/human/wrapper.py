@@ -26,7 +26,7 @@ class HumanComplianceWrapper(gym.Wrapper):
         (an array of ``n`` probabilities), or to a single action (a deterministic human)
     :param theta: probability that the human executes the recommendation, in [0, 1]; or a callable
         ``theta(observation, recommended_action) -> probability`` (checked at every step); or a model of
-        :mod:`sb3_adherence.human_compliance` (drifting, trust). The value that applied is in each step's
+        :mod:`sb3_adherence.human.compliance` (drifting, trust). The value that applied is in each step's
         ``info["compliance_probability"]``.
     """
 
@@ -62,9 +62,7 @@ class HumanComplianceWrapper(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Reset the env and the human; seeding the env seeds the human too."""
         observation, info = self.env.reset(seed=seed, options=options)
-        if seed is not None or self.driver.baseline_action is None:
-            self.driver.seed(seed)
-        self.driver.start_episode(self._baseline_probs(observation), observation)
+        self.driver.start_episode(self._baseline_probs(observation), observation, seed)
         return observation, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -73,9 +71,5 @@ class HumanComplianceWrapper(gym.Wrapper):
         executed_action = self.driver.respond(recommended_action)
         observation, reward, terminated, truncated, info = self.env.step(executed_action)
         info = dict(info)
-        info.update(
-            self.driver.transition_info(
-                recommended_action, executed_action, self._baseline_probs(observation), observation, float(reward)
-            )
-        )
+        info.update(self.driver.transition_info(self._baseline_probs(observation), observation, float(reward)))
         return observation, reward, terminated, truncated, info
