@@ -40,6 +40,10 @@ NEXT_BASELINE_PROBS = "next_baseline_probs"
 COMPLIANCE_PROBABILITY = "compliance_probability"
 BASELINE_PROBS = "baseline_probs"
 
+#: The metadata key of an env that already has a simulated human in the loop; its value says how to set that
+#: human's compliance (a second human would make each follow only part of the time).
+SIMULATED_HUMAN = "simulated_human"
+
 REQUIRED_KEYS = (RECOMMENDED_ACTION, BASELINE_ACTION, EXECUTED_ACTION, NEXT_BASELINE_ACTION)
 
 #: Tolerance on the sum of ``next_baseline_probs`` (a float32 softmax is off by ~1e-7). Probabilities within it are

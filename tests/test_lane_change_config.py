@@ -65,6 +65,9 @@ def test_configure_checks_and_applies_at_the_next_reset():
     assert truncated
 
 
+MAXIMA = {spec.name: spec.metadata["maximum"] for spec in dataclasses.fields(LaneChangeConfig)}
+
+
 def check_value(key, value):
     """Whether LaneChangeConfig accepts ``value`` for a numeric ``key`` (None: the key is not numeric)."""
     check = CHECKS[key]
@@ -72,6 +75,8 @@ def check_value(key, value):
         return False
     if check == "int":
         return False if isinstance(value, float) else None
+    if MAXIMA[key] is not None and value > MAXIMA[key]:
+        return False
     ranges = {"positive": value > 0, "non_negative": value >= 0, "probability": 0 <= value <= 1, "rate": 0 < value <= 1}
     return {**ranges, "finite": True}.get(check)
 

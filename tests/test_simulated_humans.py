@@ -45,7 +45,7 @@ def test_each_of_n_humans_does_what_a_driver_alone_does_with_the_same_seed_and_i
     probs = np.apply_along_axis(check_baseline_probs, -1, raw_probs, N_ACTIONS)
     recommended = rng.integers(0, N_ACTIONS, size=(N_STEPS, N_HUMANS))
     rewards = rng.normal(size=(N_STEPS, N_HUMANS))
-    every = np.ones(N_HUMANS, dtype=bool)
+    every = np.arange(N_HUMANS)
     humans = SimulatedHumans(models()[kind], N_ACTIONS)
     humans.start_episodes(every, probs[0], [10, 11, 12])
     together = []
@@ -75,15 +75,32 @@ def test_a_shared_model_without_state_is_asked_once_for_all_humans():
             return super().probabilities(situations, recommended_actions)
 
     humans = SimulatedHumans([Counting(0.5)] * 4, N_ACTIONS)
-    rows = np.array([True, False, True, True])
-    humans.start_episodes(rows, np.full((4, N_ACTIONS), 1 / 3), [0, 1, 2])
-    humans.respond(rows, np.zeros(4, dtype=np.int64), [None] * 4)
+    rows = np.array([0, 2, 3])
+    humans.start_episodes(rows, np.full((3, N_ACTIONS), 1 / 3), [0, 1, 2])
+    humans.respond(rows, np.zeros(3, dtype=np.int64), [None] * 3)
     assert calls == [3]
+    assert np.isnan(humans.compliance_probabilities[1]) and (humans.compliance_probabilities[rows] == 0.5).all()
+
+
+def test_humans_with_models_of_their_own_are_asked_each_with_its_own_situation():
+    seen = []
+
+    class Recording(ConstantCompliance):
+        def probabilities(self, situations, recommended_actions):
+            seen.append((self.theta, list(situations), recommended_actions.tolist()))
+            return super().probabilities(situations, recommended_actions)
+
+    humans = SimulatedHumans([Recording(0.1), Recording(0.2), Recording(0.3)], N_ACTIONS)
+    rows = np.array([0, 2])
+    humans.start_episodes(rows, np.full((2, N_ACTIONS), 1 / 3), [0, 1])
+    humans.respond(rows, np.array([1, 2]), ["first", "third"])
+    assert seen == [(0.1, ["first"], [1]), (0.3, ["third"], [2])]
+    assert humans.compliance_probabilities[rows].tolist() == [0.1, 0.3]
 
 
 def test_respond_before_any_observation_is_a_clear_error():
     with pytest.raises(RuntimeError, match="before observe"):
-        SimulatedHumans([ConstantCompliance(0.5)], N_ACTIONS).respond(np.ones(1, dtype=bool), np.zeros(1, int), [None])
+        SimulatedHumans([ConstantCompliance(0.5)], N_ACTIONS).respond(np.array([0]), np.zeros(1, int), [None])
     with pytest.raises(RuntimeError, match="before observe"):
         SimulatedDriver(0.5, N_ACTIONS).respond(0)
 

@@ -144,7 +144,8 @@ class ScenarioBatch:
         self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
         self.terminated[rows] = self.truncated[rows] = False
         self._observe(rows, scenes)
-        self.humans.start_episodes(rows, self.baseline_probs, seeds)
+        indices = np.flatnonzero(rows)
+        self.humans.start_episodes(indices, self.baseline_probs[indices], seeds)
 
     # ----------------------------------------------------------------- step
     def decide(self, recommended: np.ndarray, rows: np.ndarray) -> None:
@@ -153,11 +154,13 @@ class ScenarioBatch:
         :param recommended: one recommendation per scene (the others' are ignored)
         :param rows: the scenes to step (bool mask)
         """
-        executed = self.humans.respond(rows, recommended, self.observations)
+        indices = np.flatnonzero(rows)
+        humans = self.humans
+        humans.respond(indices, recommended[indices], self.observations[indices])
         traffic = self.traffic
         k.decide_egos(
-            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, executed, self.params,
-            self.outcome, self.costs,
+            traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, rows, humans.executed,
+            self.params, self.outcome, self.costs,
         )  # fmt: skip
         self.lane_changes += rows & (self.outcome[:, 0] != KEEP)
         traffic.decide(self.time, rows)
@@ -177,8 +180,9 @@ class ScenarioBatch:
                 traffic.step(1, rows)
                 on_frame()
         self.time[rows] += cfg.decision_period
-        self._observe(rows, np.flatnonzero(rows).tolist(), score=True)
-        self.humans.transition(rows, self.baseline_probs, self.components[:, -1])
+        indices = np.flatnonzero(rows)
+        self._observe(rows, indices.tolist(), score=True)
+        self.humans.transition(indices, self.baseline_probs[indices], self.components[indices, -1])
         self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
         crashed = traffic.crashed[:, EGO]
         terminated = crashed | (traffic.x[:, EGO] >= cfg.road_length)

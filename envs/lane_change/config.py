@@ -23,6 +23,7 @@ from sb3_adherence.envs.lane_change.logic import (
     RewardWeights,
     RoadLayout,
 )
+from sb3_adherence.human.compliance import check_finite, check_learning_rate
 
 MS_TO_KMH = 3.6  # [km/h] per m/s
 KMH = 1.0 / MS_TO_KMH  # [m/s] per km/h
@@ -45,9 +46,41 @@ _DEFAULT_FIXED_VEHICLES = (
 )
 
 
-def _key(default: Any, unit: str, check: str, *, minimum: int | None = None, factory: bool = False) -> Any:
-    """A config key: its default, unit and check ("positive", "non_negative", "probability", "rate", "int", ...)."""
-    metadata = {"unit": unit, "check": check, "minimum": minimum}
+# Upper bounds of the numeric keys, in the keys' units. Where a physical limit exists it is the bound; the
+# others are bounded so that the env's arithmetic stays finite (IDM raises speeds to the 4th power, rewards go
+# through float32 in SB3's VecEnv) and a step stays short.
+MAX_SPEED_KMH = 250.0  # [km/h] beyond any road vehicle's speed
+MAX_LENGTH = 10_000.0  # [m] a 10 km approach (longer: the position observation, x / road_length, loses resolution)
+MAX_GAP = 100.0  # [m] a gap the safety checks ask for
+MAX_FREQUENCY = 1_000  # [Hz] 1 ms frames: a decision simulates simulation_frequency / policy_frequency frames
+MAX_DURATION_S = 3_600.0  # [s] an hour (an episode, a headway, a waiting time)
+MAX_LANE_CHANGE_S = 60.0  # [s]
+MAX_LANE_WIDTH = 10.0  # [m]
+MAX_LANES = 10  # [lanes]
+MAX_VEHICLES = 200  # [vehicles] the per-frame kernels are quadratic in the vehicles of a scene
+MAX_ACCELERATION = 20.0  # [m/s^2] 2 g, beyond any car's braking
+MAX_SPEED_DIFFERENCE = MAX_SPEED_KMH / MS_TO_KMH  # [m/s]
+MAX_SCREEN_PX = 8_192  # [px] a side of the frame (8K is 7680 x 4320); pygame allocates width x height x 4 bytes
+# No physical limit: a reward weight or penalty of at most 1e6 keeps a step's reward (a few terms of at most
+# ~100 each, times their weights) far within float32; the drift's length is an episode count.
+MAX_WEIGHT = 1e6
+MAX_EPISODES = 10**9  # [episodes]
+
+
+def _key(
+    default: Any,
+    unit: str,
+    check: str,
+    *,
+    minimum: int | None = None,
+    maximum: float | None = None,
+    factory: bool = False,
+) -> Any:
+    """A config key: its default, unit, check ("positive", "non_negative", "probability", "rate", "int", ...).
+
+    ``minimum`` is the smallest value of an "int" key, ``maximum`` the (inclusive) upper bound of a numeric key.
+    """
+    metadata = {"unit": unit, "check": check, "minimum": minimum, "maximum": maximum}
     if factory:
         return field(default_factory=lambda: default, metadata=metadata)
     return field(default=default, metadata=metadata)
@@ -63,35 +96,35 @@ class LaneChangeConfig(Mapping):
     """
 
     # Simulation
-    simulation_frequency: int = _key(10, "Hz", "int", minimum=1)
-    policy_frequency: int = _key(1, "Hz", "int", minimum=1)
-    time_limit_s: float = _key(120.0, "s", "positive")
+    simulation_frequency: int = _key(10, "Hz", "int", minimum=1, maximum=MAX_FREQUENCY)
+    policy_frequency: int = _key(1, "Hz", "int", minimum=1, maximum=MAX_FREQUENCY)
+    time_limit_s: float = _key(120.0, "s", "positive", maximum=MAX_DURATION_S)
     # Road
-    road_length: float = _key(300.0, "m", "positive")
-    lanes_count: int = _key(4, "lanes", "int", minimum=2)
-    lane_width: float = _key(3.5, "m", "positive")
-    speed_limit_kmh: float = _key(55.0, "km/h", "positive")
-    solid_zone_length: float = _key(45.0, "m", "positive")
-    right_turn_lanes: int = _key(2, "lanes", "int", minimum=1)
-    entrance_upstream_length: float = _key(100.0, "m", "positive")
-    merge_zone_start: float = _key(20.0, "m", "non_negative")
-    merge_zone_end: float = _key(110.0, "m", "positive")
+    road_length: float = _key(300.0, "m", "positive", maximum=MAX_LENGTH)
+    lanes_count: int = _key(4, "lanes", "int", minimum=2, maximum=MAX_LANES)
+    lane_width: float = _key(3.5, "m", "positive", maximum=MAX_LANE_WIDTH)
+    speed_limit_kmh: float = _key(55.0, "km/h", "positive", maximum=MAX_SPEED_KMH)
+    solid_zone_length: float = _key(45.0, "m", "positive", maximum=MAX_LENGTH)
+    right_turn_lanes: int = _key(2, "lanes", "int", minimum=1, maximum=MAX_LANES)
+    entrance_upstream_length: float = _key(100.0, "m", "positive", maximum=MAX_LENGTH)
+    merge_zone_start: float = _key(20.0, "m", "non_negative", maximum=MAX_LENGTH)
+    merge_zone_end: float = _key(110.0, "m", "positive", maximum=MAX_LENGTH)
     # Traffic
-    entrance_speed_kmh: float = _key(20.0, "km/h", "positive")
-    entrance_headway_s: float = _key(1.5, "s", "positive")
+    entrance_speed_kmh: float = _key(20.0, "km/h", "positive", maximum=MAX_SPEED_KMH)
+    entrance_headway_s: float = _key(1.5, "s", "positive", maximum=MAX_DURATION_S)
     entrance_right_turn_probability: float = _key(0.8, "", "probability")
     initial_entrance_positions: tuple[float, ...] = _key(
         (-20.0, 10.0, 30.0, 50.0, 70.0, 90.0, 105.0), "m", "positions", factory=True
     )
     fixed_vehicles: tuple[tuple[float, int, int], ...] = _key(_DEFAULT_FIXED_VEHICLES, "[m, lane, 0|1]", "vehicles")
-    random_vehicles_count: int = _key(6, "vehicles", "int", minimum=0)
+    random_vehicles_count: int = _key(6, "vehicles", "int", minimum=0, maximum=MAX_VEHICLES)
     freeway_right_turn_probability: float = _key(0.5, "", "probability")
-    max_vehicles: int = _key(24, "vehicles", "int", minimum=1)
-    turn_speed_kmh: float = _key(10.0, "km/h", "positive")
-    turn_slowdown_distance: float = _key(100.0, "m", "non_negative")
-    traffic_min_gap: float = _key(1.0, "m", "non_negative")
-    traffic_lane_change_gain: float = _key(0.5, "m/s^2", "non_negative")
-    traffic_give_up_time_s: float = _key(10.0, "s", "positive")
+    max_vehicles: int = _key(24, "vehicles", "int", minimum=1, maximum=MAX_VEHICLES)
+    turn_speed_kmh: float = _key(10.0, "km/h", "positive", maximum=MAX_SPEED_KMH)
+    turn_slowdown_distance: float = _key(100.0, "m", "non_negative", maximum=MAX_LENGTH)
+    traffic_min_gap: float = _key(1.0, "m", "non_negative", maximum=MAX_GAP)
+    traffic_lane_change_gain: float = _key(0.5, "m/s^2", "non_negative", maximum=MAX_ACCELERATION)
+    traffic_give_up_time_s: float = _key(10.0, "s", "positive", maximum=MAX_DURATION_S)
     gap_search_speed_factor: float = _key(0.35, "", "probability")
     # Ego and human
     theta: float = _key(0.5, "", "probability")
@@ -99,38 +132,39 @@ class LaneChangeConfig(Mapping):
     compliance: str = _key("constant", "", "compliance")
     compliance_slower_lane_factor: float = _key(0.3, "", "probability")
     compliance_high_speed_factor: float = _key(0.6, "", "probability")
-    compliance_high_speed_kmh: float = _key(40.0, "km/h", "non_negative")
+    compliance_high_speed_kmh: float = _key(40.0, "km/h", "non_negative", maximum=MAX_SPEED_KMH)
     compliance_drift_final_theta: float = _key(0.2, "", "probability")
-    compliance_drift_episodes: int = _key(500, "episodes", "int", minimum=1)
+    compliance_drift_episodes: int = _key(500, "episodes", "int", minimum=1, maximum=MAX_EPISODES)
     compliance_trust_learning_rate: float = _key(0.05, "per followed step", "rate")
     # About the median step reward of random recommendations (-1.3): following "pays off" when it beats that.
+    # Only compared with rewards, so any finite number (no upper bound needed).
     compliance_trust_reward_threshold: float = _key(-1.0, "reward per step", "finite")
     baseline: str | Callable = _key("paper", "", "baseline")
     # The paper gives no value. An impatient driver (changes below ~2/3 of the limit) drifts into the queued
     # right-turn lanes now and then, which is what a recommender can prevent.
-    baseline_congestion_speed_kmh: float = _key(35.0, "km/h", "positive")
-    mobil_gain_threshold_kmh: float = _key(5.0, "km/h", "non_negative")
-    lane_change_duration: float = _key(2.0, "s", "positive")
+    baseline_congestion_speed_kmh: float = _key(35.0, "km/h", "positive", maximum=MAX_SPEED_KMH)
+    mobil_gain_threshold_kmh: float = _key(5.0, "km/h", "non_negative", maximum=MAX_SPEED_KMH)
+    lane_change_duration: float = _key(2.0, "s", "positive", maximum=MAX_LANE_CHANGE_S)
     safety_check: bool = _key(True, "", "bool")
-    safety_min_gap: float = _key(2.0, "m", "non_negative")
-    safety_max_follower_deceleration: float = _key(4.0, "m/s^2", "non_negative")
-    virtual_distance: float = _key(100.0, "m", "positive")
+    safety_min_gap: float = _key(2.0, "m", "non_negative", maximum=MAX_GAP)
+    safety_max_follower_deceleration: float = _key(4.0, "m/s^2", "non_negative", maximum=MAX_ACCELERATION)
+    virtual_distance: float = _key(100.0, "m", "positive", maximum=MAX_LENGTH)
     # Reward
-    speed_weight: float = _key(0.1, "per m/s", "non_negative")
-    lane_change_weight: float = _key(1.0, "per change", "non_negative")
-    safety_weight: float = _key(0.5, "per vehicle", "non_negative")
-    missed_lane_change_weight: float = _key(1.0, "per step", "non_negative")
-    no_congestion_speed_kmh: float = _key(40.0, "km/h", "non_negative")
-    min_speed_advantage: float = _key(1.0, "m/s", "non_negative")
-    safety_time_headway: float = _key(1.5, "s", "positive")
-    crash_penalty: float = _key(10.0, "", "non_negative")
+    speed_weight: float = _key(0.1, "per m/s", "non_negative", maximum=MAX_WEIGHT)
+    lane_change_weight: float = _key(1.0, "per change", "non_negative", maximum=MAX_WEIGHT)
+    safety_weight: float = _key(0.5, "per vehicle", "non_negative", maximum=MAX_WEIGHT)
+    missed_lane_change_weight: float = _key(1.0, "per step", "non_negative", maximum=MAX_WEIGHT)
+    no_congestion_speed_kmh: float = _key(40.0, "km/h", "non_negative", maximum=MAX_SPEED_KMH)
+    min_speed_advantage: float = _key(1.0, "m/s", "non_negative", maximum=MAX_SPEED_DIFFERENCE)
+    safety_time_headway: float = _key(1.5, "s", "positive", maximum=MAX_DURATION_S)
+    crash_penalty: float = _key(10.0, "", "non_negative", maximum=MAX_WEIGHT)
     # Rendering (see renderer.py)
-    screen_width: int = _key(900, "px", "int", minimum=1)
-    screen_height: int = _key(200, "px", "int", minimum=1)
+    screen_width: int = _key(900, "px", "int", minimum=1, maximum=MAX_SCREEN_PX)
+    screen_height: int = _key(200, "px", "int", minimum=1, maximum=MAX_SCREEN_PX)
 
     def __post_init__(self) -> None:
         for spec in dataclasses.fields(self):
-            value = _checked(spec.name, getattr(self, spec.name), spec.metadata["check"], spec.metadata["minimum"])
+            value = _checked(spec.name, getattr(self, spec.name), spec.metadata)
             object.__setattr__(self, spec.name, value)
         self._check_relations()
 
@@ -289,29 +323,52 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
+def _finite(value: Any) -> float | None:
+    """``value`` as the float it is stored as, or None if it is not a finite number (a huge int overflows)."""
+    if not _is_number(value):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 def _number(key: str, value: Any, what: str = "a finite number") -> float:
-    if not _is_number(value) or not math.isfinite(value):
+    number = _finite(value)
+    if number is None:
         raise ValueError(f"Config key {key!r} must be {what}, got {value!r} ({type(value).__name__}).")
-    return float(value)
+    return number
 
 
-def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
-    """``value`` of config key ``key`` in its canonical type, or a ValueError naming the key, type and range."""
+def _checked(key: str, value: Any, metadata: Mapping[str, Any]) -> Any:
+    """``value`` of config key ``key`` in its stored type, or a ValueError naming the key, type and range."""
+    value = _converted(key, value, metadata["check"], metadata["minimum"], metadata["maximum"])
+    maximum = metadata["maximum"]
+    if maximum is not None and value > maximum:
+        raise ValueError(
+            f"Config key {key!r} must be at most {maximum:g} {metadata['unit']}, got {value!r}: larger values leave "
+            "the scenario's physical range or overflow its arithmetic (see the bounds in "
+            "sb3_adherence/envs/lane_change/config.py)."
+        )
+    return value
+
+
+def _converted(key: str, value: Any, check: str, minimum: int | None, maximum: float | None) -> Any:
+    """``value`` of config key ``key`` in its stored type, checked against everything but the upper bound."""
     if check == "int":
         if not _is_int(value) or value < minimum:
-            raise ValueError(f"Config key {key!r} must be an integer >= {minimum}, got {value!r}.")
+            raise ValueError(f"Config key {key!r} must be an integer >= {minimum} (at most {maximum}), got {value!r}.")
         return int(value)
     if check == "bool":
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"Config key {key!r} must be True or False, got {value!r}.")
         return bool(value)
-    if check == "rate":  # a step size: 0 would never move
-        number = _number(key, value, "a number in (0, 1]")
-        if not 0 < number <= 1:
-            raise ValueError(f"Config key {key!r} must be in (0, 1], got {value!r}.")
-        return number
+    # The trust model's arguments, checked as TrustCompliance checks them.
+    if check == "rate":
+        return check_learning_rate(value, f"Config key {key!r}")
     if check == "finite":
-        return _number(key, value)
+        return check_finite(value, f"Config key {key!r}")
     if check == "positive":
         number = _number(key, value, "a finite number > 0")
         if number <= 0:
@@ -327,18 +384,19 @@ def _checked(key: str, value: Any, check: str, minimum: int | None) -> Any:
         if not 0 <= number <= 1:
             raise ValueError(f"Config key {key!r} must be a probability in [0, 1], got {value!r}.")
         return number
+    # A name must be a str: an array's == would compare elementwise and pass the membership test.
     if check == "baseline":
-        if not callable(value) and value not in BASELINE_NAMES:
+        if not callable(value) and not (isinstance(value, str) and value in BASELINE_NAMES):
             raise ValueError(
                 f"Config key 'baseline' is {value!r}: use one of {BASELINE_NAMES} or a callable "
                 "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
             )
         return value
     if check == "compliance":
-        if value not in COMPLIANCE_NAMES:
+        if not (isinstance(value, str) and value in COMPLIANCE_NAMES):
             raise ValueError(
-                f"Config key 'compliance' is {value!r}: use one of {COMPLIANCE_NAMES} (see the README, section "
-                "Dynamic compliance)."
+                f"Config key 'compliance' is {value!r} ({type(value).__name__}): use one of the names "
+                f"{COMPLIANCE_NAMES}, a str (see the README, section Dynamic compliance)."
             )
         return value
     if check == "positions":
@@ -361,8 +419,6 @@ def _fixed_vehicle(key: str, entry: Any) -> tuple[float, int, int]:
     if isinstance(entry, (str, bytes)) or not np.iterable(entry) or len(entry) != 3:
         raise ValueError(f"Config key {key!r}: entry {entry!r} must be {expected}.")
     x, lane, destination = entry
-    if not _is_number(x) or not math.isfinite(x) or not _is_int(lane) or destination not in (STRAIGHT, RIGHT_TURN):
-        raise ValueError(f"Config key {key!r}: entry {list(entry)!r} must be {expected}.")
-    if not _is_int(destination):
+    if _finite(x) is None or not _is_int(lane) or not _is_int(destination) or destination not in (STRAIGHT, RIGHT_TURN):
         raise ValueError(f"Config key {key!r}: entry {list(entry)!r} must be {expected}.")
     return float(x), int(lane), int(destination)

@@ -9,13 +9,14 @@ render).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_adherence.contract import check_action
+from sb3_adherence.contract import SIMULATED_HUMAN, check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig
 from sb3_adherence.envs.lane_change.logic import (
@@ -40,6 +41,46 @@ def env_config(
     if baseline is not None:
         overrides["baseline"] = baseline
     return LaneChangeConfig.from_dict(overrides)
+
+
+def checked_seed(seed: Any, what: str = "seed") -> int | None:
+    """A reset seed as gymnasium takes it (a Python int >= 0, or None), or a ValueError saying what to pass.
+
+    :param seed: None or an integer (a numpy integer is converted; a bool or a float is refused)
+    :param what: how to call it in the error message
+    :return: the seed
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"{what} must be None or an integer >= 0, got {seed!r} ({type(seed).__name__}).")
+    return int(seed)
+
+
+def config_option(options: Any) -> dict | None:
+    """The config overrides of reset's ``options`` (None when there are none), or a ValueError for bad options.
+
+    :param options: None or a dict, whose ``"config"`` entry updates the config
+    :return: the overrides
+    """
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(
+            f"reset(options=...) must be None or a dict such as {{'config': {{'theta': 0.3}}}}, got {options!r}."
+        )
+    return options.get("config")
+
+
+class _RenderModes(list):
+    """The render modes, listing any non-str value too, so that ``gym.make`` hands it to the constructor.
+
+    gymnasium's ``make`` calls ``render_mode.endswith`` on a mode that is not listed (an AttributeError for
+    ``render_mode=1``); listed, the mode reaches :class:`LaneChangeEnv`, which refuses it with a clear error.
+    """
+
+    def __contains__(self, mode: object) -> bool:
+        return not isinstance(mode, str) or super().__contains__(mode)
 
 
 def observation_space() -> spaces.Box:
@@ -68,7 +109,12 @@ class LaneChangeEnv(gym.Env):
         (overrides ``config["baseline"]``)
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
+    metadata = {
+        "render_modes": _RenderModes(["human", "rgb_array"]),
+        "render_fps": 1,
+        SIMULATED_HUMAN: "set its compliance with the config keys theta and compliance, e.g. "
+        "gym.make('LaneChange-v0', theta=0.3, config={'compliance': 'contextual'}) (README, Dynamic compliance)",
+    }
 
     def __init__(
         self,
@@ -151,9 +197,11 @@ class LaneChangeEnv(gym.Env):
         :param options: ``{"config": {...}}`` updates the config first
         :return: observation and info
         """
+        seed = checked_seed(seed)
+        overrides = config_option(options)
         super().reset(seed=seed)
-        if options and "config" in options:
-            self.configure(options["config"])
+        if overrides is not None:
+            self.configure(overrides)
         self._batch = self._batch.reconfigured(self.config)
         self.traffic = TrafficModel(self.config, self.np_random, self._batch.traffic)
         self._batch.reset([0], [self.np_random], [seed])

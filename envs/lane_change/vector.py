@@ -29,7 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
-from sb3_adherence.envs.lane_change.env import env_config, observation_space
+from sb3_adherence.envs.lane_change.env import checked_seed, config_option, env_config, observation_space
 from sb3_adherence.envs.lane_change.logic import N_ACTIONS
 
 
@@ -84,19 +84,29 @@ class LaneChangeVectorEnv(VectorEnv):
         :param options: ``{"config": {...}}`` updates the config of every sub-env first
         :return: batched observations and infos
         """
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"Give one seed per sub-env ({self.num_envs}), got {len(seeds)}.")
-        if options and "config" in options:
-            self.batch = self.batch.reconfigured(type(self.config).from_dict(options["config"], base=self.config))
+        seeds = self._seeds(seed)
+        overrides = config_option(options)
+        if overrides is not None:
+            self.batch = self.batch.reconfigured(type(self.config).from_dict(overrides, base=self.config))
         scenes = list(range(self.num_envs))
         self._reset_scenes(scenes, seeds)
         self._needs_reset[:] = False
         self._started = True
         return self.batch.observations.copy(), self.batch.reset_infos(np.ones(self.num_envs, dtype=bool))
+
+    def _seeds(self, seed: Any) -> list[int | None]:
+        """One seed per sub-env from reset's ``seed`` (see :meth:`reset`), or a ValueError saying what to pass."""
+        if seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_))):
+            first = checked_seed(seed)
+            return [None if first is None else first + i for i in range(self.num_envs)]
+        if isinstance(seed, (str, bytes)) or not isinstance(seed, Sequence | np.ndarray):
+            raise ValueError(
+                f"seed must be None, an integer >= 0 or one such seed (or None) per sub-env, got {seed!r} "
+                f"({type(seed).__name__})."
+            )
+        if len(seed) != self.num_envs:
+            raise ValueError(f"Give one seed per sub-env ({self.num_envs}), got {len(seed)}.")
+        return [checked_seed(item, f"seed[{i}]") for i, item in enumerate(seed)]
 
     def _reset_scenes(self, scenes: list[int], seeds: list[int | None]) -> None:
         """Reset scenes as a single env's reset does: a seed (or a first reset) makes a new traffic generator."""
@@ -212,19 +222,35 @@ class LaneChangeSB3VecEnv(VecEnv):
         """Close the sub-envs."""
         self.vector_env.close()
 
-    # The sub-envs are rows of one batch: they share the vector env's attributes (config, batch, ...).
+    # The sub-envs are rows of one batch: they share the vector env's attributes (config, batch, ...), so an
+    # attribute is read for any of them, but set (or a method called) for all of them at once only.
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         """An attribute of the vector env, once per sub-env asked for (the sub-envs share it)."""
         return [getattr(self.vector_env, attr_name) for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute of the vector env (shared by every sub-env)."""
+        """Set an attribute of the vector env, shared by every sub-env (``indices`` must be all of them)."""
+        self._all_indices(indices, "set_attr")
         setattr(self.vector_env, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        """Call a method of the vector env once per sub-env asked for."""
-        method = getattr(self.vector_env, method_name)
-        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        """Call a method of the vector env once, for every sub-env (``indices`` must be all of them).
+
+        :return: its result, once per sub-env
+        """
+        indices = self._all_indices(indices, "env_method")
+        result = getattr(self.vector_env, method_name)(*method_args, **method_kwargs)
+        return [result for _ in indices]
+
+    def _all_indices(self, indices: Any, what: str) -> list[int]:
+        """``indices`` as a list, or a ValueError when they are not every sub-env."""
+        chosen = list(self._get_indices(indices))
+        if sorted(chosen) != list(range(self.num_envs)):
+            raise ValueError(
+                f"LaneChangeSB3VecEnv.{what}(indices={indices!r}): the {self.num_envs} sub-envs are rows of one "
+                f"batch and share its attributes and methods, so {what} acts on all of them: pass indices=None."
+            )
+        return chosen
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
         """The sub-envs are not wrapped."""

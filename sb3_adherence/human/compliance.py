@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import FunctionType
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,35 @@ ComplianceFunction = Callable[[Any, int], float]
 STEP = "step"
 EPISODE = "episode"
 DRIFT_UNITS = (STEP, EPISODE)
+
+
+def check_finite(value: Any, name: str) -> float:
+    """Return ``value`` as a float, or raise if it is not a finite real number (a bool or a string is refused).
+
+    :param value: the argument
+    :param name: how to call it in the error message
+    :return: ``float(value)``
+    """
+    try:
+        number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be a finite number, got {value!r} ({type(value).__name__}).")
+    return number
+
+
+def check_learning_rate(value: Any, name: str = "learning_rate") -> float:
+    """Return a learning rate as a float, or raise if it is not in (0, 1] (0 would never move).
+
+    :param value: the argument
+    :param name: how to call it in the error message
+    :return: ``float(value)``
+    """
+    number = check_finite(value, name)
+    if not 0.0 < number <= 1.0:
+        raise ValueError(f"{name} must be in (0, 1], got {value!r}.")
+    return number
 
 
 def check_compliance_probability(value: Any, where: str) -> float:
@@ -167,6 +198,11 @@ class DriftingCompliance(HumanCompliance):
         """Count the step."""
         self.n_steps += 1
 
+    def __repr__(self) -> str:
+        # A function's name says more than its repr's address.
+        schedule = self.schedule.__qualname__ if isinstance(self.schedule, FunctionType) else repr(self.schedule)
+        return f"DriftingCompliance({schedule}, unit={self.unit!r}, at {self.unit} {self.time})"
+
 
 def linear_drift(start: float, end: float, begin: int, duration: int) -> Callable[[int], float]:
     """A schedule for :class:`DriftingCompliance`: ``start`` until ``begin``, then linear to ``end`` in ``duration``.
@@ -177,18 +213,37 @@ def linear_drift(start: float, end: float, begin: int, duration: int) -> Callabl
     :param duration: how long it takes (0: a jump)
     :return: ``schedule(t)``
     """
-    start, end = check_theta(start, "start"), check_theta(end, "end")
-    if begin < 0 or duration < 0:
-        raise ValueError(f"begin and duration must be >= 0, got {begin} and {duration}.")
+    return LinearDrift(check_theta(start, "start"), check_theta(end, "end"), begin, duration)
 
-    def schedule(time: int) -> float:
-        if time < begin:
-            return start
-        if time >= begin + duration:
-            return end
-        return start + (end - start) * (time - begin) / duration
 
-    return schedule
+@dataclass(frozen=True)
+class LinearDrift:
+    """The schedule :func:`linear_drift` makes (a callable with a readable repr).
+
+    :param start: the probability before the drift
+    :param end: the probability after it
+    :param begin: when the drift begins (steps or episodes)
+    :param duration: how long it takes (0: a jump)
+    """
+
+    start: float
+    end: float
+    begin: int
+    duration: int
+
+    def __post_init__(self) -> None:
+        for name in ("begin", "duration"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0 (steps or episodes), got {value!r}.")
+
+    def __call__(self, time: int) -> float:
+        """The probability at ``time``."""
+        if time < self.begin:
+            return self.start
+        if time >= self.begin + self.duration:
+            return self.end
+        return self.start + (self.end - self.start) * (time - self.begin) / self.duration
 
 
 class TrustCompliance(HumanCompliance):
@@ -213,18 +268,22 @@ class TrustCompliance(HumanCompliance):
         floor: float = 0.05,
         ceiling: float = 0.95,
     ) -> None:
-        if not 0.0 < learning_rate <= 1.0:
-            raise ValueError(f"learning_rate must be in (0, 1], got {learning_rate!r}.")
+        self.learning_rate = check_learning_rate(learning_rate)
+        self.reward_threshold = check_finite(reward_threshold, "reward_threshold")
         self.floor, self.ceiling = check_theta(floor, "floor"), check_theta(ceiling, "ceiling")
         if self.floor > self.ceiling:
             raise ValueError(f"floor {floor} must not exceed ceiling {ceiling}.")
         self.theta = min(max(check_theta(initial_theta, "initial_theta"), self.floor), self.ceiling)
-        self.learning_rate = learning_rate
-        self.reward_threshold = reward_threshold
 
     def probability(self, situation: Any, recommended_action: int) -> float:
         """The current trust."""
         return self.theta
+
+    def __repr__(self) -> str:
+        return (
+            f"TrustCompliance(theta={self.theta}, learning_rate={self.learning_rate}, "
+            f"reward_threshold={self.reward_threshold}, floor={self.floor}, ceiling={self.ceiling})"
+        )
 
     def record_step(self, recommended_action: int, complied: bool, reward: float | None) -> None:
         """Move trust towards 1 (paid off) or 0 (did not) after a followed recommendation."""

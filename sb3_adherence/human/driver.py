@@ -62,9 +62,9 @@ class SimulatedHumans:
     when the state is observed, so that the ``next_baseline_action`` reported for a state is the
     ``baseline_action`` of the step taken from it.
 
-    Arguments per human are arrays of ``n_humans`` rows (an array or a sequence for the situations), and ``rows``
-    (a bool mask) says which humans act; the other rows are ignored. Humans that share one compliance model are
-    asked together, in one :meth:`~.compliance.HumanCompliance.probabilities` call: share a model without state
+    Each method acts on the humans ``rows`` (their indices, increasing) and takes one entry per human in ``rows``,
+    in that order (an array, or a sequence for the situations). Humans that share one compliance model are asked
+    together, in one :meth:`~.compliance.HumanCompliance.probabilities` call: share a model without state
     (constant, contextual), never one with state (drifting, trust).
 
     :param compliance: one compliance model per human (see :mod:`sb3_adherence.human.compliance`)
@@ -74,10 +74,7 @@ class SimulatedHumans:
     def __init__(self, compliance: Sequence[HumanCompliance], n_actions: int) -> None:
         self.compliance = list(compliance)
         self.n_humans, self.n_actions = len(self.compliance), n_actions
-        members: dict[int, list[int]] = {}
-        for index, model in enumerate(self.compliance):
-            members.setdefault(id(model), []).append(index)
-        self._groups = [(self.compliance[rows[0]], np.array(rows)) for rows in members.values()]
+        self._one_model = len({id(model) for model in self.compliance}) == 1
         n = self.n_humans
         self.rngs = [np.random.default_rng() for _ in range(n)]
         self.observed = np.zeros(n, dtype=bool)  # whether a human has drawn a baseline action yet
@@ -103,17 +100,16 @@ class SimulatedHumans:
         self.rngs[index] = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0xADE,)))
 
     def start_episodes(self, rows: np.ndarray, baseline_probs: np.ndarray, seeds: Sequence[int | None]) -> None:
-        """Start an episode for the humans in ``rows`` and observe its first state.
+        """Start an episode for the humans ``rows`` and observe its first state.
 
         A human is reseeded when its seed is not None or it has never drawn (a reset without a seed goes on with
         the stream); its compliance model is told that an episode starts.
 
-        :param rows: the humans (bool mask)
+        :param rows: the humans
         :param baseline_probs: the baseline distributions at the first states (see :meth:`observe`)
-        :param seeds: the reset seed of each human in ``rows``, in order
+        :param seeds: the reset seed of each
         """
-        indices = np.flatnonzero(rows).tolist()
-        for index, seed in zip(indices, seeds, strict=True):
+        for index, seed in zip(rows.tolist(), seeds, strict=True):
             if seed is not None or not self.observed[index]:
                 self.seed(index, seed)
             self.compliance[index].start_episode()
@@ -121,56 +117,62 @@ class SimulatedHumans:
         self.observe(rows, baseline_probs)
 
     def observe(self, rows: np.ndarray, baseline_probs: np.ndarray) -> None:
-        """Draw the own choice of the humans in ``rows`` at their newly observed states.
+        """Draw the own choice of the humans ``rows`` at their newly observed states.
 
-        :param rows: the humans (bool mask)
-        :param baseline_probs: shape (n_humans, n_actions), distributions as
+        :param rows: the humans
+        :param baseline_probs: shape (len(rows), n_actions), distributions as
             :func:`~sb3_adherence.contract.check_baseline_probs` returns them (whoever computes them checks them)
         """
-        uniforms = [self.rngs[index].random() for index in np.flatnonzero(rows).tolist()]
-        self.baseline_probs[rows] = baseline_probs[rows]
-        self.baseline_actions[rows] = sample_actions(self.baseline_probs[rows], np.array(uniforms))
+        uniforms = np.array([self.rngs[index].random() for index in rows.tolist()])
+        self.baseline_probs[rows] = baseline_probs
+        self.baseline_actions[rows] = sample_actions(baseline_probs, uniforms)
         self.observed[rows] = True
 
     def respond(self, rows: np.ndarray, recommended: np.ndarray, situations: Any) -> np.ndarray:
-        """Decide what the humans in ``rows`` execute at their current states.
+        """Decide what the humans ``rows`` execute at their current states.
 
-        :param rows: the humans (bool mask)
-        :param recommended: one recommendation per human, shape (n_humans,)
-        :param situations: what each human's compliance model sees (an array or a sequence of n_humans rows)
-        :return: the executed actions, shape (n_humans,) (this step's in ``rows``)
+        :param rows: the humans
+        :param recommended: their recommendations
+        :param situations: what each one's compliance model sees (an array or a sequence)
+        :return: what they execute
         """
         if not self.observed[rows].all():
             raise RuntimeError("SimulatedHumans.respond() called before observe(): reset the environment first.")
-        uniforms = np.zeros(self.n_humans)
-        for index in np.flatnonzero(rows).tolist():
-            uniforms[index] = self.rngs[index].random()
-        theta = np.full(self.n_humans, np.nan)
-        for model, members in self._groups:
-            asked = members[rows[members]]
-            if not asked.size:
-                continue
+        indices = rows.tolist()
+        uniforms = np.array([self.rngs[index].random() for index in indices])
+        theta = np.empty(len(indices))
+        for model, positions in self._by_model(indices):
             try:
-                theta[asked] = model.probabilities(_take(situations, asked), recommended[asked])
+                theta[positions] = model.probabilities(_take(situations, positions), recommended[positions])
             except ValueError as error:
-                steps = self.episode_steps[asked]
-                when = f"At step {steps[0]} of the episode" if asked.size == 1 else f"At steps {steps.tolist()}"
+                steps = self.episode_steps[rows[positions]].tolist()
+                when = f"At step {steps[0]} of the episode" if len(steps) == 1 else f"At steps {steps}"
                 raise ValueError(f"{when}, {model!r}: {error}") from None
-        complied, executed = comply(recommended[rows], self.baseline_actions[rows], uniforms[rows], theta[rows])
-        self.recommended[rows], self.compliance_probabilities[rows] = recommended[rows], theta[rows]
+        complied, executed = comply(recommended, self.baseline_actions[rows], uniforms, theta)
+        self.recommended[rows], self.compliance_probabilities[rows] = recommended, theta
         self.complied[rows], self.executed[rows] = complied, executed
-        return self.executed
+        return executed
 
-    def transition(self, rows: np.ndarray, next_baseline_probs: np.ndarray, rewards: np.ndarray | None) -> None:
-        """End the step of the humans in ``rows``: tell their compliance models, observe the next states.
+    def _by_model(self, indices: list[int]) -> list[tuple[HumanCompliance, Any]]:
+        """(model, positions in ``indices`` of the humans it serves) for each model of the humans ``indices``."""
+        if self._one_model:
+            return [(self.compliance[0], slice(None))]
+        positions: dict[int, list[int]] = {}
+        for position, index in enumerate(indices):
+            positions.setdefault(id(self.compliance[index]), []).append(position)
+        return [(self.compliance[indices[group[0]]], np.array(group)) for group in positions.values()]
 
-        :param rows: the humans (bool mask)
+    def transition(self, rows: np.ndarray, next_baseline_probs: np.ndarray, rewards: Sequence[float] | None) -> None:
+        """End the step of the humans ``rows``: tell their compliance models, observe the next states.
+
+        :param rows: the humans
         :param next_baseline_probs: the baseline distributions at the next states (see :meth:`observe`)
-        :param rewards: the step's reward of each human, shape (n_humans,), for models that learn from outcomes
-            (None when the env gives none)
+        :param rewards: the step's reward of each, for models that learn from outcomes (None when the env gives
+            none)
         """
-        for index in np.flatnonzero(rows).tolist():
-            reward = None if rewards is None else rewards[index]
+        indices = rows.tolist()
+        for position, index in enumerate(indices):
+            reward = None if rewards is None else rewards[position]
             self.compliance[index].record_step(int(self.recommended[index]), bool(self.complied[index]), reward)
         self.episode_steps[rows] += 1
         self.previous_baseline_actions[rows] = self.baseline_actions[rows]
@@ -192,11 +194,11 @@ class SimulatedHumans:
         return {BASELINE_PROBS: self.baseline_probs[index], BASELINE_ACTION: self.baseline_actions[index]}
 
 
-def _take(situations: Any, indices: np.ndarray) -> Any:
-    """The rows ``indices`` of an array of situations, or the items of a sequence."""
-    if isinstance(situations, np.ndarray):
-        return situations[indices]
-    return [situations[index] for index in indices.tolist()]
+def _take(situations: Any, positions: Any) -> Any:
+    """The situations at ``positions`` (a slice, or an index array) of an array or a sequence of them."""
+    if isinstance(positions, slice) or isinstance(situations, np.ndarray):
+        return situations[positions]
+    return [situations[position] for position in positions.tolist()]
 
 
 class SimulatedDriver:
@@ -236,7 +238,7 @@ class SimulatedDriver:
     def _attach(self, humans: SimulatedHumans, index: int, source: str) -> None:
         self.humans, self.index, self.source = humans, index, source
         self.n_actions = humans.n_actions
-        self._row = np.arange(humans.n_humans) == index
+        self._rows = np.array([index])
         self.situation: Any = None
 
     @property
@@ -298,7 +300,7 @@ class SimulatedDriver:
         :return: the baseline action
         """
         self.situation = situation
-        self.humans.start_episodes(self._row, self._checked_rows(baseline_probs), [seed])
+        self.humans.start_episodes(self._rows, self._checked(baseline_probs), [seed])
         return int(self.humans.baseline_actions[self.index])
 
     def observe(self, baseline_probs: np.ndarray, situation: Any = None) -> int:
@@ -310,7 +312,7 @@ class SimulatedDriver:
         :return: the baseline action
         """
         self.situation = situation
-        self.humans.observe(self._row, self._checked_rows(baseline_probs))
+        self.humans.observe(self._rows, self._checked(baseline_probs))
         return int(self.humans.baseline_actions[self.index])
 
     def respond(self, recommended_action: int) -> int:
@@ -321,9 +323,8 @@ class SimulatedDriver:
         """
         if not self.humans.observed[self.index]:
             raise RuntimeError("SimulatedDriver.respond() called before observe(): reset the environment first.")
-        recommended = np.full(self.humans.n_humans, int(recommended_action), dtype=np.int64)
-        situations = [self.situation] * self.humans.n_humans
-        return int(self.humans.respond(self._row, recommended, situations)[self.index])
+        recommended = np.array([int(recommended_action)])
+        return int(self.humans.respond(self._rows, recommended, [self.situation])[0])
 
     def transition_info(
         self, next_baseline_probs: np.ndarray, next_situation: Any = None, reward: float | None = None
@@ -335,12 +336,10 @@ class SimulatedDriver:
         :param reward: the step's reward, for compliance models that learn from outcomes
         :return: the contract's info fields
         """
-        rewards = None if reward is None else np.full(self.humans.n_humans, reward)
         self.situation = next_situation
-        self.humans.transition(self._row, self._checked_rows(next_baseline_probs), rewards)
+        self.humans.transition(self._rows, self._checked(next_baseline_probs), None if reward is None else [reward])
         return info_values(self.humans.step_columns(self.index))
 
-    def _checked_rows(self, baseline_probs: Any) -> np.ndarray:
-        """A checked distribution, on every row of an (n_humans, n_actions) array (the humans read this one's)."""
-        probs = check_baseline_probs(baseline_probs, self.n_actions, where=self.source)
-        return np.broadcast_to(probs, (self.humans.n_humans, self.n_actions))
+    def _checked(self, baseline_probs: Any) -> np.ndarray:
+        """A checked distribution, as the one row of this human (shape (1, n_actions))."""
+        return check_baseline_probs(baseline_probs, self.n_actions, where=self.source)[None]

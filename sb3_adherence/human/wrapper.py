@@ -8,7 +8,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from sb3_adherence.contract import check_action, check_discrete_action_space
+from sb3_adherence.contract import SIMULATED_HUMAN, check_action, check_discrete_action_space
 from sb3_adherence.human.compliance import ComplianceFunction, HumanCompliance
 from sb3_adherence.human.driver import BaselinePolicy, SimulatedDriver
 
@@ -28,6 +28,8 @@ class HumanComplianceWrapper(gym.Wrapper):
         ``theta(observation, recommended_action) -> probability`` (checked at every step); or a model of
         :mod:`sb3_adherence.human.compliance` (drifting, trust). The value that applied is in each step's
         ``info["compliance_probability"]``.
+    :raises ValueError: when ``env`` already has a simulated human (e.g. LaneChange-v0: metadata
+        ``"simulated_human"``)
     """
 
     def __init__(
@@ -36,13 +38,20 @@ class HumanComplianceWrapper(gym.Wrapper):
         baseline_policy: BaselinePolicy,
         theta: float | ComplianceFunction | HumanCompliance = 0.5,
     ) -> None:
+        # Error messages name the env, so that a bad baseline is found among several.
+        self.env_name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+        if env.metadata.get(SIMULATED_HUMAN):
+            raise ValueError(
+                f"{self.env_name} already has a simulated human in the loop: a second one in front of it would pass "
+                "each recommendation through two partial followers. Use the env without HumanComplianceWrapper, and "
+                f"{env.metadata[SIMULATED_HUMAN]}."
+            )
         super().__init__(env)
+        self.metadata = {**env.metadata, SIMULATED_HUMAN: "pass theta to the HumanComplianceWrapper already there"}
         self.n_actions = check_discrete_action_space(env.action_space)
         if not callable(baseline_policy):
             raise TypeError(f"baseline_policy must be callable (observation -> probabilities), got {baseline_policy!r}")
         self.baseline_policy = baseline_policy
-        # Error messages name the env, so that a bad baseline is found among several.
-        self.env_name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
         self.driver = SimulatedDriver(theta, self.n_actions, f"The output of baseline_policy on {self.env_name}")
 
     @property
