@@ -10,6 +10,14 @@ of the command line unchanged::
     python -m sb3_adherence.zoo enjoy --algo adherence_dqn --env LaneChange-v0 -f logs
     python -m sb3_adherence.zoo record_video --algo adherence_dqn --env LaneChange-v0 -f logs -n 300
 
+``train`` checks the hyperparameter file before rl_zoo3 uses it (:class:`CheckedExperimentManager`): an empty file,
+``learning_rate: fast``, ``double_q: "no"`` or a misspelt key stop it with one line naming the file, the key and what
+to write, not a traceback from inside rl_zoo3. The Python expressions of the file (``policy_kwargs`` and the others of
+:data:`~sb3_adherence.evaluation.EXPRESSION_KEYS`) are read by
+:func:`~sb3_adherence.evaluation.evaluate_zoo_expression`, which runs no code; rl_zoo3 would ``eval`` them.
+The classes a file names (``callback``, ``env_wrapper``, ...) are imported, as rl_zoo3 imports them, and must be of
+their kind (a ``callback`` a ``BaseCallback``). A ``-conf`` Python file (``.py``) is code and runs as such.
+
 Importing this module imports ``sb3_adherence``, which registers ``LaneChange-v0``: that matters for
 ``record_video``, which has no ``--gym-packages`` option.
 
@@ -33,22 +41,51 @@ import os
 import runpy
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rl_zoo3.hyperparams_opt
-import rl_zoo3.utils
+import rl_zoo3.train
 from rl_zoo3.enjoy import enjoy
+from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.train import train
+from rl_zoo3.utils import ALGOS
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
+from sb3_adherence.evaluation import ZooConfigError, check_zoo_hyperparameters, read_zoo_file
 from sb3_adherence.hyperparams import convert_adherence_dqn_params, sample_adherence_dqn_params
 
 ALGO_NAME = "adherence_dqn"
 PROG = "python -m sb3_adherence.zoo"
 
 
+class CheckedExperimentManager(ExperimentManager):
+    """rl_zoo3's experiment manager, checking the hyperparameters it reads (see the module docstring)."""
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Read the file as rl_zoo3 does, after checking it; evaluate its expressions without ``eval``.
+
+        :return: the hyperparameters for rl_zoo3 (expression strings replaced by their values) and those it saves
+            in the run's ``config.yml`` (as written in the file)
+        :raises ZooConfigError: naming the file, the key and what to write
+        """
+        if self.config.endswith((".yml", ".yaml")):
+            read_zoo_file(self.config)  # rl_zoo3 fails on a missing, empty or non-mapping file with a raw traceback
+        hyperparameters, saved_hyperparameters = super().read_hyperparameters()
+        source = f"{self.config} (hyperparameters for {self.env_name.gym_id}"
+        if self.custom_hyperparams:
+            source += f", with --hyperparams {', '.join(sorted(self.custom_hyperparams))}"
+        source += ")"
+        return check_zoo_hyperparameters(hyperparameters, source, ALGOS[self.algo]), saved_hyperparameters
+
+
 def register_with_rl_zoo3() -> None:
-    """Add ``adherence_dqn`` to rl_zoo3's algorithm, sampler and converter registries (idempotent)."""
-    rl_zoo3.utils.ALGOS[ALGO_NAME] = AdherenceDQN
+    """Add ``adherence_dqn`` to rl_zoo3's registries and make its ``train`` check files (idempotent).
+
+    rl_zoo3's ``train`` builds the ``ExperimentManager`` named in its module: that name becomes
+    :class:`CheckedExperimentManager`.
+    """
+    ALGOS[ALGO_NAME] = AdherenceDQN
+    rl_zoo3.train.ExperimentManager = CheckedExperimentManager
     rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER[ALGO_NAME] = sample_adherence_dqn_params
     # Older rl_zoo3 releases have no converter registry (and no --trial-id).
     converters = getattr(rl_zoo3.hyperparams_opt, "HYPERPARAMS_CONVERTER", None)
@@ -95,7 +132,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     register_with_rl_zoo3()
     # rl_zoo3's parsers read sys.argv; the program name makes their usage lines show this launcher.
     sys.argv = [f"{PROG} {command}", *zoo_args]
-    COMMANDS[command]()
+    try:
+        COMMANDS[command]()
+    except ZooConfigError as error:
+        print(f"{PROG} {command}: error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@ LaneChange-v0 tests skip when that env cannot be made.
 
 import functools
 import glob
-import inspect
 import os
 import subprocess
 import sys
@@ -18,7 +17,6 @@ import numpy as np
 import optuna
 import pandas as pd
 import pytest
-import rl_zoo3.exp_manager
 import yaml
 from mdps import agreeing_env
 from stable_baselines3 import DQN
@@ -27,6 +25,7 @@ from timeouts import BENCHMARK_TIMEOUT_S
 
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.callbacks import EpisodeMetricsCallback
+from sb3_adherence.evaluation import read_zoo_hyperparameters
 from sb3_adherence.hyperparams import convert_adherence_dqn_params, sample_adherence_dqn_params
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -35,7 +34,6 @@ CONFIGS_DIR = TESTS_DIR.parent / "zoo_configs"
 SMALL_ENV_ID = "AdherenceAgreeing-v0"
 LANE_CHANGE_ID = "LaneChange-v0"
 SUBPROCESS_TIMEOUT_S = BENCHMARK_TIMEOUT_S
-ZOO_ONLY_KEYS = {"n_timesteps", "policy", "env_kwargs", "callback", "n_envs"}
 ALGO_CLASSES = {"adherence_dqn": AdherenceDQN, "dqn": DQN}
 
 
@@ -136,9 +134,14 @@ def small_env_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_train_saves_a_loadable_model_and_adherence_scalars(small_env_run: Path) -> None:
-    model = AdherenceDQN.load(latest_saved_model(small_env_run, SMALL_ENV_ID))
+    model_path = latest_saved_model(small_env_run, SMALL_ENV_ID)
+    model = AdherenceDQN.load(model_path)
     assert model.num_timesteps >= 300  # rollouts of whole episodes (train_freq: [1, episode]) overshoot
     assert model.exploration_decay == 0.9  # the YAML's adherence kwargs reached the constructor
+    # policy_kwargs reached the model through the launcher's evaluator; the run's config keeps the string as written.
+    assert model.policy_kwargs["net_arch"] == [16]
+    saved_config = yaml.unsafe_load((model_path.parent / SMALL_ENV_ID / "config.yml").read_text())
+    assert dict(saved_config)["policy_kwargs"] == SMALL_ENV_CONFIG[SMALL_ENV_ID]["policy_kwargs"]
     tags = tensorboard_scalar_tags(small_env_run / "tb")
     assert {"adherence/theta_hat", "adherence/compliance_rate", "adherence/disagreement_rate"} <= tags
     # The small env has none of the lane-change metrics: the callback records nothing and does not fail.
@@ -275,14 +278,10 @@ SHIPPED_CONFIGS = sorted(CONFIGS_DIR.glob("*/*.yml"))
 def test_shipped_config_builds_its_algorithm(config_path: Path) -> None:
     algo_class = ALGO_CLASSES[config_path.stem]
     hyperparams = yaml.safe_load(config_path.read_text())[LANE_CHANGE_ID]
-    assert hyperparams["env_kwargs"]["theta"] == 0.5
     assert hyperparams["callback"] == "sb3_adherence.callbacks.EpisodeMetricsCallback"
-    kwargs = {key: value for key, value in hyperparams.items() if key not in ZOO_ONLY_KEYS}
-    assert set(kwargs) <= set(inspect.signature(algo_class.__init__).parameters)
-    # rl_zoo3 evaluates policy_kwargs in exp_manager's module namespace and turns train_freq lists into tuples.
-    kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], vars(rl_zoo3.exp_manager))
-    if isinstance(kwargs["train_freq"], list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    # Checked as the launcher checks it: every key an argument of its algorithm or a zoo key, of the right type.
+    kwargs, env_kwargs, _ = read_zoo_hyperparameters(str(config_path), LANE_CHANGE_ID, algo_class)
+    assert env_kwargs["theta"] == 0.5
     model = algo_class(hyperparams["policy"], agreeing_env(0.5), **kwargs)
     assert model.gamma == 0.95
 
