@@ -118,6 +118,8 @@ CLASS_KEYS: dict[str, type] = {
 ZOO_EXPRESSION_NAMES: dict[str, Any] = {
     "dict": dict, "HerReplayBuffer": HerReplayBuffer, "RMSpropTFLike": RMSpropTFLike,
 }  # fmt: skip
+
+
 def _required_arguments(function: Callable) -> list[str]:
     """The arguments of ``function`` that have no default (``*args`` and ``**kwargs`` are not required)."""
     optional = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
@@ -136,6 +138,7 @@ ACTIVATION_CLASSES = frozenset(
     and value.__module__ == nn.modules.activation.__name__
     and not _required_arguments(value)
 )
+#: How to write a number in YAML, for error messages.
 NUMBER_ADVICE = "PyYAML reads 1e-4 without a dot as a string: write 0.0001 or !!float 1e-4"
 
 
@@ -143,7 +146,7 @@ def evaluate_zoo_expression(text: str, source: str) -> Any:
     """The value of a zoo file's Python expression (``policy_kwargs: "dict(net_arch=[64], activation_fn=nn.ReLU)"``).
 
     rl_zoo3 gives such strings to ``eval`` with builtins reachable, so a zoo file could run any code. Here the
-    expression is read from its syntax tree and nothing is evaluated: literals, lists, tuples, dicts,
+    expression is read from its syntax tree and none of it runs: literals, lists, tuples, dicts,
     ``dict(key=value, ...)``, ``nn.<activation class>`` and the names of :data:`ZOO_EXPRESSION_NAMES` are all it may
     hold; anything else (a call of another name, an attribute walk, a subscript, an operator) is refused.
 
@@ -291,7 +294,7 @@ def _check_schedule(value: Any, where: str) -> None:
 def _check_argument_type(value: Any, default: Any, where: str) -> None:
     if isinstance(default, bool) and not isinstance(value, bool):
         raise ZooConfigError(f"{where} is {value!r}: write true or false (a YAML bool, without quotes).")
-    if _is_number(default) and (isinstance(value, (str, bool))):
+    if _is_number(default) and (value is None or isinstance(value, (str, bool))):
         raise ZooConfigError(f"{where} is {value!r}: write a number ({NUMBER_ADVICE}).")
 
 
