@@ -2,8 +2,9 @@
 VENV ?= .venv
 PYTHON := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+DOCS_STAMP := $(VENV)/.docs-installed
 
-.PHONY: demo test lint bench paper-table clean
+.PHONY: demo test lint docs bench paper-table clean
 
 $(STAMP): pyproject.toml
 	test -x $(PYTHON) || python3 -m venv $(VENV)
@@ -25,8 +26,18 @@ test: lint
 	# A pytest worker per logical CPU (pytest-xdist): the suite's time is mostly training runs, one process each.
 	$(PYTHON) -m pytest -n logical --dist worksteal
 
+$(DOCS_STAMP): $(STAMP)
+	$(PYTHON) -m pip install --quiet -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+# The Sphinx site in docs/_build/html; a warning (a broken link, a docstring Sphinx cannot read) fails the build.
+docs: $(DOCS_STAMP)
+	# The API pages are written anew, so a module renamed or removed since the last build leaves no stale page.
+	rm -rf docs/generated
+	$(PYTHON) -m sphinx -W --keep-going -b html docs docs/_build/html
+
 bench: $(STAMP)
 	$(PYTHON) benchmarks/train_overhead.py
 
 clean:
-	rm -rf $(VENV) logs .pytest_cache .ruff_cache
+	rm -rf $(VENV) logs .pytest_cache .ruff_cache docs/_build docs/generated
