@@ -26,7 +26,7 @@ test: lint
 	$(PYTHON) -m pytest -n logical --dist worksteal
 
 bench: $(STAMP)
-	$(PYTHON) benchmarks/train_overhead.py
+	$(PYTHON) -m benchmarks.train_overhead
 
 clean:
 	rm -rf $(VENV) logs .pytest_cache .ruff_cache

@@ -5,11 +5,12 @@ SB3's DQN train with ``zoo_configs/tuned/``; each run's learning curve is evalua
 several step counts (the budgets), and the final model on the fixed test episodes. The driver alone (one run,
 it ignores recommendations whatever theta) is the baseline. At theta 0.3 and 0.5 both also train with the
 paper's hyperparameters (``zoo_configs/paper/``, at the map's budget); at theta 0.5 AdherenceDQN also starts its
-estimate at 0.9, away from the truth. The runs are those of ``paper_table.py`` (same runner, cache and executors).
+estimate at 0.9, away from the truth. The runs go through the shared runner (``benchmarks.runner``: its cache
+and executors).
 
-    python benchmarks/adherence_map.py --thetas 0.1 0.3 --seeds 10      # fill part of the map (cached as it goes)
-    python benchmarks/adherence_map.py --output                        # the whole map, reports committed
-    python benchmarks/adherence_map.py --executor ray --address auto   # as Ray tasks on a cluster
+    python -m benchmarks.adherence_map --thetas 0.1 0.3 --seeds 10      # fill part of the map (cached as it goes)
+    python -m benchmarks.adherence_map --output                        # the whole map, reports committed
+    python -m benchmarks.adherence_map --executor ray --address auto   # as Ray tasks on a cluster
 
 Every call reports on all the runs of the preset found in the cache, so the map can be filled over several
 sessions; it prints how long the missing runs take, estimated from the measured per-run times.
@@ -25,29 +26,29 @@ curves and theta_hat along training, per theta).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
-import sys
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import stats  # noqa: E402
-from common import provenance_markdown, run_commits_markdown  # noqa: E402
-from paper_table import (  # noqa: E402
+from benchmarks.runner import stats
+from benchmarks.runner.cli import add_run_arguments, run_and_report
+from benchmarks.runner.estimates import estimate_text
+from benchmarks.runner.plots import plot_iqm_curve, pyplot
+from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.specs import (
     ENV_ID,
+    MAP_BUDGET,
     METHODS,
+    TINY_BUDGET,
     Budget,
     RunSpec,
-    add_run_arguments,
     driver_alone_specs,
     make_specs,
-    plot_iqm_curve,
-    pyplot,
-    run_and_report,
-    tidy_table,
 )
+from benchmarks.runner.tables import tidy_table
 
 #: The compared pair: the difference and P(improvement) are A against B.
 METHOD_A, METHOD_B = "adherence_dqn", "regular_dqn"
@@ -82,9 +83,7 @@ MAP_PRESETS = {
     # Training seeds and test episodes that no earlier result used (the paper table: seeds 0-2, test episodes
     # 3_000_000+), so that the map replicates rather than re-reads what was seen.
     "full": MapPreset(
-        Budget(
-            "tuned", 40_000, 100, 20, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000), test_seed_start=4_000_000
-        ),
+        MAP_BUDGET,
         (0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0),
         10,
         (0.3, 0.5),
@@ -94,9 +93,7 @@ MAP_PRESETS = {
     # The sample-efficiency question at low compliance with 100 validation episodes per curve point instead of 20:
     # the same training seeds as `full` (so the same training runs) and its test episodes.
     "dense_validation": MapPreset(
-        Budget(
-            "tuned", 40_000, 100, 100, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000), test_seed_start=4_000_000
-        ),
+        dataclasses.replace(MAP_BUDGET, n_validation_episodes=100),
         (0.1, 0.3),
         10,
         (),
@@ -105,9 +102,7 @@ MAP_PRESETS = {
     ),
     # Every kind of run, a few hundred steps each (with gradient steps from step 50), for the test suite.
     "tiny": MapPreset(
-        Budget(
-            "tuned", 200, 2, 1, curve_timesteps=(100, 200), overrides=(("learning_starts", 50), ("learning_rate", 1e-3))
-        ),
+        TINY_BUDGET,
         (0.3, 1.0),
         2,
         (0.3,),
@@ -276,26 +271,6 @@ def plot_learning_curves(path: str, runs: Any, thetas: tuple[float, ...]) -> Non
     plt.close(figure)
 
 
-def estimate_seconds(measured: list[dict[str, Any]], specs: list[RunSpec]) -> float:
-    """CPU-seconds of ``specs`` from the CPU time of measured runs per training step and per evaluation episode.
-
-    :raises ValueError: without a measured trained run
-    """
-    trained = [r for r in measured if r["n_timesteps"] > 0]
-    if not trained:
-        raise ValueError("No measured trained run to estimate from: run a few (e.g. --preset tiny) first.")
-    per_step = sum(r["train_cpu_seconds"] for r in trained) / sum(r["n_timesteps"] for r in trained)
-    episodes = [len(r["test"]) + sum(len(p["episodes"]) for p in r["curve"]) for r in measured]
-    per_episode = sum(r["cpu_seconds"] - r["train_cpu_seconds"] for r in measured) / sum(episodes)
-    total = 0.0
-    for spec in specs:
-        n_timesteps = 0 if spec.definition.algo is None else spec.budget.n_timesteps or 0
-        n_points = 1 if spec.definition.algo is None else len(spec.budget.curve(n_timesteps))
-        n_episodes = spec.budget.n_test_episodes + n_points * spec.budget.n_validation_episodes
-        total += per_step * n_timesteps + per_episode * n_episodes
-    return total
-
-
 def write_report(
     output_dir: str, preset_name: str, results: list[dict[str, Any]], run_provenance: dict[str, str], timing: str
 ) -> str:
@@ -418,22 +393,6 @@ def timing_report(measured: list[dict[str, Any]], all_specs: list[RunSpec], miss
     )
     per_method = per_method.round(1).reset_index()
     return stats.markdown_table(per_method) + "\n\n" + estimate_text(measured, map_specs("full"), missing, cores)
-
-
-def estimate_text(
-    measured: list[dict[str, Any]], full: list[RunSpec], missing: list[RunSpec], cores: int, what: str = "full map"
-) -> str:
-    """The estimated time of the whole benchmark (``full``) and of the ``missing`` runs, as a sentence."""
-    try:
-        total, remaining = estimate_seconds(measured, full), estimate_seconds(measured, missing)
-    except ValueError as error:
-        return str(error)
-    return (
-        f"Estimated from the CPU time of these runs per training step and per evaluation episode (runs of a few "
-        f"hundred steps overstate the cost per step by their setup time): the {what} ({len(full)} runs) "
-        f"{total / 3600:.1f} CPU-hours, {total / 3600 / cores:.1f} h wall on {cores} otherwise idle cores; the "
-        f"{len(missing)} runs of this preset still missing {remaining / 3600:.2f} CPU-hours."
-    )
 
 
 def main(argv: list[str] | None = None) -> None:

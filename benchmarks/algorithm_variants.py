@@ -1,6 +1,6 @@
 """Algorithm variants where the map says adherence-awareness should pay more: chosen on validation, then replicated.
 
-The adherence map (``adherence_map.py``) shows AdherenceDQN ahead of Regular DQN at low compliance at the final
+The adherence map (``benchmarks.adherence_map``) shows AdherenceDQN ahead of Regular DQN at low compliance at the final
 budget, but not the small-budget lead theory predicts. Two changes are tried, each against its regular-DQN
 counterpart at equal budgets (the map's zoo files and 40k steps):
 
@@ -24,8 +24,8 @@ Stages (``--stage``):
 Every stage also reports the driver alone on its own episodes (one run, the map's for the selection), which says
 how hard those episodes are without recommendations.
 
-    python benchmarks/algorithm_variants.py --stage selection --output
-    python benchmarks/algorithm_variants.py --stage replication --output
+    python -m benchmarks.algorithm_variants --stage selection --output
+    python -m benchmarks.algorithm_variants --stage replication --output
 
 Outputs: ``algorithm_variants_<stage>.md``, ``algorithm_variants_<stage>_runs.csv`` (the tidy per-run table) and
 ``algorithm_variants_<stage>_curves.png`` in ``benchmarks/results/``.
@@ -35,29 +35,27 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import stats  # noqa: E402
-from adherence_map import MAP_PRESETS, estimate_text  # noqa: E402
-from common import provenance_markdown, run_commits_markdown  # noqa: E402
-from paper_table import (  # noqa: E402
+from benchmarks.runner import stats
+from benchmarks.runner.cli import add_run_arguments, run_and_report
+from benchmarks.runner.estimates import estimate_text
+from benchmarks.runner.plots import plot_iqm_curve, pyplot
+from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.specs import (
     ENV_ID,
+    MAP_BUDGET,
     METHODS,
+    TINY_BUDGET,
     Budget,
     RunSpec,
-    add_run_arguments,
     driver_alone_specs,
     make_specs,
-    plot_iqm_curve,
-    pyplot,
-    run_and_report,
-    tidy_table,
 )
+from benchmarks.runner.tables import tidy_table
 
 #: name -> (AdherenceDQN method, its regular-DQN counterpart); "plain" is the map's pair.
 PAIRS = {
@@ -91,7 +89,6 @@ class Stage:
     shared_preset: str | None = None
 
 
-MAP_BUDGET = MAP_PRESETS["full"].budget
 STAGES = {
     "selection": Stage(MAP_BUDGET, (0.2, 0.3), 100, 5, tuple(PAIRS), "validation", shared_preset="full"),
     "replication": Stage(
@@ -111,7 +108,7 @@ STAGES = {
         "test",
     ),  # fmt: skip
     # Every kind of run, a few hundred steps each, for the test suite.
-    "tiny": Stage(MAP_PRESETS["tiny"].budget, (0.3,), 0, 2, tuple(PAIRS), "test"),
+    "tiny": Stage(TINY_BUDGET, (0.3,), 0, 2, tuple(PAIRS), "test"),
 }
 
 

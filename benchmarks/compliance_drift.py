@@ -7,30 +7,25 @@ mean), 0.999 and 0.99, and the contextual model (a ComplianceNet trained from th
 and a small buffer. Tracking error at a time = |theta_hat - theta| (the contextual model: the mean over the nine
 (state, recommendation) pairs). Phase means per run, then mean and 95% t-interval across training seeds.
 
-    python benchmarks/compliance_drift.py [--seeds 5] [--steps 8000] [--workers 2] [--output]
+    python -m benchmarks.compliance_drift [--seeds 5] [--steps 8000] [--workers 2] [--output]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 import numpy as np
 import pandas as pd
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
-import stats  # noqa: E402
-from common import provenance, provenance_markdown, write_report  # noqa: E402
-from mdps import LANE_GAMMA, lane_env  # noqa: E402
+from benchmarks.runner import stats
+from benchmarks.runner.paths import RESULTS
+from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
+from sb3_adherence import AdherenceDQN, DriftingCompliance, linear_drift
+from tests.mdps import LANE_GAMMA, lane_env  # the test suite's lane MDP, imported from the repository root
 
-from sb3_adherence import AdherenceDQN, DriftingCompliance, linear_drift  # noqa: E402
-
-RESULTS = os.path.join(HERE, "results")
 THETA_BEFORE, THETA_AFTER = 0.8, 0.3
 #: Error within which an estimate counts as having caught up with the new compliance level.
 SETTLED_ERROR = 0.05

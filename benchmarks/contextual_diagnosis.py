@@ -15,35 +15,27 @@ distribution:
 - how often a recommended change meets a lowered compliance (a slower target lane, or a change at speed);
 - how often the model's own learnt rule picks the best recommendation given the true theta(x, u).
 
-    python benchmarks/contextual_diagnosis.py --output     # the benchmark's 5 seeds, ~5 min on 2 cores
+    python -m benchmarks.contextual_diagnosis --output     # the benchmark's 5 seeds, ~5 min on 2 cores
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import stats  # noqa: E402
-from common import provenance, provenance_markdown, write_report  # noqa: E402
-from dynamic_compliance import CONTEXTUAL, PRESETS, dynamic_specs  # noqa: E402
-from paper_table import (  # noqa: E402
-    RESULTS,
-    DriverDistribution,
-    RunSpec,
-    build_model,
-    greedy_policy,
-    load_cached,
-    make_env,
-)
-
-from sb3_adherence.envs.lane_change.human import contextual_theta  # noqa: E402
-from sb3_adherence.evaluation import run_episodes  # noqa: E402
-from sb3_adherence.tabular import recommendation_values  # noqa: E402
+from benchmarks.runner import stats
+from benchmarks.runner.cache import load_cached
+from benchmarks.runner.dynamic_runs import CONTEXTUAL, PRESETS, dynamic_specs
+from benchmarks.runner.models import DriverDistribution, build_model, greedy_policy, make_env
+from benchmarks.runner.paths import RESULTS
+from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
+from benchmarks.runner.specs import RunSpec
+from sb3_adherence.envs.lane_change.human import contextual_theta
+from sb3_adherence.evaluation import run_episodes
+from sb3_adherence.tabular import recommendation_values
 
 
 def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:

@@ -12,11 +12,11 @@ On LaneChange-v0 with three drivers (config key ``compliance``; see the README's
   episodes (mean |theta_hat(x, u) - theta(x, u)| on the informative steps, theta(x, u) from the env's
   ``info["compliance_probability"]``) is reported.
 
-The runs are those of ``paper_table.py`` (same runner, cache and executors).
+The runs (``benchmarks.runner.dynamic_runs``) go through the shared runner (its cache and executors).
 
-    python benchmarks/dynamic_compliance.py --output                       # the whole benchmark
-    python benchmarks/dynamic_compliance.py --drivers contextual --seeds 2 # part of it (cached as it goes)
-    python benchmarks/dynamic_compliance.py --executor ray --address auto  # as Ray tasks on a cluster
+    python -m benchmarks.dynamic_compliance --output                       # the whole benchmark
+    python -m benchmarks.dynamic_compliance --drivers contextual --seeds 2 # part of it (cached as it goes)
+    python -m benchmarks.dynamic_compliance --executor ray --address auto  # as Ray tasks on a cluster
 
 Every call reports on all the runs of the preset found in the cache. Outputs (``<prefix>`` is
 ``dynamic_compliance`` for the full preset, ``dynamic_compliance_<preset>`` otherwise): ``<prefix>.md`` (a table
@@ -31,89 +31,23 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
-from dataclasses import dataclass
 from typing import Any
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import stats  # noqa: E402
-from adherence_map import estimate_text  # noqa: E402
-from common import provenance_markdown, run_commits_markdown  # noqa: E402
-from paper_table import (  # noqa: E402
-    ENV_ID,
-    METHODS,
-    PAPER_THETA,
-    Budget,
-    RunSpec,
-    add_run_arguments,
-    driver_alone_specs,
-    make_specs,
-    run_and_report,
-    tidy_table,
+from benchmarks.runner import stats
+from benchmarks.runner.cli import add_run_arguments, run_and_report
+from benchmarks.runner.dynamic_runs import (
+    CONSTANT,
+    CONTEXTUAL,
+    DRIVERS,
+    PRESETS,
+    REGULAR,
+    TRAINED_METHODS,
+    dynamic_specs,
 )
-
-#: driver -> the env config that makes it
-DRIVERS: dict[str, tuple[tuple[str, Any], ...]] = {
-    "contextual": (("compliance", "contextual"),),
-    "drift": (("compliance", "drift"),),
-    "constant": (),
-}
-TRAINED_METHODS = ("regular_dqn", "adherence_dqn", "adherence_dqn_contextual")
-CONTEXTUAL, CONSTANT, REGULAR = "adherence_dqn_contextual", "adherence_dqn", "regular_dqn"
-
-
-@dataclass(frozen=True)
-class DynamicPreset:
-    """The benchmark's runs: their budget and training seeds.
-
-    :param budget: what each run does
-    :param n_seeds: training seeds per method and driver
-    :param first_seed: the training seeds are ``first_seed .. first_seed + n_seeds - 1``
-    """
-
-    budget: Budget
-    n_seeds: int
-    first_seed: int = 0
-
-
-PRESETS = {
-    # Training seeds and test episodes no earlier benchmark used (paper table: seeds 0-2, tests 3_000_000+; map:
-    # seeds 100+, tests 4_000_000+).
-    "full": DynamicPreset(Budget("tuned", 20_000, 50, 5, n_curve_points=4, test_seed_start=6_000_000), 5, 200),
-    # Every kind of run, a few hundred steps each (gradient steps from step 50), for the test suite.
-    "tiny": DynamicPreset(
-        Budget(
-            "tuned",
-            150,
-            1,
-            1,
-            curve_timesteps=(150,),
-            overrides=(("learning_starts", 50), ("learning_rate", 1e-3)),
-            test_seed_start=6_000_000,
-        ),
-        2,
-        200,
-    ),
-}
-
-
-def cache_preset(preset_name: str) -> str:
-    """The run-cache folder of a preset (apart from the other benchmarks' presets of the same name)."""
-    return f"dynamic_compliance_{preset_name}"
-
-
-def dynamic_specs(
-    preset_name: str, drivers: Any = None, n_seeds: int | None = None, methods: Any = None
-) -> list[RunSpec]:
-    """The runs of a preset, or of the part of it given by ``drivers``, ``n_seeds`` and ``methods``."""
-    preset = PRESETS[preset_name]
-    folder = cache_preset(preset_name)
-    seeds = range(preset.first_seed, preset.first_seed + (preset.n_seeds if n_seeds is None else n_seeds))
-    specs = driver_alone_specs(folder, preset.budget)
-    for driver in DRIVERS if drivers is None else drivers:
-        for method in TRAINED_METHODS:
-            specs += make_specs(folder, preset.budget, method, [PAPER_THETA], seeds, DRIVERS[driver])
-    return [spec for spec in specs if methods is None or spec.method in methods]
+from benchmarks.runner.estimates import estimate_text
+from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.specs import ENV_ID, METHODS, PAPER_THETA
+from benchmarks.runner.tables import tidy_table
 
 
 def driver_of(result: dict[str, Any]) -> str:

@@ -8,7 +8,7 @@ cold first step and the cached one; AdherenceDQN training steps/s with the tuned
 ``--before-python``, on another checkout's env (e.g. main's, run by its own interpreter in a subprocess,
 alternating with this one). Prints a markdown report; writes it only to ``--output``.
 
-Usage: ``python benchmarks/env_speed.py [--steps 3000] [--train-steps 3000] [--before-python PY] [--output F]``
+Usage: ``python -m benchmarks.env_speed [--steps 3000] [--train-steps 3000] [--before-python PY] [--output F]``
 """
 
 from __future__ import annotations
@@ -25,11 +25,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance_markdown, write_report  # noqa: E402
+from benchmarks.runner.paths import ROOT
+from benchmarks.runner.provenance import provenance_markdown, write_report
 
-ROOT = Path(__file__).resolve().parent.parent
-ZOO_FILE = ROOT / "zoo_configs" / "tuned" / "adherence_dqn.yml"
+ZOO_FILE = Path(ROOT) / "zoo_configs" / "tuned" / "adherence_dqn.yml"
 BATCH_SIZES = (1, 4, 16, 64)
 # A cold first step, timed in a fresh interpreter with an empty numba cache (or the default, warm, cache).
 FIRST_STEP = (
@@ -83,7 +82,7 @@ def training_speed(zoo_file: str, train_steps: int) -> float:
 
 def training_speed_in(python: str, train_steps: int) -> float:
     """:func:`training_speed` run by another interpreter (another checkout's code), in a subprocess."""
-    command = [python, __file__, "--train-only", "--train-steps", str(train_steps)]
+    command = [python, "-m", "benchmarks.env_speed", "--train-only", "--train-steps", str(train_steps)]
     result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=ROOT)
     return float(json.loads(result.stdout.strip().splitlines()[-1])["train_steps_per_s"])
 

@@ -11,111 +11,45 @@ Methods, all with the same training budget and evaluated on the same fixed set o
 A theta sweep then compares AdherenceDQN, regular DQN and the baseline at several true compliance levels.
 Hyperparameters come from the rl-zoo files in ``zoo_configs/`` (one place for them); learning curves are
 measured on validation episodes, never on the test episodes. Statistics (IQM, CIs across training seeds,
-probability of improvement) come from ``benchmarks/stats.py`` (rliable), on the tidy per-run table.
+measured on validation episodes, never on the test episodes. Statistics (IQM, CIs across training seeds,
+probability of improvement) come from ``benchmarks.runner.stats`` (rliable), on the tidy per-run table.
 
-    python benchmarks/paper_table.py --preset quick --output     # < 30 min on 2 cores
-    python benchmarks/paper_table.py --preset paper --output     # the paper's budget
-    python benchmarks/paper_table.py --preset quick --executor ray --address auto   # on a Ray cluster
+    python -m benchmarks.paper_table --preset quick --output     # < 30 min on 2 cores
+    python -m benchmarks.paper_table --preset paper --output     # the paper's budget
+    python -m benchmarks.paper_table --preset quick --executor ray --address auto   # on a Ray cluster
 
-This module is also the runner of ``benchmarks/adherence_map.py``: a run (:class:`RunSpec`) is trained and
-evaluated by :func:`run`, cached as it finishes under ``<cache dir>/runs/<preset>/`` (a second call redoes only
-what is missing) and run in parallel by :func:`run_all`, locally or as Ray tasks.
+Its runs go through the shared runner (``benchmarks.runner``): each run (a
+:class:`~benchmarks.runner.specs.RunSpec`) is cached as it finishes under ``<cache dir>/runs/<preset>/`` (a second
+call redoes only what is missing) and run in parallel, locally or as Ray tasks.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import multiprocessing
 import os
-import sys
 import time
-import warnings
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-BENCHMARKS = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, BENCHMARKS)
-import stats  # noqa: E402
-from common import provenance, provenance_markdown, run_commits_markdown  # noqa: E402
-
-from sb3_adherence.adherence_dqn.offline import RESET_BASELINE_PROBS  # noqa: E402
-from sb3_adherence.contract import (  # noqa: E402
-    BASELINE_ACTION,
-    COMPLIANCE_PROBABILITY,
-    NEXT_BASELINE_PROBS,
-    RECOMMENDED_ACTION,
+from benchmarks.runner import stats
+from benchmarks.runner.cli import add_run_arguments, apply_run_arguments
+from benchmarks.runner.executors import run_all
+from benchmarks.runner.models import zoo_hyperparameters
+from benchmarks.runner.plots import plot_iqm_curve, pyplot
+from benchmarks.runner.provenance import provenance, provenance_markdown, run_commits_markdown
+from benchmarks.runner.specs import (
+    ENV_ID,
+    METHODS,
+    PAPER_THETA,
+    TINY_OVERRIDES,
+    Budget,
+    RunSpec,
+    driver_alone_specs,
+    make_specs,
 )
-from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes  # noqa: E402
-
-ROOT = os.path.dirname(BENCHMARKS)
-#: The committed results (written only with ``--output``) and the default run cache (``runs/``, committed too).
-RESULTS = os.path.join(ROOT, "benchmarks", "results")
-#: Where reports go unless ``--output`` or ``--results-dir`` is given (git-ignored).
-SCRATCH = os.path.join(ROOT, "logs", "benchmarks")
-ENV_ID = "LaneChange-v0"
-PAPER_THETA = 0.5
-# Test episodes: seeds TEST_SEED_START + i. Never looked at while designing the scenario (whose checks used
-# seeds 0.. and 1_000_000..) or choosing hyperparameters (validation seeds).
-TEST_SEED_START = 3_000_000
-VALIDATION_SEED_START = 2_000_000  # learning-curve episodes, disjoint from the test episodes
-#: Bumped when a cached result's format or meaning changes: older results are then redone.
-RESULT_FORMAT = 3
-#: Columns of the tidy per-run table, besides the metrics.
-RUN_COLUMNS = ("theta", "method", "seed", "timesteps", "split")
-#: Per-run metrics of the tidy table (episode means within the run; travel time over the drives that finished).
-TABLE_METRICS = (
-    "return", "travel_time", "average_speed_kmh", "crashed", "lane_changes",
-    "speed", "lane_change", "safety", "missed_lane_change",
-)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Budget:
-    """What one run does: its hyperparameter set, training steps and evaluation episodes.
-
-    :param zoo_set: which ``zoo_configs/<set>/`` hyperparameters to use (a method may name its own)
-    :param n_timesteps: training steps (None: the zoo file's ``n_timesteps``)
-    :param n_test_episodes: test episodes of the final evaluation
-    :param n_validation_episodes: validation episodes per learning-curve point
-    :param n_curve_points: learning-curve points evenly spaced over the budget (when ``curve_timesteps`` is empty)
-    :param curve_timesteps: the step counts of the learning-curve points
-    :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs
-    :param test_seed_start: the test episodes are seeds ``test_seed_start + i``
-    :param validation_seed_start: the learning-curve episodes are seeds ``validation_seed_start + i``
-    """
-
-    zoo_set: str
-    n_timesteps: int | None
-    n_test_episodes: int
-    n_validation_episodes: int
-    n_curve_points: int = 0
-    curve_timesteps: tuple[int, ...] = ()
-    overrides: tuple[tuple[str, Any], ...] = ()
-    test_seed_start: int = TEST_SEED_START
-    validation_seed_start: int = VALIDATION_SEED_START
-
-    def curve(self, n_timesteps: int) -> tuple[int, ...]:
-        """The learning-curve step counts of a run of ``n_timesteps``."""
-        if self.curve_timesteps:
-            return self.curve_timesteps
-        interval = max(1, n_timesteps // max(1, self.n_curve_points))
-        return tuple(range(interval, n_timesteps + 1, interval))
-
-    @property
-    def test_seeds(self) -> range:
-        """The seeds of the test episodes."""
-        return range(self.test_seed_start, self.test_seed_start + self.n_test_episodes)
-
-    @property
-    def validation_seeds(self) -> range:
-        """The seeds of the validation episodes (of each learning-curve point)."""
-        return range(self.validation_seed_start, self.validation_seed_start + self.n_validation_episodes)
+from benchmarks.runner.tables import tidy_table
 
 
 @dataclass(frozen=True)
@@ -137,60 +71,11 @@ class Preset:
 PRESETS = {
     "quick": Preset(Budget("tuned", 20_000, 50, 5, n_curve_points=8), 3, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), 1),
     "paper": Preset(Budget("paper", None, 100, 10, n_curve_points=20), 5, (0.1, 0.3, 0.5, 0.7, 0.9, 1.0), 3),
-    # A few hundred steps of every method for the test suite. With the zoo file's learning_starts (1000) no learner
-    # would take a gradient step and every method would act alike; from step 50 at lr 1e-3, each takes 350 steps
-    # and the methods' policies differ.
-    "smoke": Preset(
-        Budget("tuned", 400, 3, 1, n_curve_points=2, overrides=(("learning_starts", 50), ("learning_rate", 1e-3))),
-        2,
-        (0.5,),
-        1,
-    ),
+    # A few hundred steps of every method for the test suite: from step 50, each takes 350 gradient steps and the
+    # methods' policies differ.
+    "smoke": Preset(Budget("tuned", 400, 3, 1, n_curve_points=2, overrides=TINY_OVERRIDES), 2, (0.5,), 1),
 }
 
-
-@dataclass(frozen=True)
-class Method:
-    """A compared method.
-
-    :param label: name in tables and plots
-    :param algo: zoo algorithm (``dqn`` or ``adherence_dqn``); None for the driver alone
-    :param fixed_theta: AdherenceDQN's theta: None = estimated online, ``"true"`` = the env's true theta
-    :param zoo_set: its own ``zoo_configs/<set>/`` (None: the budget's)
-    :param initial_theta: AdherenceDQN's estimate before any informative step (None: the algorithm's default)
-    :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs for this method (after the
-        budget's); in the cache key only where set (see :func:`inputs_fingerprint`)
-    """
-
-    label: str
-    algo: str | None
-    fixed_theta: float | str | None = None
-    zoo_set: str | None = None
-    initial_theta: float | None = None
-    overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
-
-
-METHODS: dict[str, Method] = {
-    "baseline": Method("Baseline", None),
-    "regular_dqn": Method("Regular DQN", "dqn"),
-    "full_compliance_dqn": Method("Full-compliance DQN", "adherence_dqn", 1.0),
-    "adherence_dqn_oracle": Method("AdherenceDQN (oracle theta)", "adherence_dqn", "true"),
-    "adherence_dqn": Method("AdherenceDQN (estimated theta)", "adherence_dqn"),
-    # Of the adherence map (benchmarks/adherence_map.py):
-    "regular_dqn_paper_hp": Method("Regular DQN (paper hyperparameters)", "dqn", zoo_set="paper"),
-    "adherence_dqn_paper_hp": Method("AdherenceDQN (paper hyperparameters)", "adherence_dqn", zoo_set="paper"),
-    "adherence_dqn_initial_theta_0.9": Method("AdherenceDQN (theta_hat from 0.9)", "adherence_dqn", initial_theta=0.9),
-    # Of the algorithm variants (benchmarks/algorithm_variants.py): double Q for both, exploration for AdherenceDQN.
-    "regular_dqn_double": Method("Regular DQN (double Q)", "dqn", overrides=(("double_q", True),)),
-    "adherence_dqn_double": Method("AdherenceDQN (double Q)", "adherence_dqn", overrides=(("double_q", True),)),
-    "adherence_dqn_informative_exploration": Method(
-        "AdherenceDQN (informative exploration)", "adherence_dqn", overrides=(("exploration", "informative"),)
-    ),
-    # Of the dynamic-compliance benchmark (benchmarks/dynamic_compliance.py):
-    "adherence_dqn_contextual": Method(
-        "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
-    ),
-}
 TABLE_METHODS = ("baseline", "regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn")
 SWEEP_METHODS = ("baseline", "regular_dqn", "adherence_dqn")
 
@@ -208,511 +93,21 @@ METRICS: dict[str, tuple[str, tuple[float, float, float] | None]] = {
 }
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    """One training-and-evaluation run; it carries everything :func:`run` needs (also on a remote worker).
-
-    :param preset: name of the preset (the cache folder)
-    :param method: name of the method
-    :param theta: the env's true compliance
-    :param seed: training seed
-    :param budget: what the run does
-    :param definition: the method
-    :param env_config: (key, value) pairs of the env's ``config`` (e.g. its compliance model); default: the zoo
-        file's env
-    """
-
-    preset: str
-    method: str
-    theta: float
-    seed: int
-    budget: Budget = field(compare=False)
-    definition: Method = field(compare=False)
-    env_config: tuple[tuple[str, Any], ...] = ()
-
-    @property
-    def name(self) -> str:
-        """File name of the cached result (the env config's values in it, so that each env has its own)."""
-        config = "".join(f"_{key}-{value}" for key, value in self.env_config)
-        return f"{self.method}_theta{self.theta:g}{config}_seed{self.seed}"
-
-    @property
-    def zoo_set(self) -> str:
-        """The hyperparameter set the run uses."""
-        return self.definition.zoo_set or self.budget.zoo_set
-
-    def execute(self) -> dict[str, Any]:
-        """Do the run (:func:`run`); a kind of run with other stages (e.g. ``structural_edge.py``) overrides this."""
-        return run(self)
-
-    def stage_inputs(self) -> tuple[Any, ...]:
-        """What else decides the result of a kind of run that overrides :meth:`execute` (in its cache key)."""
-        return ()
-
-
-def make_specs(
-    preset: str, budget: Budget, method: str, thetas: Any, seeds: Any, env_config: tuple[tuple[str, Any], ...] = ()
-) -> list[RunSpec]:
-    """The runs of ``method`` (a key of :data:`METHODS`) at each theta and seed, in the env with ``env_config``."""
-    return [
-        RunSpec(preset, method, float(t), int(s), budget, METHODS[method], tuple(env_config))
-        for t in thetas
-        for s in seeds
+def paper_table_specs(preset_name: str, sweep: bool = True) -> list[RunSpec]:
+    """The runs of a preset: the driver alone, every table method at theta 0.5 and (with ``sweep``) the sweep."""
+    preset = PRESETS[preset_name]
+    specs = driver_alone_specs(preset_name, preset.budget) + [
+        spec
+        for method in TABLE_METHODS
+        if method != "baseline"
+        for spec in make_specs(preset_name, preset.budget, method, [PAPER_THETA], range(preset.n_seeds))
     ]
-
-
-def driver_alone_specs(preset: str, budget: Budget) -> list[RunSpec]:
-    """The driver alone's run: it ignores every recommendation, so one run with no training seed serves every theta."""
-    return make_specs(preset, budget, "baseline", [PAPER_THETA], [0])
-
-
-def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
-    """The algorithm kwargs, env kwargs and ``n_timesteps`` of ``zoo_configs/<zoo_set>/<algo>.yml``."""
-    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), ENV_ID)
-
-
-def make_env(theta: float, env_kwargs: dict[str, Any]) -> gym.Env:
-    """The benchmark's env at true compliance ``theta``."""
-    import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
-
-    return gym.make(ENV_ID, **{**env_kwargs, "theta": theta})
-
-
-def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
-    """The zoo file's env kwargs with ``env_config`` merged into their ``config``."""
-    if not env_config:
-        return env_kwargs
-    return {**env_kwargs, "config": {**(env_kwargs.get("config") or {}), **dict(env_config)}}
-
-
-class InformativeSteps(gym.Wrapper):
-    """Records the observation, recommendation and true compliance of each informative step.
-
-    A step is informative where the recommendation differs from the human's own choice; the records check a learnt
-    theta_hat(x, u) against the probability the simulated human used.
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.observations: list[np.ndarray] = []
-        self.recommendations: list[int] = []
-        self.probabilities: list[float] = []
-        self._observation: np.ndarray | None = None
-
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset and keep the observation the next recommendation is made from."""
-        observation, info = self.env.reset(**kwargs)
-        self._observation = observation
-        return observation, info
-
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Step and record the step if it was informative."""
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        if info[RECOMMENDED_ACTION] != info[BASELINE_ACTION]:
-            self.observations.append(self._observation)
-            self.recommendations.append(int(info[RECOMMENDED_ACTION]))
-            self.probabilities.append(float(info[COMPLIANCE_PROBABILITY]))
-        self._observation = observation
-        return observation, reward, terminated, truncated, info
-
-    def calibration_error(self, model: Any) -> float:
-        """Mean |theta_hat(x, u) - theta(x, u)| of ``model`` over the recorded steps (NaN without any)."""
-        if not self.observations:
-            return float("nan")
-        theta_hat = model.predict_compliance(np.stack(self.observations))
-        predicted = theta_hat[np.arange(len(self.recommendations)), self.recommendations]
-        return float(np.mean(np.abs(predicted - np.array(self.probabilities))))
-
-
-def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int]:
-    """The run's algorithm kwargs (zoo file, then the budget's and the method's overrides), env kwargs and steps."""
-    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, spec.definition.algo)
-    kwargs.update(dict(spec.budget.overrides))
-    kwargs.update(dict(spec.definition.overrides))
-    return kwargs, with_env_config(env_kwargs, spec.env_config), spec.budget.n_timesteps or zoo_timesteps
-
-
-def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any], int]:
-    """The method's untrained model at the spec's theta and seed, with the zoo file's hyperparameters.
-
-    :param extra_kwargs: algorithm kwargs applied after the zoo file's, the budget's and the method's overrides
-    :return: (model, env kwargs, training steps of the budget)
-    """
-    import torch as th
-    from stable_baselines3 import DQN
-
-    from sb3_adherence import AdherenceDQN, DoubleDQN
-
-    th.set_num_threads(1)  # runs go in parallel, one per core
-    method = spec.definition
-    kwargs, env_kwargs, n_timesteps = algorithm_kwargs(spec)
-    kwargs.update(extra_kwargs)
-    if n_timesteps <= kwargs.get("learning_starts", 100):
-        warnings.warn(
-            f"{spec.name}: {n_timesteps} training steps <= learning_starts {kwargs.get('learning_starts', 100)}: "
-            "the learner takes no gradient step.",
-            stacklevel=2,
+    # The driver alone ignores recommendations whatever theta: the table's baseline run serves every theta.
+    for method in SWEEP_METHODS[1:]:
+        specs += make_specs(
+            preset_name, preset.budget, method, preset.sweep_thetas if sweep else (), range(preset.n_sweep_seeds)
         )
-    if method.algo == "adherence_dqn":
-        kwargs["theta"] = spec.theta if method.fixed_theta == "true" else method.fixed_theta
-        if method.initial_theta is not None:
-            kwargs["initial_theta"] = method.initial_theta
-        algorithm_class: type = AdherenceDQN
-    else:
-        # double_q is AdherenceDQN's option; for SB3's DQN it means the same change, DoubleDQN.
-        algorithm_class = DoubleDQN if kwargs.pop("double_q", False) else DQN
-    model = algorithm_class("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
-    return model, env_kwargs, n_timesteps
-
-
-def greedy_policy(model: Any) -> Any:
-    """The model's greedy recommendation, as a function of the observation."""
-    return lambda observation: int(model.predict(observation, deterministic=True)[0])
-
-
-def greedy_episodes(model: Any, env: gym.Env, seeds: Any) -> list[dict[str, float]]:
-    """The model's greedy episodes at ``seeds`` (:func:`run_episodes`)."""
-    return run_episodes(greedy_policy(model), env, seeds)
-
-
-def curve_point(
-    model: Any, env: gym.Env, seeds: Any, timesteps: int, evaluate: Callable = greedy_episodes
-) -> dict[str, Any]:
-    """A learning-curve point: ``evaluate(model, env, seeds)`` (and the model's theta_hat, if it has one)."""
-    from sb3_adherence import AdherenceDQN
-
-    point = {"timesteps": timesteps, "episodes": evaluate(model, env, seeds)}
-    if isinstance(model, AdherenceDQN):
-        point["theta_hat"] = model.theta_hat
-    return point
-
-
-def learn_with_curve(
-    model: Any,
-    n_timesteps: int,
-    curve_steps: Any,
-    validation_env: gym.Env,
-    validation_seeds: Any,
-    evaluate: Callable = greedy_episodes,
-    **learn_kwargs: Any,
-) -> tuple[list[dict[str, Any]], float, float]:
-    """``model.learn(n_timesteps)``, with a learning-curve point on the validation episodes at each of ``curve_steps``.
-
-    The step counts are counted from the start of this call (also when ``reset_num_timesteps=False`` continues an
-    earlier training).
-
-    :param evaluate: ``(model, env, seeds) -> episodes`` of each point (default: :func:`greedy_episodes`)
-
-    :return: (the curve points, the wall and CPU seconds the evaluations took)
-    """
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    curve: list[dict[str, Any]] = []
-    wanted = set(curve_steps)
-    evaluation_seconds = [0.0, 0.0]  # wall, CPU
-
-    class LearningCurve(BaseCallback):
-        """Validation episodes (and theta_hat) at each learning-curve step count."""
-
-        def _on_training_start(self) -> None:
-            self.start = self.num_timesteps
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps - self.start in wanted:
-                evaluation_started = time.perf_counter(), time.process_time()
-                curve.append(
-                    curve_point(model, validation_env, validation_seeds, self.num_timesteps - self.start, evaluate)
-                )
-                evaluation_seconds[0] += time.perf_counter() - evaluation_started[0]
-                evaluation_seconds[1] += time.process_time() - evaluation_started[1]
-            return True
-
-    model.learn(n_timesteps, callback=LearningCurve(), **learn_kwargs)
-    return curve, evaluation_seconds[0], evaluation_seconds[1]
-
-
-class DriverDistribution(gym.Wrapper):
-    """Keeps ``probs``, the driver's own distribution over actions at the current observation.
-
-    Read from the contract: the reset info's ``baseline_probs`` (LaneChange-v0 gives it), then each step info's
-    ``next_baseline_probs``.
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.probs = np.empty(0)
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        """Reset and keep the driver's distribution at the initial state."""
-        observation, info = self.env.reset(**kwargs)
-        if RESET_BASELINE_PROBS not in info:
-            raise KeyError(f"{type(self).__name__} needs the driver's distribution in the reset info: "
-                           f"{RESET_BASELINE_PROBS!r}.")  # fmt: skip
-        self.probs = np.asarray(info[RESET_BASELINE_PROBS])
-        return observation, info
-
-    def step(self, action: int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        """Step and keep the driver's distribution at the next state."""
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        self.probs = np.asarray(info[NEXT_BASELINE_PROBS])
-        return observation, reward, terminated, truncated, info
-
-
-def run(spec: RunSpec) -> dict[str, Any]:
-    """Train (unless baseline) and evaluate one method at one theta and seed.
-
-    :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
-        on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
-        seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
-    """
-    from sb3_adherence import AdherenceDQN
-
-    budget, method = spec.budget, spec.definition
-    started, cpu_started = time.perf_counter(), time.process_time()
-    record = spec_record(spec)
-    if method.algo is None:
-        import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
-
-        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
-        env_kwargs = with_env_config(env_kwargs, spec.env_config)
-        record.update(
-            n_timesteps=0,
-            curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, budget.validation_seeds, ENV_ID)}],
-            test=run_driver_alone(env_kwargs, budget.test_seeds, ENV_ID),
-            n_updates=0,
-            train_seconds=0.0,
-            train_cpu_seconds=0.0,
-        )
-        return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
-
-    model, env_kwargs, n_timesteps = build_model(spec)
-    curve, evaluation_wall, evaluation_cpu = learn_with_curve(
-        model, n_timesteps, budget.curve(n_timesteps), make_env(spec.theta, env_kwargs), budget.validation_seeds
-    )
-    train_seconds = time.perf_counter() - started - evaluation_wall
-    train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu
-    # The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
-    # drivers a seeded reset makes this the same as a fresh env).
-    test_env = InformativeSteps(model.get_env().envs[0])
-    record.update(
-        n_timesteps=n_timesteps,
-        curve=curve,
-        test=greedy_episodes(model, test_env, budget.test_seeds),
-        n_updates=int(model._n_updates),
-        train_seconds=train_seconds,
-        train_cpu_seconds=train_cpu_seconds,
-    )
-    if isinstance(model, AdherenceDQN):
-        record["theta_hat"] = model.theta_hat
-        record["initial_theta"] = model.compliance_estimator.initial_theta
-        if model.compliance_model == "contextual":
-            record["compliance_calibration_error"] = test_env.calibration_error(model)
-    return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
-
-
-def spec_record(spec: RunSpec) -> dict[str, Any]:
-    """The ``spec`` entry of a run's result: what the tidy table files it under."""
-    record: dict[str, Any] = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed,
-                                       "zoo_set": spec.zoo_set}}  # fmt: skip
-    if spec.env_config:
-        record["spec"]["env_config"] = dict(spec.env_config)
-    return record
-
-
-# ---------------------------------------------------------------------------------------------------- runs
-
-
-def inputs_fingerprint(spec: RunSpec) -> str:
-    """Hash of what decides a run's result besides the code: budget, method, env config, hyperparameter file."""
-    key: tuple[Any, ...] = (RESULT_FORMAT, spec.budget, spec.definition)
-    # Added after results were cached: in the key only where set, so those results stay valid.
-    added = {name: value for name, value in
-             (("overrides", spec.definition.overrides), ("env_config", spec.env_config),
-              ("stages", spec.stage_inputs())) if value}  # fmt: skip
-    digest = hashlib.sha256(repr((*key, added) if added else key).encode())
-    if spec.definition.algo is not None:
-        with open(os.path.join(ROOT, "zoo_configs", spec.zoo_set, f"{spec.definition.algo}.yml"), "rb") as file:
-            digest.update(file.read())
-    return digest.hexdigest()[:16]
-
-
-def cache_path(spec: RunSpec, cache_dir: str) -> str:
-    """Where the result of ``spec`` is cached."""
-    return os.path.join(cache_dir, "runs", spec.preset, f"{spec.name}.json")
-
-
-def load_cached(spec: RunSpec, cache_dir: str) -> dict[str, Any] | None:
-    """The cached result of ``spec`` if one made with the same inputs is on disk, else None."""
-    path = cache_path(spec, cache_dir)
-    if not os.path.exists(path):
-        return None
-    with open(path) as file:
-        cached = json.load(file)
-    return cached if cached.get("inputs") == inputs_fingerprint(spec) else None
-
-
-def load_all(specs: list[RunSpec], cache_dir: str) -> tuple[list[dict[str, Any]], list[RunSpec]]:
-    """The cached results among ``specs`` (in their order) and the specs that have none yet."""
-    cached = {spec: load_cached(spec, cache_dir) for spec in specs}
-    return [r for r in cached.values() if r is not None], [spec for spec, r in cached.items() if r is None]
-
-
-def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance: dict[str, str]) -> dict[str, Any]:
-    """Cache a finished run with the commit, command, machine and date that made it (a killed call loses none)."""
-    result = {**result, "inputs": inputs_fingerprint(spec), **{key: run_provenance[key] for key in PROVENANCE_KEYS}}
-    path = cache_path(spec, cache_dir)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path + ".tmp", "w") as file:
-        json.dump(result, file)
-    os.replace(path + ".tmp", path)  # no half-written result
-    return result
-
-
-PROVENANCE_KEYS = ("commit", "command", "machine", "date")
-EXECUTORS = ("local", "ray")
-
-
-def run_all(
-    specs: list[RunSpec],
-    cache_dir: str,
-    n_workers: int,
-    executor: str = "local",
-    address: str | None = None,
-    run_provenance: dict[str, str] | None = None,
-) -> list[dict[str, Any]]:
-    """Results of ``specs`` in their order: cached ones loaded, the others run in parallel and cached as they finish.
-
-    :param executor: ``"local"``: worker processes on this machine; ``"ray"``: Ray tasks (one CPU each) on the
-        cluster at ``address``, or on a local Ray instance of ``n_workers`` CPUs when ``address`` is None. Results
-        come back to this process, which caches them, so the cache and resume are the same for both.
-    """
-    from tqdm import tqdm
-
-    if executor not in EXECUTORS:
-        raise ValueError(f"Unknown executor {executor!r}: use one of {EXECUTORS}.")
-    run_provenance = run_provenance or provenance()
-    results: dict[int, dict[str, Any]] = {}
-    for index, spec in enumerate(specs):
-        cached = load_cached(spec, cache_dir)
-        if cached is not None:
-            results[index] = cached
-    missing = [(index, spec) for index, spec in enumerate(specs) if index not in results]
-    with tqdm(total=len(specs), initial=len(results), desc="runs", unit="run") as progress:
-        if missing:
-            finished = _ray_runs(missing, n_workers, address) if executor == "ray" else _local_runs(missing, n_workers)
-            for index, result in finished:
-                results[index] = store(specs[index], result, cache_dir, run_provenance)
-                progress.update()
-    return [results[index] for index in range(len(specs))]
-
-
-def _indexed_run(indexed_spec: tuple[int, RunSpec]) -> tuple[int, dict[str, Any]]:
-    """The spec's run that returns the spec's index, so results can arrive in any order."""
-    index, spec = indexed_spec
-    return index, spec.execute()
-
-
-def _local_runs(missing: list[tuple[int, RunSpec]], n_workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
-    context = multiprocessing.get_context("spawn")  # no torch state shared with the workers
-    with context.Pool(min(n_workers, len(missing))) as pool:
-        yield from pool.imap_unordered(_indexed_run, missing)
-
-
-def _ray_runs(
-    missing: list[tuple[int, RunSpec]], n_workers: int, address: str | None
-) -> Iterator[tuple[int, dict[str, Any]]]:
-    try:
-        import ray
-    except ImportError as error:
-        raise ImportError('--executor ray needs Ray: pip install -e ".[cluster]"') from error
-
-    # Workers import this module by name (and sb3_adherence, installed); on a cluster every node needs this
-    # checkout at the same path with the package installed (a shared filesystem or image).
-    runtime_env = {"env_vars": {"PYTHONPATH": BENCHMARKS, "OMP_NUM_THREADS": "1"}}
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            ray.init(address=address, runtime_env=runtime_env)
-        else:
-            ray.init(num_cpus=n_workers, include_dashboard=False, runtime_env=runtime_env)
-    try:
-        import paper_table  # by name, not __main__, so that tasks pickle it by reference
-
-        remote_run = ray.remote(num_cpus=1)(paper_table._indexed_run)
-        pending = [remote_run.remote(indexed_spec) for indexed_spec in missing]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        if started_here:
-            ray.shutdown()
-
-
-# ---------------------------------------------------------------------------------------------------- tidy table
-
-
-def _episode_means(episodes: list[dict[str, float]], metrics: tuple[str, ...]) -> dict[str, float]:
-    """Metrics averaged over a run's episodes (NaN travel times, of drives that did not finish, left out)."""
-    means = {}
-    for metric in metrics:
-        values = np.array([episode.get(metric, np.nan) for episode in episodes], dtype=float)
-        means[metric] = float(values[np.isfinite(values)].mean()) if np.isfinite(values).any() else float("nan")
-    return means
-
-
-def tidy_rows(
-    result: dict[str, Any], theta: float | None = None, metrics: tuple[str, ...] = TABLE_METRICS
-) -> list[dict[str, Any]]:
-    """One row per split and step count of a run: episode means of ``metrics``, with provenance.
-
-    :param theta: the theta to file the run under (the driver alone serves every theta); default: the run's own
-    :param metrics: the per-episode metrics to average (:data:`TABLE_METRICS` and any a benchmark records)
-    """
-    spec = result["spec"]
-    common = {
-        "theta": spec["theta"] if theta is None else theta,
-        "method": spec["method"],
-        "seed": spec["seed"],
-    }
-    extra = {
-        "zoo_set": spec["zoo_set"],
-        "initial_theta": result.get("initial_theta", np.nan),
-        "compliance_calibration_error": result.get("compliance_calibration_error", np.nan),
-        "n_updates": result["n_updates"],
-        "run_seconds": round(result["seconds"], 2),
-        **{key: result.get(key, "unknown") for key in PROVENANCE_KEYS},
-    }
-    rows = [
-        {**common, "timesteps": point["timesteps"], "split": "validation", **_episode_means(point["episodes"], metrics),
-         "n_episodes": len(point["episodes"]), "theta_hat": point.get("theta_hat", np.nan), **extra}
-        for point in result["curve"]
-    ]  # fmt: skip
-    rows.append(
-        {**common, "timesteps": result["n_timesteps"], "split": "test", **_episode_means(result["test"], metrics),
-         "n_episodes": len(result["test"]), "theta_hat": result.get("theta_hat", np.nan), **extra}
-    )  # fmt: skip
-    return rows
-
-
-def tidy_table(results: list[dict[str, Any]], baseline_thetas: tuple[float, ...] = ()) -> Any:
-    """The tidy per-run table (pandas): one row per (theta, method, seed, timesteps, split).
-
-    :param baseline_thetas: thetas under which to file the baseline runs too (the driver alone is one run,
-        whatever the compliance)
-    """
-    import pandas as pd
-
-    rows = []
-    for result in results:
-        if result["spec"]["method"] == "baseline" and baseline_thetas:
-            for theta in baseline_thetas:
-                rows.extend(tidy_rows(result, theta))
-        else:
-            rows.extend(tidy_rows(result))
-    return pd.DataFrame(rows).drop_duplicates(subset=list(RUN_COLUMNS)).reset_index(drop=True)
-
-
-# ---------------------------------------------------------------------------------------------------- reports
+    return list(dict.fromkeys(specs))  # the sweep reuses the table's theta = 0.5 runs
 
 
 def final_scores(runs: Any, metric: str, method: str, theta: float) -> np.ndarray:
@@ -810,32 +205,6 @@ def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: di
     return markdown
 
 
-def pyplot() -> Any:
-    """Matplotlib's pyplot on the file-only Agg backend (the benchmarks write figures, they never show them)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_iqm_curve(
-    axis: Any, runs: Any, label: str, metric: str = "return", style: dict[str, Any] | None = None, **where: Any
-) -> None:
-    """One IQM validation curve of the matching runs with its 95% bootstrap band (nothing without runs).
-
-    :param style: matplotlib line keywords (colour, line style)
-    :param where: the runs: ``column=value`` of the tidy table
-    """
-    steps, curves = stats.run_curves(runs, metric, split="validation", **where)
-    if len(curves) == 0:
-        return
-    iqm, low, high = stats.iqm_curve(curves)
-    (line,) = axis.plot(steps, iqm, marker="o", markersize=3, label=f"{label} (n={len(curves)})", **(style or {}))
-    axis.fill_between(steps, low, high, alpha=0.2, color=line.get_color())
-
-
 def plot_curves(output_dir: str, preset_name: str, runs: Any, theta: float = PAPER_THETA) -> None:
     """IQM learning curves (validation return; band: 95% bootstrap CI across seeds) and theta_hat."""
     plt = pyplot()
@@ -919,66 +288,6 @@ def write_sweep(output_dir: str, preset_name: str, runs: Any, run_provenance: di
     return markdown
 
 
-# ---------------------------------------------------------------------------------------------------- command line
-
-
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options shared with ``adherence_map.py``: parallelism, executor, where results go."""
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel runs (default: cores)")
-    parser.add_argument("--executor", choices=EXECUTORS, default="local",
-                        help="local worker processes (default) or Ray tasks")  # fmt: skip
-    parser.add_argument("--address", default=None,
-                        help="Ray cluster address (e.g. auto or ray://host:10001); default: a local Ray")  # fmt: skip
-    parser.add_argument("--bootstrap-reps", type=int, default=stats.REPS,
-                        help="bootstrap replications of every CI (default: %(default)s)")  # fmt: skip
-    where = parser.add_mutually_exclusive_group()
-    where.add_argument("--output", action="store_true", help=f"write the reports to the committed {RESULTS}")
-    where.add_argument("--results-dir", default=None, help="write reports and the run cache to this folder")
-
-
-def apply_run_arguments(args: argparse.Namespace) -> tuple[str, str]:
-    """Apply the options of :func:`add_run_arguments` (the bootstrap size) and return (cache dir, output dir).
-
-    The run cache stays in ``benchmarks/results/runs`` unless ``--results-dir`` is given, so a scratch call and a
-    later ``--output`` share their runs; reports go to the scratch folder unless asked.
-    """
-    stats.REPS = args.bootstrap_reps
-    if args.results_dir:
-        directory = os.path.abspath(args.results_dir)
-        return directory, directory
-    return RESULTS, RESULTS if args.output else SCRATCH
-
-
-def run_and_report(
-    args: argparse.Namespace,
-    to_run: list[RunSpec],
-    all_specs: list[RunSpec],
-    timing: Callable[[list[dict[str, Any]], list[RunSpec]], str],
-    report: Callable[[str, list[dict[str, Any]], dict[str, str], str], str],
-    estimate_only: bool = False,
-) -> None:
-    """The end of a resumable benchmark's ``main``: run ``to_run``, then report on every cached run of ``all_specs``.
-
-    :param args: the parsed options of :func:`add_run_arguments`
-    :param timing: ``(cached results, missing specs) -> text`` on the time taken and still needed
-    :param report: ``(output dir, results, provenance, timing text) -> markdown``; it writes the report files
-    :param estimate_only: run nothing, only report
-    """
-    cache_dir, output_dir = apply_run_arguments(args)
-    started = time.perf_counter()
-    run_provenance = provenance()  # the code that runs is the code at the start
-    if not estimate_only:
-        run_all(to_run, cache_dir, args.workers, args.executor, args.address, run_provenance)
-    run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
-    results, missing = load_all(list(dict.fromkeys(all_specs + to_run)), cache_dir)
-    timing_text = timing(results, missing) if results else "No run yet."
-    print(timing_text)
-    if results:
-        os.makedirs(output_dir, exist_ok=True)
-        print(report(output_dir, results, run_provenance, timing_text))
-        print(f"Reports in {output_dir}")
-
-
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark from the command line."""
     parser = argparse.ArgumentParser(description="Reproduce the paper's Table II on LaneChange-v0.")
@@ -987,21 +296,11 @@ def main(argv: list[str] | None = None) -> None:
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     cache_dir, output_dir = apply_run_arguments(args)
-    preset = PRESETS[args.preset]
     started = time.perf_counter()
     run_provenance = provenance()  # the code that runs is the code at the start
 
-    specs = driver_alone_specs(args.preset, preset.budget) + [
-        spec
-        for method in TABLE_METHODS
-        if method != "baseline"
-        for spec in make_specs(args.preset, preset.budget, method, [PAPER_THETA], range(preset.n_seeds))
-    ]
-    sweep_thetas = () if args.no_sweep else preset.sweep_thetas
-    # The driver alone ignores recommendations whatever theta: the table's baseline run serves every theta.
-    for method in SWEEP_METHODS[1:]:
-        specs += make_specs(args.preset, preset.budget, method, sweep_thetas, range(preset.n_sweep_seeds))
-    specs = list(dict.fromkeys(specs))  # the sweep reuses the table's theta = 0.5 runs
+    sweep_thetas = () if args.no_sweep else PRESETS[args.preset].sweep_thetas
+    specs = paper_table_specs(args.preset, sweep=not args.no_sweep)
     results = run_all(specs, cache_dir, args.workers, args.executor, args.address, run_provenance)
     run_provenance["wall_seconds"] = f"{time.perf_counter() - started:.0f}"
 

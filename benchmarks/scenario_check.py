@@ -4,14 +4,12 @@ Runs seeded episodes with recommendations ignored (theta = 0, the baseline alone
 recommenders at theta = 0.5, prints the paper's table columns and queueing figures (written to ``--output``
 only when given).
 
-Usage: ``python benchmarks/scenario_check.py [--episodes 50] [--seed-start 0] [--baseline paper] [--output F]``
+Usage: ``python -m benchmarks.scenario_check [--episodes 50] [--seed-start 0] [--baseline paper] [--output F]``
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -19,10 +17,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance_markdown, write_report  # noqa: E402
-
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+from benchmarks.runner.provenance import provenance_markdown, write_report
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,

@@ -8,8 +8,8 @@ estimator, the target). Both are timed in alternating blocks so that machine noi
 time of this single-threaded process (wall time on shared cores mostly measures the other processes); the ratio
 of medians is reported. Target: ratio <= 1.10.
 
-    python benchmarks/train_overhead.py [--rounds 15] [--block 200] [--learn-rounds 9] [--learn-block 2000]
-    python benchmarks/train_overhead.py --output benchmarks/results/train_overhead.md   # the committed figures
+    python -m benchmarks.train_overhead [--rounds 15] [--block 200] [--learn-rounds 9] [--learn-block 2000]
+    python -m benchmarks.train_overhead --output benchmarks/results/train_overhead.md   # the committed figures
 
 The report is printed; it is written to a file only with ``--output``.
 """
@@ -18,18 +18,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import provenance_markdown, write_report  # noqa: E402
-
-from sb3_adherence import AdherenceDQN, HumanComplianceWrapper  # noqa: E402
-from sb3_adherence.tabular import FiniteMDPEnv  # noqa: E402
+from benchmarks.runner.provenance import provenance_markdown, write_report
+from sb3_adherence import AdherenceDQN, HumanComplianceWrapper
+from sb3_adherence.tabular import FiniteMDPEnv
 
 OBS_DIM, N_ACTIONS = 20, 3
 

@@ -11,7 +11,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run_map(results_dir, *extra):
-    command = [sys.executable, "benchmarks/adherence_map.py", "--preset", "tiny", "--results-dir", str(results_dir),
+    command = [sys.executable, "-m", "benchmarks.adherence_map", "--preset", "tiny", "--results-dir", str(results_dir),
                "--bootstrap-reps", "100", *extra]  # fmt: skip
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -51,7 +51,7 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
 
 
 def test_map_rejects_thetas_outside_its_preset(tmp_path):
-    command = [sys.executable, "benchmarks/adherence_map.py", "--preset", "tiny", "--results-dir", str(tmp_path),
+    command = [sys.executable, "-m", "benchmarks.adherence_map", "--preset", "tiny", "--results-dir", str(tmp_path),
                "--thetas", "0.4"]  # fmt: skip
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "--thetas must be among the preset's thetas" in result.stderr

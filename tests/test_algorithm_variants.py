@@ -1,4 +1,4 @@
-"""benchmarks/algorithm_variants.py: which runs each stage makes and reuses, the selection rule, the models built."""
+"""benchmarks.algorithm_variants: which runs each stage makes and reuses, the selection rule, the models built."""
 
 import os
 import subprocess
@@ -6,15 +6,14 @@ import sys
 
 import pandas as pd
 import pytest
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
-import algorithm_variants  # noqa: E402
-import stats  # noqa: E402
-from adherence_map import map_specs  # noqa: E402
-from paper_table import build_model, inputs_fingerprint  # noqa: E402
 from timeouts import BENCHMARK_TIMEOUT_S
 
-from sb3_adherence import AdherenceDQN, DoubleDQN  # noqa: E402
+from benchmarks import algorithm_variants
+from benchmarks.adherence_map import map_specs
+from benchmarks.runner import stats
+from benchmarks.runner.cache import inputs_fingerprint
+from benchmarks.runner.models import build_model
+from sb3_adherence import AdherenceDQN, DoubleDQN
 
 
 def test_selection_reuses_the_maps_runs_of_the_plain_pair_and_runs_the_variants_apart():
@@ -67,7 +66,7 @@ def test_each_variant_builds_the_model_it_names():
 
 
 def test_tiny_stage_runs_every_variant_end_to_end_and_reports_from_its_cache(tmp_path):
-    command = [sys.executable, "benchmarks/algorithm_variants.py", "--stage", "tiny", "--results-dir", str(tmp_path),
+    command = [sys.executable, "-m", "benchmarks.algorithm_variants", "--stage", "tiny", "--results-dir", str(tmp_path),
                "--bootstrap-reps", "100"]  # fmt: skip
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     result = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)

@@ -9,12 +9,16 @@ import pandas as pd
 import pytest
 from timeouts import BENCHMARK_TIMEOUT_S
 
+from benchmarks.runner.models import run
+from benchmarks.runner.provenance import run_commits_markdown
+from benchmarks.runner.specs import Budget, make_specs
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
 
 
 def run_smoke(results_dir, *extra):
-    command = [sys.executable, "benchmarks/paper_table.py", "--preset", "smoke", "--results-dir", str(results_dir)]
+    command = [sys.executable, "-m", "benchmarks.paper_table", "--preset", "smoke", "--results-dir", str(results_dir)]
     command += ["--bootstrap-reps", "200"]  # CIs of two seeds: a small bootstrap is as good and much faster
     result = subprocess.run([*command, *extra], cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -61,18 +65,15 @@ def test_paper_table_smoke_preset_runs_as_ray_tasks(tmp_path):
 
 
 def test_a_run_without_gradient_steps_warns():
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    import paper_table
-
-    budget = paper_table.Budget("tuned", 20, 1, 1, n_curve_points=1)  # the zoo file's learning_starts is 1000
-    (spec,) = paper_table.make_specs("warn", budget, "regular_dqn", [0.5], [0])
+    budget = Budget("tuned", 20, 1, 1, n_curve_points=1)  # the zoo file's learning_starts is 1000
+    (spec,) = make_specs("warn", budget, "regular_dqn", [0.5], [0])
     with pytest.warns(UserWarning, match="takes no gradient step"):
-        result = paper_table.run(spec)
+        result = run(spec)
     assert result["n_updates"] == 0 and len(result["test"]) == 1
 
 
 def test_compliance_drift_benchmark_runs_on_a_short_drift(tmp_path):
-    command = [sys.executable, "benchmarks/compliance_drift.py", "--seeds", "2", "--steps", "600", "--drift-begin",
+    command = [sys.executable, "-m", "benchmarks.compliance_drift", "--seeds", "2", "--steps", "600", "--drift-begin",
                "200", "--drift-duration", "100", "--every", "50", "--workers", "1"]  # fmt: skip
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -82,9 +83,6 @@ def test_compliance_drift_benchmark_runs_on_a_short_drift(tmp_path):
 
 
 def test_a_report_names_every_commit_of_its_runs_with_their_count():
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    from common import run_commits_markdown
-
     assert run_commits_markdown(["abc1234"] * 3) == "- runs made at commit(s): abc1234 (3)"
     mixed = run_commits_markdown(["bbb2222", "abc1234", "bbb2222"])
     assert mixed.startswith("- runs made at commit(s): abc1234 (1), bbb2222 (2) (")

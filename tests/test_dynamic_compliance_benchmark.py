@@ -11,8 +11,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_tiny_benchmark_runs_every_driver_method_and_seed(tmp_path):
-    command = [sys.executable, "benchmarks/dynamic_compliance.py", "--preset", "tiny", "--results-dir", str(tmp_path),
-               "--bootstrap-reps", "100"]  # fmt: skip
+    command = [sys.executable, "-m", "benchmarks.dynamic_compliance", "--preset", "tiny",
+               "--results-dir", str(tmp_path), "--bootstrap-reps", "100"]  # fmt: skip
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "full benchmark (46 runs)" in result.stdout

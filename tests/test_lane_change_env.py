@@ -221,7 +221,7 @@ def test_scenario_check_runs_and_writes_only_when_asked(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     results = os.path.join(root, "benchmarks", "results")
     before = {name: os.path.getmtime(os.path.join(results, name)) for name in os.listdir(results)}
-    command = [sys.executable, "benchmarks/scenario_check.py", "--episodes", "2", "--seed-start", "5"]
+    command = [sys.executable, "-m", "benchmarks.scenario_check", "--episodes", "2", "--seed-start", "5"]
     result = subprocess.run(command, capture_output=True, text=True, check=True, cwd=root)
     assert "| baseline only (theta=0) |" in result.stdout
     assert before == {name: os.path.getmtime(os.path.join(results, name)) for name in os.listdir(results)}

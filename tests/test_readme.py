@@ -58,7 +58,10 @@ def test_every_command_runs_what_exists_in_the_project_environment():
             assert command[0] in ("make", "source"), command
             continue
         if command[1] == "-m":
-            assert importlib.util.find_spec(command[2]) is not None, command
+            spec = importlib.util.find_spec(command[2])
+            assert spec is not None, command
+            if command[2].split(".")[0] == "benchmarks":  # run from the repository root: the checkout's, not installed
+                assert Path(spec.origin).is_relative_to(ROOT / "benchmarks"), command
         else:
             assert (ROOT / command[1]).is_file(), command
     for target in (command[1] for command in commands if command[0] == "make"):

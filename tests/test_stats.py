@@ -1,7 +1,4 @@
-"""benchmarks/stats.py on synthetic per-run scores whose answer is known."""
-
-import os
-import sys
+"""benchmarks.runner.stats on synthetic per-run scores whose answer is known."""
 
 import numpy as np
 import pandas as pd
@@ -9,8 +6,7 @@ import pytest
 import scipy.stats
 from rliable import metrics
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-import stats  # noqa: E402
+from benchmarks.runner import stats
 
 REPS = 500  # enough for 95% CIs of these sizes; fixed bootstrap seed
 

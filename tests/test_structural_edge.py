@@ -8,18 +8,17 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+from timeouts import BENCHMARK_TIMEOUT_S
+
+import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+from benchmarks.structural_edge.stages import UNSUPPORTED_PROBABILITY, SupportCheck
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-import structural_edge  # noqa: E402
-from timeouts import BENCHMARK_TIMEOUT_S  # noqa: E402
-
-import sb3_adherence  # noqa: E402, F401  (registers LaneChange-v0)
 
 
 def run_tiny(results_dir):
-    command = [sys.executable, "benchmarks/structural_edge.py", "--preset", "tiny", "--results-dir", str(results_dir),
-               "--bootstrap-reps", "100"]  # fmt: skip
+    command = [sys.executable, "-m", "benchmarks.structural_edge", "--preset", "tiny",
+               "--results-dir", str(results_dir), "--bootstrap-reps", "100"]  # fmt: skip
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
     return result
@@ -70,11 +69,11 @@ def test_tiny_preset_runs_every_stage_writes_the_tables_and_resumes(tmp_path):
 
 
 def test_support_check_scores_recommendations_against_the_drivers_own_distribution():
-    env = structural_edge.SupportCheck(gym.make("LaneChange-v0", theta=0.0))
+    env = SupportCheck(gym.make("LaneChange-v0", theta=0.0))
     _, info = env.reset(seed=5)
     probs = np.asarray(info["baseline_probs"])
     action = int(np.argmin(probs))
     env.step(action)
-    assert env.unsupported == float(probs[action] < structural_edge.UNSUPPORTED_PROBABILITY)
+    assert env.unsupported == float(probs[action] < UNSUPPORTED_PROBABILITY)
     with pytest.raises(KeyError, match="baseline_probs"):
-        structural_edge.SupportCheck(gym.make("CartPole-v1")).reset(seed=0)
+        SupportCheck(gym.make("CartPole-v1")).reset(seed=0)

@@ -10,14 +10,15 @@ import sys
 from collections import Counter
 from collections.abc import Iterable
 
+from benchmarks.runner.paths import ROOT
+
 
 def provenance() -> dict[str, str]:
     """Describe the run: commit (with '+dirty' when the tree has changes), command, machine, date."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
     def git(*args: str) -> str:
         try:
-            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+            return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
         except (OSError, subprocess.CalledProcessError):
             return ""
 
@@ -33,11 +34,19 @@ def provenance() -> dict[str, str]:
         pass
     return {
         "commit": commit,
-        "command": " ".join(["python", *sys.argv]),
+        "command": " ".join(["python", *_program(), *sys.argv[1:]]),
         "machine": f"{platform.system()} {platform.machine()}, {processor}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}",
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
     }
+
+
+def _program() -> list[str]:
+    """How this process was started: ``-m benchmarks.x`` for a module run with ``python -m``, else the script."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is None:
+        return sys.argv[:1]
+    return ["-m", spec.name.removesuffix(".__main__")]
 
 
 def provenance_markdown(recorded: dict[str, str] | None = None) -> str:

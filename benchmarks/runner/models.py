@@ -1,0 +1,276 @@
+"""The env and model factory of the benchmarks, and :func:`run`: train (unless the driver alone) and evaluate a run."""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from benchmarks.runner.paths import ROOT
+from benchmarks.runner.specs import ENV_ID, RunSpec
+from sb3_adherence.adherence_dqn.offline import RESET_BASELINE_PROBS
+from sb3_adherence.contract import (
+    BASELINE_ACTION,
+    COMPLIANCE_PROBABILITY,
+    NEXT_BASELINE_PROBS,
+    RECOMMENDED_ACTION,
+)
+from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes
+
+
+def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """The algorithm kwargs, env kwargs and ``n_timesteps`` of ``zoo_configs/<zoo_set>/<algo>.yml``."""
+    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), ENV_ID)
+
+
+def make_env(theta: float, env_kwargs: dict[str, Any]) -> gym.Env:
+    """The benchmark's env at true compliance ``theta``."""
+    import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+
+    return gym.make(ENV_ID, **{**env_kwargs, "theta": theta})
+
+
+def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
+    """The zoo file's env kwargs with ``env_config`` merged into their ``config``."""
+    if not env_config:
+        return env_kwargs
+    return {**env_kwargs, "config": {**(env_kwargs.get("config") or {}), **dict(env_config)}}
+
+
+class InformativeSteps(gym.Wrapper):
+    """Records the observation, recommendation and true compliance of each informative step.
+
+    A step is informative where the recommendation differs from the human's own choice; the records check a learnt
+    theta_hat(x, u) against the probability the simulated human used.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observations: list[np.ndarray] = []
+        self.recommendations: list[int] = []
+        self.probabilities: list[float] = []
+        self._observation: np.ndarray | None = None
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset and keep the observation the next recommendation is made from."""
+        observation, info = self.env.reset(**kwargs)
+        self._observation = observation
+        return observation, info
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Step and record the step if it was informative."""
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if info[RECOMMENDED_ACTION] != info[BASELINE_ACTION]:
+            self.observations.append(self._observation)
+            self.recommendations.append(int(info[RECOMMENDED_ACTION]))
+            self.probabilities.append(float(info[COMPLIANCE_PROBABILITY]))
+        self._observation = observation
+        return observation, reward, terminated, truncated, info
+
+    def calibration_error(self, model: Any) -> float:
+        """Mean |theta_hat(x, u) - theta(x, u)| of ``model`` over the recorded steps (NaN without any)."""
+        if not self.observations:
+            return float("nan")
+        theta_hat = model.predict_compliance(np.stack(self.observations))
+        predicted = theta_hat[np.arange(len(self.recommendations)), self.recommendations]
+        return float(np.mean(np.abs(predicted - np.array(self.probabilities))))
+
+
+def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """The run's algorithm kwargs (zoo file, then the budget's and the method's overrides), env kwargs and steps."""
+    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, spec.definition.algo)
+    kwargs.update(dict(spec.budget.overrides))
+    kwargs.update(dict(spec.definition.overrides))
+    return kwargs, with_env_config(env_kwargs, spec.env_config), spec.budget.n_timesteps or zoo_timesteps
+
+
+def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any], int]:
+    """The method's untrained model at the spec's theta and seed, with the zoo file's hyperparameters.
+
+    :param extra_kwargs: algorithm kwargs applied after the zoo file's, the budget's and the method's overrides
+    :return: (model, env kwargs, training steps of the budget)
+    """
+    import torch as th
+    from stable_baselines3 import DQN
+
+    from sb3_adherence import AdherenceDQN, DoubleDQN
+
+    th.set_num_threads(1)  # runs go in parallel, one per core
+    method = spec.definition
+    kwargs, env_kwargs, n_timesteps = algorithm_kwargs(spec)
+    kwargs.update(extra_kwargs)
+    if n_timesteps <= kwargs.get("learning_starts", 100):
+        warnings.warn(
+            f"{spec.name}: {n_timesteps} training steps <= learning_starts {kwargs.get('learning_starts', 100)}: "
+            "the learner takes no gradient step.",
+            stacklevel=2,
+        )
+    if method.algo == "adherence_dqn":
+        kwargs["theta"] = spec.theta if method.fixed_theta == "true" else method.fixed_theta
+        if method.initial_theta is not None:
+            kwargs["initial_theta"] = method.initial_theta
+        algorithm_class: type = AdherenceDQN
+    else:
+        # double_q is AdherenceDQN's option; for SB3's DQN it means the same change, DoubleDQN.
+        algorithm_class = DoubleDQN if kwargs.pop("double_q", False) else DQN
+    model = algorithm_class("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
+    return model, env_kwargs, n_timesteps
+
+
+def greedy_policy(model: Any) -> Any:
+    """The model's greedy recommendation, as a function of the observation."""
+    return lambda observation: int(model.predict(observation, deterministic=True)[0])
+
+
+def greedy_episodes(model: Any, env: gym.Env, seeds: Any) -> list[dict[str, float]]:
+    """The model's greedy episodes at ``seeds`` (:func:`run_episodes`)."""
+    return run_episodes(greedy_policy(model), env, seeds)
+
+
+def curve_point(
+    model: Any, env: gym.Env, seeds: Any, timesteps: int, evaluate: Callable = greedy_episodes
+) -> dict[str, Any]:
+    """A learning-curve point: ``evaluate(model, env, seeds)`` (and the model's theta_hat, if it has one)."""
+    from sb3_adherence import AdherenceDQN
+
+    point = {"timesteps": timesteps, "episodes": evaluate(model, env, seeds)}
+    if isinstance(model, AdherenceDQN):
+        point["theta_hat"] = model.theta_hat
+    return point
+
+
+def learn_with_curve(
+    model: Any,
+    n_timesteps: int,
+    curve_steps: Any,
+    validation_env: gym.Env,
+    validation_seeds: Any,
+    evaluate: Callable = greedy_episodes,
+    **learn_kwargs: Any,
+) -> tuple[list[dict[str, Any]], float, float]:
+    """``model.learn(n_timesteps)``, with a learning-curve point on the validation episodes at each of ``curve_steps``.
+
+    The step counts are counted from the start of this call (also when ``reset_num_timesteps=False`` continues an
+    earlier training).
+
+    :param evaluate: ``(model, env, seeds) -> episodes`` of each point (default: :func:`greedy_episodes`)
+
+    :return: (the curve points, the wall and CPU seconds the evaluations took)
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    curve: list[dict[str, Any]] = []
+    wanted = set(curve_steps)
+    evaluation_seconds = [0.0, 0.0]  # wall, CPU
+
+    class LearningCurve(BaseCallback):
+        """Validation episodes (and theta_hat) at each learning-curve step count."""
+
+        def _on_training_start(self) -> None:
+            self.start = self.num_timesteps
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps - self.start in wanted:
+                evaluation_started = time.perf_counter(), time.process_time()
+                curve.append(
+                    curve_point(model, validation_env, validation_seeds, self.num_timesteps - self.start, evaluate)
+                )
+                evaluation_seconds[0] += time.perf_counter() - evaluation_started[0]
+                evaluation_seconds[1] += time.process_time() - evaluation_started[1]
+            return True
+
+    model.learn(n_timesteps, callback=LearningCurve(), **learn_kwargs)
+    return curve, evaluation_seconds[0], evaluation_seconds[1]
+
+
+class DriverDistribution(gym.Wrapper):
+    """Keeps ``probs``, the driver's own distribution over actions at the current observation.
+
+    Read from the contract: the reset info's ``baseline_probs`` (LaneChange-v0 gives it), then each step info's
+    ``next_baseline_probs``.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.probs = np.empty(0)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Reset and keep the driver's distribution at the initial state."""
+        observation, info = self.env.reset(**kwargs)
+        if RESET_BASELINE_PROBS not in info:
+            raise KeyError(f"{type(self).__name__} needs the driver's distribution in the reset info: "
+                           f"{RESET_BASELINE_PROBS!r}.")  # fmt: skip
+        self.probs = np.asarray(info[RESET_BASELINE_PROBS])
+        return observation, info
+
+    def step(self, action: int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step and keep the driver's distribution at the next state."""
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self.probs = np.asarray(info[NEXT_BASELINE_PROBS])
+        return observation, reward, terminated, truncated, info
+
+
+def run(spec: RunSpec) -> dict[str, Any]:
+    """Train (unless baseline) and evaluate one method at one theta and seed.
+
+    :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
+        on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
+        seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
+    """
+    from sb3_adherence import AdherenceDQN
+
+    budget, method = spec.budget, spec.definition
+    started, cpu_started = time.perf_counter(), time.process_time()
+    record = spec_record(spec)
+    if method.algo is None:
+        import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+
+        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
+        env_kwargs = with_env_config(env_kwargs, spec.env_config)
+        record.update(
+            n_timesteps=0,
+            curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, budget.validation_seeds, ENV_ID)}],
+            test=run_driver_alone(env_kwargs, budget.test_seeds, ENV_ID),
+            n_updates=0,
+            train_seconds=0.0,
+            train_cpu_seconds=0.0,
+        )
+        return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
+
+    model, env_kwargs, n_timesteps = build_model(spec)
+    curve, evaluation_wall, evaluation_cpu = learn_with_curve(
+        model, n_timesteps, budget.curve(n_timesteps), make_env(spec.theta, env_kwargs), budget.validation_seeds
+    )
+    train_seconds = time.perf_counter() - started - evaluation_wall
+    train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu
+    # The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
+    # drivers a seeded reset makes this the same as a fresh env).
+    test_env = InformativeSteps(model.get_env().envs[0])
+    record.update(
+        n_timesteps=n_timesteps,
+        curve=curve,
+        test=greedy_episodes(model, test_env, budget.test_seeds),
+        n_updates=int(model._n_updates),
+        train_seconds=train_seconds,
+        train_cpu_seconds=train_cpu_seconds,
+    )
+    if isinstance(model, AdherenceDQN):
+        record["theta_hat"] = model.theta_hat
+        record["initial_theta"] = model.compliance_estimator.initial_theta
+        if model.compliance_model == "contextual":
+            record["compliance_calibration_error"] = test_env.calibration_error(model)
+    return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
+
+
+def spec_record(spec: RunSpec) -> dict[str, Any]:
+    """The ``spec`` entry of a run's result: what the tidy table files it under."""
+    record: dict[str, Any] = {"spec": {"method": spec.method, "theta": spec.theta, "seed": spec.seed,
+                                       "zoo_set": spec.zoo_set}}  # fmt: skip
+    if spec.env_config:
+        record["spec"]["env_config"] = dict(spec.env_config)
+    return record

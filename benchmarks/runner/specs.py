@@ -1,0 +1,175 @@
+"""What a benchmark run is: its budget, its method and the run spec that carries both (also to a remote worker)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+ENV_ID = "LaneChange-v0"
+PAPER_THETA = 0.5
+# Test episodes: seeds TEST_SEED_START + i. Never looked at while designing the scenario (whose checks used
+# seeds 0.. and 1_000_000..) or choosing hyperparameters (validation seeds).
+TEST_SEED_START = 3_000_000
+VALIDATION_SEED_START = 2_000_000  # learning-curve episodes, disjoint from the test episodes
+#: Algorithm kwargs of the test suite's few-hundred-step presets: with the zoo file's learning_starts (1000) no
+#: learner would take a gradient step and every method would act alike; from step 50 at lr 1e-3 they learn.
+TINY_OVERRIDES = (("learning_starts", 50), ("learning_rate", 1e-3))
+
+
+@dataclass(frozen=True)
+class Budget:
+    """What one run does: its hyperparameter set, training steps and evaluation episodes.
+
+    :param zoo_set: which ``zoo_configs/<set>/`` hyperparameters to use (a method may name its own)
+    :param n_timesteps: training steps (None: the zoo file's ``n_timesteps``)
+    :param n_test_episodes: test episodes of the final evaluation
+    :param n_validation_episodes: validation episodes per learning-curve point
+    :param n_curve_points: learning-curve points evenly spaced over the budget (when ``curve_timesteps`` is empty)
+    :param curve_timesteps: the step counts of the learning-curve points
+    :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs
+    :param test_seed_start: the test episodes are seeds ``test_seed_start + i``
+    :param validation_seed_start: the learning-curve episodes are seeds ``validation_seed_start + i``
+    """
+
+    zoo_set: str
+    n_timesteps: int | None
+    n_test_episodes: int
+    n_validation_episodes: int
+    n_curve_points: int = 0
+    curve_timesteps: tuple[int, ...] = ()
+    overrides: tuple[tuple[str, Any], ...] = ()
+    test_seed_start: int = TEST_SEED_START
+    validation_seed_start: int = VALIDATION_SEED_START
+
+    def curve(self, n_timesteps: int) -> tuple[int, ...]:
+        """The learning-curve step counts of a run of ``n_timesteps``."""
+        if self.curve_timesteps:
+            return self.curve_timesteps
+        interval = max(1, n_timesteps // max(1, self.n_curve_points))
+        return tuple(range(interval, n_timesteps + 1, interval))
+
+    @property
+    def test_seeds(self) -> range:
+        """The seeds of the test episodes."""
+        return range(self.test_seed_start, self.test_seed_start + self.n_test_episodes)
+
+    @property
+    def validation_seeds(self) -> range:
+        """The seeds of the validation episodes (of each learning-curve point)."""
+        return range(self.validation_seed_start, self.validation_seed_start + self.n_validation_episodes)
+
+
+@dataclass(frozen=True)
+class Method:
+    """A compared method.
+
+    :param label: name in tables and plots
+    :param algo: zoo algorithm (``dqn`` or ``adherence_dqn``); None for the driver alone
+    :param fixed_theta: AdherenceDQN's theta: None = estimated online, ``"true"`` = the env's true theta
+    :param zoo_set: its own ``zoo_configs/<set>/`` (None: the budget's)
+    :param initial_theta: AdherenceDQN's estimate before any informative step (None: the algorithm's default)
+    :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs for this method (after the
+        budget's); in the cache key only where set (see :func:`~benchmarks.runner.cache.inputs_fingerprint`)
+    """
+
+    label: str
+    algo: str | None
+    fixed_theta: float | str | None = None
+    zoo_set: str | None = None
+    initial_theta: float | None = None
+    overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
+
+
+METHODS: dict[str, Method] = {
+    "baseline": Method("Baseline", None),
+    "regular_dqn": Method("Regular DQN", "dqn"),
+    "full_compliance_dqn": Method("Full-compliance DQN", "adherence_dqn", 1.0),
+    "adherence_dqn_oracle": Method("AdherenceDQN (oracle theta)", "adherence_dqn", "true"),
+    "adherence_dqn": Method("AdherenceDQN (estimated theta)", "adherence_dqn"),
+    # Of the adherence map (benchmarks.adherence_map):
+    "regular_dqn_paper_hp": Method("Regular DQN (paper hyperparameters)", "dqn", zoo_set="paper"),
+    "adherence_dqn_paper_hp": Method("AdherenceDQN (paper hyperparameters)", "adherence_dqn", zoo_set="paper"),
+    "adherence_dqn_initial_theta_0.9": Method("AdherenceDQN (theta_hat from 0.9)", "adherence_dqn", initial_theta=0.9),
+    # Of the algorithm variants (benchmarks.algorithm_variants): double Q for both, exploration for AdherenceDQN.
+    "regular_dqn_double": Method("Regular DQN (double Q)", "dqn", overrides=(("double_q", True),)),
+    "adherence_dqn_double": Method("AdherenceDQN (double Q)", "adherence_dqn", overrides=(("double_q", True),)),
+    "adherence_dqn_informative_exploration": Method(
+        "AdherenceDQN (informative exploration)", "adherence_dqn", overrides=(("exploration", "informative"),)
+    ),
+    # Of the dynamic-compliance benchmark (benchmarks.dynamic_compliance):
+    "adherence_dqn_contextual": Method(
+        "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
+    ),
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training-and-evaluation run; it carries everything a run needs (also on a remote worker).
+
+    :param preset: name of the preset (the cache folder)
+    :param method: name of the method
+    :param theta: the env's true compliance
+    :param seed: training seed
+    :param budget: what the run does
+    :param definition: the method
+    :param env_config: (key, value) pairs of the env's ``config`` (e.g. its compliance model); default: the zoo
+        file's env
+    """
+
+    preset: str
+    method: str
+    theta: float
+    seed: int
+    budget: Budget = field(compare=False)
+    definition: Method = field(compare=False)
+    env_config: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def name(self) -> str:
+        """File name of the cached result (the env config's values in it, so that each env has its own)."""
+        config = "".join(f"_{key}-{value}" for key, value in self.env_config)
+        return f"{self.method}_theta{self.theta:g}{config}_seed{self.seed}"
+
+    @property
+    def zoo_set(self) -> str:
+        """The hyperparameter set the run uses."""
+        return self.definition.zoo_set or self.budget.zoo_set
+
+    def execute(self) -> dict[str, Any]:
+        """Do the run (:func:`~benchmarks.runner.models.run`); a kind of run with other stages overrides this.
+
+        (E.g. those of ``benchmarks.structural_edge``.)
+        """
+        from benchmarks.runner.models import run  # the model factory imports this module
+
+        return run(self)
+
+    def stage_inputs(self) -> tuple[Any, ...]:
+        """What else decides the result of a kind of run that overrides :meth:`execute` (in its cache key)."""
+        return ()
+
+
+def make_specs(
+    preset: str, budget: Budget, method: str, thetas: Any, seeds: Any, env_config: tuple[tuple[str, Any], ...] = ()
+) -> list[RunSpec]:
+    """The runs of ``method`` (a key of :data:`METHODS`) at each theta and seed, in the env with ``env_config``."""
+    return [
+        RunSpec(preset, method, float(t), int(s), budget, METHODS[method], tuple(env_config))
+        for t in thetas
+        for s in seeds
+    ]
+
+
+def driver_alone_specs(preset: str, budget: Budget) -> list[RunSpec]:
+    """The driver alone's run: it ignores every recommendation, so one run with no training seed serves every theta."""
+    return make_specs(preset, budget, "baseline", [PAPER_THETA], [0])
+
+
+#: The adherence map's budget (``benchmarks.adherence_map``), also that of the algorithm variants, which reuse the
+#: map's runs. Test episodes that no earlier result used (the paper table's are 3_000_000+).
+MAP_BUDGET = Budget(
+    "tuned", 40_000, 100, 20, curve_timesteps=(2_500, 5_000, 10_000, 20_000, 40_000), test_seed_start=4_000_000
+)
+#: Every kind of run of a benchmark, a few hundred steps each, for the test suite.
+TINY_BUDGET = Budget("tuned", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES)
