@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.runner import stats
-from benchmarks.runner.cli import add_run_arguments, run_and_report
+from benchmarks.runner.cli import add_run_arguments, count, run_and_report
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
@@ -400,17 +400,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Theta x budget map of AdherenceDQN against a regular DQN.")
     parser.add_argument("--preset", choices=sorted(MAP_PRESETS), default="full")
     parser.add_argument("--thetas", type=float, nargs="+", default=None, help="run only these thetas of the preset")
-    parser.add_argument("--seeds", type=int, default=None, help="run only the preset's first N training seeds")
+    parser.add_argument("--seeds", type=count, default=None, help="run only the preset's first N training seeds")
     parser.add_argument("--methods", nargs="+", default=None, choices=sorted(METHODS), help="run only these methods")
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
-    parser.add_argument("--full-map-cores", type=int, default=2, help="cores of the time estimate (default 2)")
+    parser.add_argument("--full-map-cores", type=count, default=2, help="cores of the time estimate (default 2)")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     preset = MAP_PRESETS[args.preset]
     if args.thetas is not None and not set(args.thetas) <= set(preset.thetas):
         parser.error(f"--thetas must be among the preset's thetas {preset.thetas}, got {args.thetas}.")
-    if args.seeds is not None and args.seeds < 1:
-        parser.error(f"--seeds must be at least 1, got {args.seeds}.")
     to_run = map_specs(args.preset, tuple(args.thetas) if args.thetas else None, args.seeds, args.methods)
     all_specs = list(dict.fromkeys(map_specs(args.preset) + to_run))
     run_and_report(

@@ -21,6 +21,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from benchmarks.runner import stats
+from benchmarks.runner.cli import count
 from benchmarks.runner.paths import RESULTS
 from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
 from sb3_adherence import AdherenceDQN, DriftingCompliance, linear_drift
@@ -170,12 +171,12 @@ def plot(curves: pd.DataFrame, path: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Run every method on every seed, print the report, and with --output write it and the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seeds", type=count, default=5)
     parser.add_argument("--steps", type=int, default=8_000)
     parser.add_argument("--drift-begin", type=int, default=2_500)
     parser.add_argument("--drift-duration", type=int, default=1_500)
     parser.add_argument("--every", type=int, default=100)
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--workers", type=count, default=2)
     parser.add_argument("--output", action="store_true", help="write benchmarks/results/compliance_drift.md/.png")
     args = parser.parse_args(argv)
     from tqdm.contrib.concurrent import process_map

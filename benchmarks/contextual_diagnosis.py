@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 from benchmarks.runner import stats
-from benchmarks.runner.cache import load_cached
+from benchmarks.runner.cache import UnusableCacheFile, load_cached
+from benchmarks.runner.cli import count
 from benchmarks.runner.dynamic_runs import CONTEXTUAL, PRESETS, dynamic_specs
 from benchmarks.runner.models import DriverDistribution, build_model, greedy_policy, make_env
 from benchmarks.runner.paths import RESULTS
@@ -87,8 +88,8 @@ def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> None:
     """Diagnose the benchmark's contextual runs on the contextual driver; print (and with --output write) it."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=PRESETS["full"].n_seeds)
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seeds", type=count, default=PRESETS["full"].n_seeds)
+    parser.add_argument("--workers", type=count, default=2)
     parser.add_argument("--output", action="store_true", help="write benchmarks/results/contextual_diagnosis.md")
     args = parser.parse_args(argv)
     import pandas as pd
@@ -98,7 +99,10 @@ def main(argv: list[str] | None = None) -> None:
     specs = dynamic_specs("full", ["contextual"], args.seeds, [CONTEXTUAL])
     rows = process_map(diagnose, specs, max_workers=args.workers, chunksize=1)
     for spec, row in zip(specs, rows, strict=True):
-        cached = load_cached(spec, RESULTS)
+        try:
+            cached = load_cached(spec, RESULTS)
+        except UnusableCacheFile as error:  # this script retrains the runs; it does not redo the benchmark's
+            raise SystemExit(f"error: {error}") from error
         row["benchmark's test return"] = (
             float(np.mean([e["return"] for e in cached["test"]])) if cached is not None else float("nan")
         )

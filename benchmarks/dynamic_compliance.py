@@ -34,7 +34,7 @@ import os
 from typing import Any
 
 from benchmarks.runner import stats
-from benchmarks.runner.cli import add_run_arguments, run_and_report
+from benchmarks.runner.cli import add_run_arguments, count, run_and_report
 from benchmarks.runner.dynamic_runs import (
     CONSTANT,
     CONTEXTUAL,
@@ -93,13 +93,13 @@ def driver_section(runs: Any, driver: str) -> list[str]:
                 f"- {METHODS[CONTEXTUAL].label} - {METHODS[other].label}: IQM return difference "
                 f"{stats.difference(contextual, scores).format()}, P(contextual > other) "
                 f"{stats.probability_of_improvement(contextual, scores).format()} "
-                f"(n = {len(contextual)} and {len(scores)} seeds)"
+                f"(n = {stats.n_runs(contextual)} and {stats.n_runs(scores)} seeds)"
             )
     errors = stats.run_scores(final, "compliance_calibration_error", method=CONTEXTUAL)
-    if len(errors):
+    if stats.n_runs(errors):
         lines.append(
             f"- Calibration of the contextual theta_hat(x, u) on the test episodes' informative steps: mean "
-            f"|theta_hat - theta| {stats.aggregate(errors).format(3)} (IQM across {len(errors)} seeds)"
+            f"|theta_hat - theta| {stats.aggregate(errors).format(3)} (IQM across {stats.n_runs(errors)} seeds)"
         )
     return [*lines, ""]
 
@@ -143,12 +143,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--drivers", nargs="+", choices=list(DRIVERS), default=None, help="run only these drivers")
     parser.add_argument("--methods", nargs="+", choices=("baseline", *TRAINED_METHODS), default=None,
                         help="run only these methods")  # fmt: skip
-    parser.add_argument("--seeds", type=int, default=None, help="run only the preset's first N training seeds")
-    parser.add_argument("--estimate-cores", type=int, default=2, help="cores of the time estimate (default 2)")
+    parser.add_argument("--seeds", type=count, default=None, help="run only the preset's first N training seeds")
+    parser.add_argument("--estimate-cores", type=count, default=2, help="cores of the time estimate (default 2)")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    if args.seeds is not None and args.seeds < 1:
-        parser.error(f"--seeds must be at least 1, got {args.seeds}.")
     to_run = dynamic_specs(args.preset, args.drivers, args.seeds, args.methods)
     run_and_report(
         args, to_run, dynamic_specs(args.preset),

@@ -123,10 +123,10 @@ def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
     for method in methods:
         if method == "baseline":
             continue
-        relative = 100 * (final_scores(runs, "travel_time", method, theta) / baseline_time - 1)
+        relative = stats.aggregate(100 * (final_scores(runs, "travel_time", method, theta) / baseline_time - 1))
         lines.append(
-            f"- {METHODS[method].label}: travel time {stats.aggregate(relative).format()} % against the driver alone "
-            f"(IQM [95% CI] over {len(relative)} training seeds)"
+            f"- {METHODS[method].label}: travel time {relative.format()} % against the driver alone "
+            f"(IQM [95% CI] over {relative.n} training seeds)"
         )
     for method in methods:
         if method in ("baseline", "regular_dqn"):
@@ -136,7 +136,7 @@ def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
             f"- {METHODS[method].label} against Regular DQN: return IQM difference "
             f"{stats.difference(scores, regular_return).format()}, P(better) "
             f"{stats.probability_of_improvement(scores, regular_return).format()} "
-            f"(n = {len(scores)} and {len(regular_return)} seeds)"
+            f"(n = {stats.n_runs(scores)} and {stats.n_runs(regular_return)} seeds)"
         )
     steps, adherence = stats.run_curves(runs, "return", method="adherence_dqn", theta=theta, split="validation")
     _, regular = stats.run_curves(runs, "return", method="regular_dqn", theta=theta, split="validation")

@@ -111,7 +111,7 @@ def _seeded_global_rng(seed: int) -> Iterator[np.random.RandomState]:
         np.random.set_state(state)
 
 
-def _as_runs(scores: np.ndarray) -> np.ndarray:
+def _finite_runs(scores: np.ndarray) -> np.ndarray:
     """Per-run scores as rliable's (runs, tasks) matrix, NaN runs left out.
 
     One score per run (any shape but 2-D) is one task; a 2-D array is already (runs, tasks), and the bootstrap
@@ -119,7 +119,17 @@ def _as_runs(scores: np.ndarray) -> np.ndarray:
     """
     scores = np.asarray(scores, dtype=float)
     scores = scores if scores.ndim == 2 else scores.reshape(-1, 1)
-    scores = scores[np.isfinite(scores).all(axis=1)]
+    return scores[np.isfinite(scores).all(axis=1)]
+
+
+def n_runs(scores: np.ndarray) -> int:
+    """How many runs every estimate of ``scores`` uses: those with a finite score (a report's "n")."""
+    return len(_finite_runs(scores))
+
+
+def _as_runs(scores: np.ndarray) -> np.ndarray:
+    """:func:`_finite_runs`, at least one."""
+    scores = _finite_runs(scores)
     if len(scores) == 0:
         raise ValueError("No finite per-run score to aggregate: every run is missing or NaN.")
     return scores
