@@ -37,7 +37,7 @@ docs: $(DOCS_STAMP)
 	$(PYTHON) -m sphinx -W --keep-going -b html docs docs/_build/html
 
 bench: $(STAMP)
-	$(PYTHON) benchmarks/train_overhead.py
+	$(PYTHON) -m benchmarks.train_overhead
 
 clean:
 	rm -rf $(VENV) logs .pytest_cache .ruff_cache docs/_build docs/generated
