@@ -5,20 +5,9 @@ of the file a kernel is defined in, not of the files its callees or constants co
 
 The models are highway-env's (``IDMVehicle.acceleration``, ``ControlledVehicle.steering_control``,
 ``Vehicle.step``), written once as numba kernels that loop over all vehicles of a scene, because highway-env's
-per-vehicle objects, neighbour searches and pairwise polygon collision checks dominate its run time. Deliberate
-differences from highway-env, each checked in ``tests/test_lane_change_fidelity.py``:
-
-- IDM (:func:`idm_acceleration`): the gap is the bumper-to-bumper distance and the dynamic part of the desired
-  gap is clipped at 0 (Treiber's definition; highway-env measures centre to centre, its ``DISTANCE_WANTED``
-  includes a vehicle length, and it lets the desired gap shrink below the jam distance when the leader is
-  faster), the gap is floored at :data:`MIN_IDM_GAP` instead of ``utils.not_zero``'s 0.01, and the parameters are
-  the city traffic's (:data:`IDM_PARAMETERS`), not highway-env's freeway ones. The acceleration is clipped to
-  [:data:`MAX_BRAKING`, :data:`MAX_ACCELERATION`] (highway-env: +-``ACC_MAX`` = 6 m/s^2).
-- Steering (:func:`steering_angle`): straight lanes only (highway-env's lane heading and ``wrap_to_pi`` are the
-  identity there), and speeds below :data:`MIN_STEERING_SPEED` count as that speed (highway-env's ``not_zero``
-  lets a vehicle at 0.02 m/s steer fully, which turns queued vehicles on the spot).
-- Bicycle model (:func:`bicycle_step`): speeds are floored at 0 (IDM's braking never reverses a car; highway-env
-  allows down to -40 m/s), and a crashed vehicle stops within one frame (highway-env: decays at -speed m/s^2).
+per-vehicle objects, neighbour searches and pairwise polygon collision checks dominate its run time. The deliberate
+differences from highway-env are listed in the docs (LaneChange-v0, "Fidelity") and each is checked in
+``tests/test_lane_change_fidelity.py``.
 """
 
 from __future__ import annotations
@@ -258,19 +247,13 @@ MIN_CLOSING_SPEED = 1e-6  # [m/s] below this closing speed a key vehicle's time 
 LANE_CHANGE_DONE_OFFSET = 0.15  # [lane widths] a lane change is finished this close to the target lane's centre
 #: The five key vehicles around the ego, in the order of the kernels and of the observation.
 KEY_VEHICLE_NAMES = ("leader", "left_leader", "left_follower", "right_leader", "right_follower")
-KEY_IS_LEADER = (True, True, False, True, False)
-KEY_LANE_OFFSET = (0, -1, -1, 1, 1)
-#: The observation's entries, in order (see ``logic.observation`` and the README's table): the ego's, each key
-#: vehicle's, then the ego's lateral offset and its distance to the solid-line zone.
-OBSERVATION_FIELDS = (
-    ("ego_position", "ego_speed", "ego_lane")
-    + tuple(f"{name}_{quantity}" for name in KEY_VEHICLE_NAMES for quantity in ("position", "speed", "lane"))
-    + ("lateral_offset", "solid_zone_distance")
-)
-OBS_EGO_POSITION, OBS_EGO_SPEED, OBS_EGO_LANE = range(3)
-OBS_FIRST_KEY_VEHICLE = OBSERVATION_FIELDS.index("leader_position")  # then 3 entries per key vehicle
-OBS_LATERAL_OFFSET = OBSERVATION_FIELDS.index("lateral_offset")
-OBS_SOLID_ZONE_DISTANCE = OBSERVATION_FIELDS.index("solid_zone_distance")
+KEY_IS_LEADER, KEY_LANE_OFFSET = (True, True, False, True, False), (0, -1, -1, 1, 1)
+#: The observation's entries, in order: the ego's, each key vehicle's, its lateral offset and solid-zone distance.
+OBSERVATION_FIELDS = ("ego_position", "ego_speed", "ego_lane", *(
+    f"{name}_{quantity}" for name in KEY_VEHICLE_NAMES for quantity in ("position", "speed", "lane")
+), "lateral_offset", "solid_zone_distance")  # fmt: skip
+OBS_EGO_POSITION, OBS_EGO_SPEED, OBS_EGO_LANE, OBS_FIRST_KEY_VEHICLE = range(4)  # then 3 entries per key vehicle
+OBS_LATERAL_OFFSET, OBS_SOLID_ZONE_DISTANCE = len(OBSERVATION_FIELDS) - 2, len(OBSERVATION_FIELDS) - 1
 
 
 @numba.njit(cache=True)
