@@ -4,9 +4,9 @@ The adherence map (``adherence_map.py``) shows AdherenceDQN ahead of Regular DQN
 budget, but not the small-budget lead theory predicts. Two changes are tried, each against its regular-DQN
 counterpart at equal budgets (the map's zoo files and 40k steps):
 
-- **double Q** for both methods (``AdherenceDQN(double_q=True)`` against :class:`sb3_adherence.DoubleDQN`);
-- **informative exploration** for AdherenceDQN (``exploration="informative"``: a random recommendation is never
-  the human's own choice, which it would execute anyway), against Regular DQN.
+- **double Q** for both methods (``AdherenceDQNVariant(double_q=True)`` against ``DoubleDQN``, ``variants.py``);
+- **informative exploration** for AdherenceDQN (``AdherenceDQNVariant(exploration="informative")``: a random
+  recommendation is never the human's own choice, which it would execute anyway), against Regular DQN.
 
 Stages (``--stage``):
 

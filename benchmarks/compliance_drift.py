@@ -27,8 +27,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
 import stats  # noqa: E402
 from common import provenance, provenance_markdown, write_report  # noqa: E402
 from mdps import LANE_GAMMA, lane_env  # noqa: E402
+from variants import algorithm_class  # noqa: E402
 
-from sb3_adherence import AdherenceDQN, DriftingCompliance, linear_drift  # noqa: E402
+from sb3_adherence import DriftingCompliance, linear_drift  # noqa: E402
 
 RESULTS = os.path.join(HERE, "results")
 THETA_BEFORE, THETA_AFTER = 0.8, 0.3
@@ -84,7 +85,8 @@ def run(job: tuple[str, int, argparse.Namespace]) -> pd.DataFrame:
     kwargs = {**TRAINING, **METHODS[method]}
     if kwargs.get("compliance_model") == "contextual":
         kwargs["compliance_model_kwargs"] = {"net_arch": [32]}
-    model = AdherenceDQN("MlpPolicy", lane_env(DriftingCompliance(schedule)), seed=seed, device="cpu", **kwargs)
+    algorithm = algorithm_class("adherence_dqn", kwargs)
+    model = algorithm("MlpPolicy", lane_env(DriftingCompliance(schedule)), seed=seed, device="cpu", **kwargs)
     callback = TrackingCallback(schedule, args.every)
     model.learn(args.steps, callback=callback)
     return pd.DataFrame(callback.rows).assign(method=method, seed=seed)

@@ -41,9 +41,9 @@ from paper_table import (  # noqa: E402
     make_env,
 )
 
+from sb3_adherence.adherence_dqn.targets import recommendation_values  # noqa: E402
 from sb3_adherence.envs.lane_change.human import contextual_theta  # noqa: E402
 from sb3_adherence.evaluation import run_episodes  # noqa: E402
-from sb3_adherence.tabular import recommendation_values  # noqa: E402
 
 
 def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:
@@ -63,7 +63,7 @@ def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:
         q_values = model.q_net(tensor).detach().cpu().numpy()
         n_actions = q_values.shape[1]
         theta = contextual_theta(np.repeat(observation[None], n_actions, 0), np.arange(n_actions), config)[None]
-        values = recommendation_values(q_values, env.probs[None], theta)[0]
+        values = recommendation_values(q_values, theta, env.probs[None])[0]
         constant_rule, best = int(np.argmax(q_values[0])), int(np.argmax(values))
         chosen = act(observation)
         records.append({

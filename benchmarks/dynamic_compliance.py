@@ -8,7 +8,7 @@ On LaneChange-v0 with three drivers (config key ``compliance``; see the README's
 - ``baseline``: the driver alone (it ignores every recommendation, so one run serves every driver);
 - ``regular_dqn``: SB3's DQN (it learns the value of a recommendation, whatever the compliance);
 - ``adherence_dqn``: AdherenceDQN with one constant theta, estimated online;
-- ``adherence_dqn_contextual``: AdherenceDQN with ``compliance_model="contextual"``; its calibration on the test
+- ``adherence_dqn_contextual``: ContextualAdherenceDQN (a learnt theta(x, u)); its calibration on the test
   episodes (mean |theta_hat(x, u) - theta(x, u)| on the informative steps, theta(x, u) from the env's
   ``info["compliance_probability"]``) is reported.
 

@@ -339,9 +339,7 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
     :return: (model, env kwargs, training steps of the budget)
     """
     import torch as th
-    from stable_baselines3 import DQN
-
-    from sb3_adherence import AdherenceDQN, DoubleDQN
+    from variants import algorithm_class
 
     th.set_num_threads(1)  # runs go in parallel, one per core
     method = spec.definition
@@ -357,11 +355,8 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
         kwargs["theta"] = spec.theta if method.fixed_theta == "true" else method.fixed_theta
         if method.initial_theta is not None:
             kwargs["initial_theta"] = method.initial_theta
-        algorithm_class: type = AdherenceDQN
-    else:
-        # double_q is AdherenceDQN's option; for SB3's DQN it means the same change, DoubleDQN.
-        algorithm_class = DoubleDQN if kwargs.pop("double_q", False) else DQN
-    model = algorithm_class("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
+    algorithm = algorithm_class(method.algo, kwargs)
+    model = algorithm("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
 
 
@@ -465,7 +460,7 @@ def run(spec: RunSpec) -> dict[str, Any]:
         on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
         seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
     """
-    from sb3_adherence import AdherenceDQN
+    from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
 
     budget, method = spec.budget, spec.definition
     started, cpu_started = time.perf_counter(), time.process_time()
@@ -505,7 +500,7 @@ def run(spec: RunSpec) -> dict[str, Any]:
     if isinstance(model, AdherenceDQN):
         record["theta_hat"] = model.theta_hat
         record["initial_theta"] = model.compliance_estimator.initial_theta
-        if model.compliance_model == "contextual":
+        if isinstance(model, ContextualAdherenceDQN):
             record["compliance_calibration_error"] = test_env.calibration_error(model)
     return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 

@@ -281,7 +281,7 @@ class OfflineSpec(RunSpec):
 
     def execute(self) -> dict[str, Any]:
         """Do the run: record, learn offline with a curve on validation episodes, test, then fine-tune if asked."""
-        from sb3_adherence import record_driver_drives
+        from sb3_adherence import learn_offline, record_driver_drives
 
         started, cpu_started = time.perf_counter(), time.process_time()
         budget = self.budget
@@ -298,8 +298,8 @@ class OfflineSpec(RunSpec):
         validation_env = make_env(self.theta, env_kwargs)
         curve, done = [], 0
         for point in self.gradient_steps:
-            model.learn_offline(dataset, point - done, theta=self.theta, conservative_weight=self.conservative_weight,
-                                add_dataset=done == 0)  # fmt: skip
+            learn_offline(model, dataset, point - done, theta=self.theta, conservative_weight=self.conservative_weight,
+                          add_dataset=done == 0)  # fmt: skip
             done = point
             point_record = curve_point(model, validation_env, budget.validation_seeds, 0, evaluate)
             curve.append({**point_record, "gradient_steps": point, **value_estimates(model, dataset)})

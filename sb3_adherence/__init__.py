@@ -13,9 +13,9 @@ from sb3_adherence.adherence_dqn.buffers import (
     AdherenceReplayBufferSamples,
 )
 from sb3_adherence.adherence_dqn.compliance_net import ComplianceNet
+from sb3_adherence.adherence_dqn.contextual import ContextualAdherenceDQN
 from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
 from sb3_adherence.adherence_dqn.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
-from sb3_adherence.adherence_dqn.targets import DoubleDQN
 from sb3_adherence.contract import AdherenceInfoError
 from sb3_adherence.human.compliance import (
     ConstantCompliance,
@@ -46,8 +46,8 @@ __all__ = [
     "ComplianceEstimator",
     "ComplianceNet",
     "ConstantCompliance",
+    "ContextualAdherenceDQN",
     "ContextualCompliance",
-    "DoubleDQN",
     "DriftingCompliance",
     "HumanCompliance",
     "HumanComplianceWrapper",

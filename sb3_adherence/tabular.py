@@ -13,6 +13,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_adherence.adherence_dqn.targets import recommendation_values
+
 
 def _check_mdp(transitions: np.ndarray, rewards: np.ndarray) -> tuple[int, int]:
     transitions = np.asarray(transitions)
@@ -37,22 +39,6 @@ def _check_theta_table(theta: float | np.ndarray, n_states: int, n_actions: int)
     return table
 
 
-def recommendation_values(q_values: np.ndarray, baseline_probs: np.ndarray, theta: float | np.ndarray) -> np.ndarray:
-    """The value of recommending ``u`` at ``s``: ``theta(s, u) * Q(s, u) + (1 - theta(s, u)) * B(s)``.
-
-    ``B(s) = sum_b p_b(b | s) * Q(s, b)`` is the value of the human's own choice; whether the human complies is
-    independent of what its own choice would have been.
-
-    :param q_values: ``Q[s, a]``, the value of EXECUTING ``a`` at ``s``
-    :param baseline_probs: ``p_b[s, b]``, the human's own action distribution in each state
-    :param theta: the compliance level, a number or ``theta[s, u]``
-    :return: an array of shape (n_states, n_actions); the best recommendation at ``s`` is its argmax over ``u``
-    """
-    theta = _check_theta_table(theta, *q_values.shape)
-    baseline_values = (baseline_probs * q_values).sum(axis=1, keepdims=True)
-    return theta * q_values + (1.0 - theta) * baseline_values
-
-
 def solve_adherence_q(
     transitions: np.ndarray,
     rewards: np.ndarray,
@@ -67,10 +53,10 @@ def solve_adherence_q(
 
     ``Q(s, a) = R(s, a) + gamma * sum_s' P(s' | s, a) * V(s')`` with
     ``V(s') = max_u [theta(s', u) * Q(s', u) + (1 - theta(s', u)) * sum_b p_b(b | s') * Q(s', b)]``
-    (see :func:`recommendation_values`). With a constant theta this is
+    (see :func:`~sb3_adherence.adherence_dqn.targets.recommendation_values`). With a constant theta this is
     ``theta * max_u Q(s', u) + (1 - theta) * sum_b p_b(b | s') * Q(s', b)``.
 
-    The best recommendation at ``s`` is ``argmax_u`` of :func:`recommendation_values` (``argmax_a Q(s, a)`` when
+    The best recommendation at ``s`` is ``argmax_u`` of ``recommendation_values`` (``argmax_a Q(s, a)`` when
     theta is constant).
 
     :param transitions: ``P[s, a, s']``; a row summing to less than 1 terminates with the remaining probability
@@ -95,7 +81,7 @@ def solve_adherence_q(
             )
     q_values = np.zeros((n_states, n_actions))
     for _ in range(max_iterations):
-        values = recommendation_values(q_values, baseline_probs, theta)
+        values = recommendation_values(q_values, theta, baseline_probs)
         if recommendations is None:
             state_values = values.max(axis=1)
         else:
@@ -115,7 +101,7 @@ def best_recommendations(
     :return: one action per state
     """
     q_values = solve_adherence_q(transitions, rewards, baseline_probs, theta, gamma)
-    return recommendation_values(q_values, baseline_probs, theta).argmax(axis=1)
+    return recommendation_values(q_values, _check_theta_table(theta, *q_values.shape), baseline_probs).argmax(axis=1)
 
 
 def recommendation_policy_value(
@@ -131,7 +117,8 @@ def recommendation_policy_value(
     :return: ``V[s]``, shape (n_states,)
     """
     q_values = solve_adherence_q(transitions, rewards, baseline_probs, theta, gamma, recommendations=recommendations)
-    return recommendation_values(q_values, baseline_probs, theta)[np.arange(len(recommendations)), recommendations]
+    values = recommendation_values(q_values, _check_theta_table(theta, *q_values.shape), baseline_probs)
+    return values[np.arange(len(recommendations)), recommendations]
 
 
 def reachable_states(

@@ -13,8 +13,7 @@ import stats  # noqa: E402
 from adherence_map import map_specs  # noqa: E402
 from paper_table import build_model, inputs_fingerprint  # noqa: E402
 from timeouts import BENCHMARK_TIMEOUT_S
-
-from sb3_adherence import AdherenceDQN, DoubleDQN  # noqa: E402
+from variants import AdherenceDQNVariant, DoubleDQN  # noqa: E402
 
 
 def test_selection_reuses_the_maps_runs_of_the_plain_pair_and_runs_the_variants_apart():
@@ -61,7 +60,7 @@ def test_each_variant_builds_the_model_it_names():
     regular_double = build_model(specs["regular_dqn_double"])[0]
     assert type(regular_double) is DoubleDQN
     adherence_double = build_model(specs["adherence_dqn_double"])[0]
-    assert isinstance(adherence_double, AdherenceDQN) and adherence_double.double_q
+    assert type(adherence_double) is AdherenceDQNVariant and adherence_double.double_q
     informative = build_model(specs["adherence_dqn_informative_exploration"])[0]
     assert informative.exploration == "informative" and not informative.double_q
 

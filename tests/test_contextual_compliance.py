@@ -1,4 +1,4 @@
-"""Compliance that depends on the situation: the exact solution and AdherenceDQN(compliance_model="contextual")."""
+"""Compliance that depends on the situation: the exact solution and ContextualAdherenceDQN."""
 
 import glob
 
@@ -17,14 +17,9 @@ from mdps import (
     shortcut_env,
 )
 
-from sb3_adherence import AdherenceDQN
-from sb3_adherence.tabular import (
-    best_recommendations,
-    reachable_states,
-    recommendation_policy_value,
-    recommendation_values,
-    solve_adherence_q,
-)
+from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
+from sb3_adherence.adherence_dqn.targets import recommendation_values
+from sb3_adherence.tabular import best_recommendations, reachable_states, recommendation_policy_value, solve_adherence_q
 
 CONGESTED, LEFT, RIGHT = 1, 0, 2
 # Constant compliance levels to compare with (theta = 0 makes every recommendation equally useless).
@@ -46,7 +41,7 @@ def one_torch_thread():
 
 def exact_recommendation_values():
     q_values = solve_adherence_q(LANE_TRANSITIONS, LANE_REWARDS, LANE_BASELINE, LANE_THETA, LANE_GAMMA)
-    return recommendation_values(q_values, LANE_BASELINE, LANE_THETA)
+    return recommendation_values(q_values, LANE_THETA, LANE_BASELINE)
 
 
 def lane_value(recommendations):
@@ -85,24 +80,24 @@ def test_bad_theta_table_is_rejected():
         solve_adherence_q(LANE_TRANSITIONS, LANE_REWARDS, LANE_BASELINE, LANE_THETA * 2, LANE_GAMMA)
 
 
-def train_on_lanes(compliance_model, tensorboard_log=None):
-    model = AdherenceDQN(
+def train_on_lanes(algorithm, tensorboard_log=None, **kwargs):
+    model = algorithm(
         "MlpPolicy",
         lane_env(),
         gamma=LANE_GAMMA,
         learning_rate=2e-3,
-        compliance_model=compliance_model,
-        compliance_model_kwargs={"net_arch": [32]} if compliance_model == "contextual" else None,
         tensorboard_log=tensorboard_log,
         seed=0,
         **EXACT_TEST_TRAINING,
+        **kwargs,
     )
     return model.learn(3000, log_interval=20)
 
 
 @pytest.fixture(scope="module")
 def contextual_model(tmp_path_factory):
-    return train_on_lanes("contextual", tensorboard_log=str(tmp_path_factory.mktemp("tensorboard")))
+    tensorboard_log = str(tmp_path_factory.mktemp("tensorboard"))
+    return train_on_lanes(ContextualAdherenceDQN, tensorboard_log, compliance_net_kwargs={"net_arch": [32]})
 
 
 def test_contextual_adherence_dqn_recommends_the_exact_optimum_in_every_reachable_state(contextual_model):
@@ -121,7 +116,7 @@ def test_contextual_adherence_dqn_recommends_the_exact_optimum_in_every_reachabl
 
 
 def test_constant_adherence_dqn_recommends_right_in_the_jam():
-    model = train_on_lanes("constant")
+    model = train_on_lanes(AdherenceDQN)
     exact = exact_recommendation_values()
     recommended, _ = model.predict(np.eye(3, dtype=np.float32), deterministic=True)
     assert recommended[CONGESTED] == RIGHT
@@ -138,7 +133,7 @@ def test_deep_target_is_the_tabular_bellman_equation(contextual_model):
         q_target = contextual_model.q_net_target(th.as_tensor(eye)).numpy()
     theta_hat = contextual_model.predict_compliance(eye)
     # The lane env gives the exact baseline probabilities, so B(x') is the exact expectation.
-    state_values = recommendation_values(q_target, LANE_BASELINE, theta_hat).max(axis=1)
+    state_values = recommendation_values(q_target, theta_hat, LANE_BASELINE).max(axis=1)
     next_states = batch.next_observations.numpy().argmax(axis=1)
     expected = batch.rewards.numpy().reshape(-1) + LANE_GAMMA * state_values[next_states]  # no terminal states
     np.testing.assert_allclose(target, expected, atol=1e-4)
@@ -157,9 +152,9 @@ def test_calibration_is_logged_to_tensorboard(contextual_model):
 
 
 def test_save_load_keeps_the_compliance_model(tmp_path):
-    model = AdherenceDQN("MlpPolicy", lane_env(), compliance_model="contextual", seed=0, **SMALL).learn(200)
+    model = ContextualAdherenceDQN("MlpPolicy", lane_env(), seed=0, **SMALL).learn(200)
     model.save(tmp_path / "model.zip")
-    loaded = AdherenceDQN.load(tmp_path / "model.zip", env=lane_env())
+    loaded = ContextualAdherenceDQN.load(tmp_path / "model.zip", env=lane_env())
     observations = np.eye(3, dtype=np.float32)
     np.testing.assert_array_equal(loaded.predict_compliance(observations), model.predict_compliance(observations))
     np.testing.assert_array_equal(loaded.predict_baseline(observations), model.predict_baseline(observations))
@@ -172,7 +167,7 @@ def test_save_load_keeps_the_compliance_model(tmp_path):
 
 
 def test_predict_handles_single_observations_and_exploration():
-    model = AdherenceDQN("MlpPolicy", lane_env(), compliance_model="contextual", seed=0, **SMALL)
+    model = ContextualAdherenceDQN("MlpPolicy", lane_env(), seed=0, **SMALL)
     action, _ = model.predict(np.eye(3, dtype=np.float32)[1], deterministic=True)
     assert action.shape == () and 0 <= action < 3
     model.exploration_rate = 1.0
@@ -183,18 +178,10 @@ def test_predict_handles_single_observations_and_exploration():
 def test_constant_model_reports_its_one_theta_and_has_no_baseline_model():
     model = AdherenceDQN("MlpPolicy", shortcut_env(0.5), theta=0.3, **SMALL)
     np.testing.assert_array_equal(model.predict_compliance(np.eye(3, dtype=np.float32)), np.full((3, 3), 0.3))
-    with pytest.raises(ValueError, match="compliance_model='contextual'"):
-        model.predict_baseline(np.eye(3, dtype=np.float32))
-    assert model.compliance_net is None and "compliance_net" not in model._get_torch_save_params()[0]
+    assert not hasattr(model, "predict_baseline") and not hasattr(model, "compliance_net")
+    assert "compliance_net" not in model._get_torch_save_params()[0]
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"compliance_model": "learned"}, "compliance_model must be one of"),
-        ({"compliance_model": "contextual", "theta": 0.5}, "pass theta=None"),
-    ],
-)
-def test_bad_compliance_model_arguments(kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        AdherenceDQN("MlpPolicy", shortcut_env(0.5), **kwargs)
+def test_a_contextual_model_takes_no_fixed_theta():
+    with pytest.raises(ValueError, match="pass theta=None"):
+        ContextualAdherenceDQN("MlpPolicy", shortcut_env(0.5), theta=0.5)

@@ -1,4 +1,5 @@
-"""The algorithm variants: the double-Q target (AdherenceDQN and DoubleDQN) and informative exploration."""
+"""The algorithm variants of benchmarks/variants.py: the double-Q target (AdherenceDQNVariant and DoubleDQN),
+informative exploration, and the class each benchmark method's overrides name."""
 
 import copy
 
@@ -11,7 +12,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from test_adherence_dqn import SMALL, fill_buffers
 from torch.nn import functional as F
 
-from sb3_adherence import AdherenceDQN, DoubleDQN
+from benchmarks.variants import AdherenceDQNVariant, DoubleDQN, algorithm_class
+from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -27,8 +29,8 @@ def perturb_target(model) -> None:
 
 
 def double_q_pair(theta_env: float):
-    """AdherenceDQN(theta=1, double_q) and DoubleDQN with the same weights, both buffers holding executed actions."""
-    model = AdherenceDQN("MlpPolicy", shortcut_env(theta_env), theta=1.0, double_q=True, **TRAIN)
+    """AdherenceDQNVariant(theta=1, double_q) and DoubleDQN with the same weights, buffers holding executed actions."""
+    model = AdherenceDQNVariant("MlpPolicy", shortcut_env(theta_env), theta=1.0, double_q=True, **TRAIN)
     double_dqn = DoubleDQN("MlpPolicy", shortcut_env(theta_env), **TRAIN)
     perturb_target(model)
     double_dqn.policy.load_state_dict(model.policy.state_dict())
@@ -108,7 +110,7 @@ class RecordRecommendations(BaseCallback):
 
 def exploring_steps(exploration: str, n_steps: int = 600) -> np.ndarray:
     """(recommended, baseline, first step of its episode) of a training that always explores."""
-    model = AdherenceDQN(
+    model = AdherenceDQNVariant(
         "MlpPolicy", shortcut_env(0.5), exploration=exploration, exploration_initial_eps=1.0,
         exploration_final_eps=1.0, **SMALL,
     )  # fmt: skip
@@ -130,7 +132,7 @@ def test_informative_exploration_never_recommends_the_humans_own_choice_once_it_
 
 
 def test_informative_exploration_is_greedy_when_it_does_not_explore():
-    model = AdherenceDQN("MlpPolicy", shortcut_env(0.5), exploration="informative", exploration_final_eps=0.0,
+    model = AdherenceDQNVariant("MlpPolicy", shortcut_env(0.5), exploration="informative", exploration_final_eps=0.0,
                          exploration_fraction=0.01, **SMALL).learn(300)  # fmt: skip
     model._next_baseline_actions = np.array([0])
     for observation in np.eye(3, dtype=np.float32):
@@ -142,10 +144,53 @@ def test_informative_exploration_is_greedy_when_it_does_not_explore():
 
 
 def test_variant_options_are_saved_and_checked(tmp_path):
-    model = AdherenceDQN("MlpPolicy", shortcut_env(0.5), double_q=True, exploration="informative", **SMALL)
+    model = AdherenceDQNVariant("MlpPolicy", shortcut_env(0.5), double_q=True, exploration="informative", **SMALL)
     model.learn(100)
     model.save(tmp_path / "model")
-    loaded = AdherenceDQN.load(tmp_path / "model")
+    loaded = AdherenceDQNVariant.load(tmp_path / "model")
     assert loaded.double_q and loaded.exploration == "informative" and loaded._next_baseline_actions is None
     with pytest.raises(ValueError, match="exploration must be one of"):
-        AdherenceDQN("MlpPolicy", shortcut_env(0.5), exploration="greedy")
+        AdherenceDQNVariant("MlpPolicy", shortcut_env(0.5), exploration="greedy")
+
+
+def test_the_core_class_has_neither_variant_option():
+    for option in ({"double_q": True}, {"exploration": "informative"}):
+        with pytest.raises(TypeError, match=next(iter(option))):
+            AdherenceDQN("MlpPolicy", shortcut_env(0.5), **option)
+
+
+@pytest.mark.parametrize(
+    ("algo", "overrides", "expected", "kwargs_left"),
+    [
+        ("dqn", {}, DQN, {}),
+        ("dqn", {"double_q": True}, DoubleDQN, {}),
+        ("dqn", {"double_q": False}, DQN, {}),
+        ("adherence_dqn", {}, AdherenceDQN, {}),
+        ("adherence_dqn", {"double_q": True}, AdherenceDQNVariant, {"double_q": True}),
+        ("adherence_dqn", {"exploration": "informative"}, AdherenceDQNVariant, {"exploration": "informative"}),
+        ("adherence_dqn", {"compliance_model": "constant"}, AdherenceDQN, {}),
+        ("adherence_dqn", {"compliance_model": "contextual"}, ContextualAdherenceDQN, {}),
+        ("adherence_dqn", {"compliance_model": "contextual", "compliance_model_kwargs": {"net_arch": [8]}},
+         ContextualAdherenceDQN, {"compliance_net_kwargs": {"net_arch": [8]}}),
+    ],
+)  # fmt: skip
+def test_the_benchmarks_override_keys_name_the_class(algo, overrides, expected, kwargs_left):
+    kwargs = {"learning_starts": 10, **overrides}
+    assert algorithm_class(algo, kwargs) is expected
+    assert kwargs == {"learning_starts": 10, **kwargs_left}
+    expected("MlpPolicy", shortcut_env(0.5), **SMALL, **{k: v for k, v in kwargs.items() if k != "learning_starts"})
+
+
+@pytest.mark.parametrize(
+    ("algo", "overrides", "message"),
+    [
+        ("ppo", {}, "algo must be"),
+        ("adherence_dqn", {"compliance_model": "learned"}, "compliance_model must be"),
+        ("adherence_dqn", {"compliance_model": "contextual", "double_q": True}, "not of ContextualAdherenceDQN"),
+        ("adherence_dqn", {"compliance_model_kwargs": {"net_arch": [8]}}, "compliance_model='contextual'"),
+        ("dqn", {"double_q": "no"}, "double_q must be True or False"),
+    ],
+)
+def test_override_keys_that_name_no_class_are_errors(algo, overrides, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        algorithm_class(algo, dict(overrides))

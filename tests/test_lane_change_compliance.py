@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
-from sb3_adherence import AdherenceDQN
+from sb3_adherence import ContextualAdherenceDQN
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change.config import KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv
@@ -152,7 +152,7 @@ def test_bad_compliance_config_names_the_key(overrides, message):
 
 def test_contextual_adherence_dqn_learns_on_the_contextual_driver():
     env = gym.make("LaneChange-v0", config={"compliance": "contextual", "time_limit_s": 10.0})
-    model = AdherenceDQN("MlpPolicy", env, compliance_model="contextual", learning_starts=20, seed=0)
+    model = ContextualAdherenceDQN("MlpPolicy", env, learning_starts=20, seed=0)
     model.learn(60)
     observations = np.stack([env.observation_space.sample() for _ in range(5)])
     assert model.predict_compliance(observations).shape == (5, 3)

@@ -16,12 +16,14 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_adherence import (
     AdherenceDQN,
+    ContextualAdherenceDQN,
     HumanComplianceWrapper,
     OfflineDataset,
     OfflineDatasetError,
     learn_offline,
     record_driver_drives,
 )
+from sb3_adherence.adherence_dqn.targets import conservative_penalty
 from sb3_adherence.tabular import FiniteMDPEnv, solve_adherence_q
 
 # A shortcut that pays off only with a compliant driver, and actions the driver never takes in some states.
@@ -288,7 +290,7 @@ def test_offline_training_fills_the_buffer_and_never_touches_the_env(drives):
     env = CountingEnv(mdp_env(0.5))
     model = AdherenceDQN("MlpPolicy", env, buffer_size=len(drives) + 100, policy_kwargs={"net_arch": [16]}, seed=0)
     before = [parameter.clone() for parameter in model.q_net.parameters()]
-    model.learn_offline(drives, gradient_steps=20, theta=0.5)
+    learn_offline(model, drives, gradient_steps=20, theta=0.5)
     assert env.calls == 0 and model.num_timesteps == 0 and model._n_updates == 20
     assert any(not th.equal(b, a) for b, a in zip(before, model.q_net.parameters(), strict=True))
     buffer, n = model.replay_buffer, len(drives)
@@ -338,19 +340,19 @@ def test_offline_training_needs_the_compliance_level(drives):
         learn_offline(model, drives, 10, theta=1.5)
 
 
-def test_the_given_theta_and_penalty_apply_to_the_offline_steps_only(drives):
+def test_the_given_theta_and_penalty_are_passed_to_the_offline_steps_and_the_model_keeps_its_own(drives):
     model = offline_model(buffer_size=len(drives))
     used = []
-    original = model.target_q_values
+    original = model.train
 
-    def spy(replay_data):
-        used.append((model.theta_hat, model.conservative_weight))
-        return original(replay_data)
+    def spy(gradient_steps, batch_size, theta=None, conservative_weight=0.0):
+        used.append((gradient_steps, theta, conservative_weight, model.theta))
+        return original(gradient_steps, batch_size, theta=theta, conservative_weight=conservative_weight)
 
-    model.target_q_values = spy
+    model.train = spy
     learn_offline(model, drives, 5, theta=0.8, conservative_weight=0.1)
-    assert used == [(0.8, 0.1)] * 5
-    assert model.theta is None and model.conservative_weight == 0.0
+    assert used == [(5, 0.8, 0.1, None)]
+    assert model.theta is None and not hasattr(model, "conservative_weight")
 
 
 def test_offline_training_refuses_a_dataset_of_another_env(drives):
@@ -361,8 +363,8 @@ def test_offline_training_refuses_a_dataset_of_another_env(drives):
     small = offline_model(buffer_size=100, theta=0.5)
     with pytest.raises(ValueError, match="buffer_size"):
         learn_offline(small, drives, 1)
-    contextual = offline_model(buffer_size=len(drives), compliance_model="contextual")
-    with pytest.raises(ValueError, match="compliance_model='constant'"):
+    contextual = ContextualAdherenceDQN("MlpPolicy", mdp_env(0.5), buffer_size=len(drives), seed=0)
+    with pytest.raises(ValueError, match="one constant theta"):
         learn_offline(contextual, drives, 1, theta=0.5)
     with pytest.raises(TypeError, match="AdherenceDQN"):
         learn_offline(DQN("MlpPolicy", mdp_env(0.5)), drives, 1, theta=0.5)
@@ -415,7 +417,7 @@ def test_conservative_penalty_is_cqls_logsumexp_gap(drives):
     batch = model.replay_buffer.sample(64)
     with th.no_grad():
         q_values = model.q_net(batch.observations)
-        penalty = model.conservative_penalty(q_values, batch)
+        penalty = conservative_penalty(q_values, batch.executed_actions)
     q = q_values.numpy().astype(np.float64)
     expected = np.log(np.exp(q).sum(axis=1)) - q[np.arange(64), batch.executed_actions.numpy()[:, 0]]
     np.testing.assert_allclose(penalty.item(), expected.mean(), rtol=1e-5)

@@ -1,26 +1,12 @@
 """Adherence-aware DQN: learn what to recommend to a human who follows a recommendation only part of the time.
 
-The human executes the recommendation with probability theta, otherwise its own (baseline) choice.
-Q is learnt on the EXECUTED action, and the value of the next state mixes the two things the human may do there
-(Faros et al. 2023; Sun, Bang, Malikopoulos 2025)::
-
-    y = r + gamma * (1 - done) * [theta_hat * max_a Q_target(x', a) + (1 - theta_hat) * B(x')]
-    B(x') = Q_target(x', next_baseline_action)                 (baseline_target="sampled", the paper's form)
-          = sum_a p_b(a | x') * Q_target(x', a)                (baseline_target="expected", lower variance)
-
-With ``double_q=True`` the greedy term is ``Q_target(x', argmax_a Q(x', a))`` (double Q, see
-:mod:`sb3_adherence.adherence_dqn.targets`).
-
-Acting greedily on this Q gives the best recommendation: recommending a gives theta * Q(x, a) + (1 - theta) * B(x),
-which is maximal at argmax_a Q(x, a).
-
-With ``compliance_model="contextual"`` theta depends on the state and the recommendation, theta(x, u), learnt
-online with the human's own distribution p_hat(b | x) (see :mod:`sb3_adherence.adherence_dqn.compliance_net`)::
-
-    y = r + gamma * (1 - done) * max_u' [theta_hat(x', u') * Q_target(x', u') + (1 - theta_hat(x', u')) * B(x')]
-
-and the recommendation is argmax_u theta_hat(x, u) * Q(x, u) + (1 - theta_hat(x, u)) * B_hat(x), which is no longer
-argmax_a Q(x, a): a slightly worse action that the human follows can be the better recommendation.
+SB3's DQN with the adherence-aware target of :mod:`sb3_adherence.adherence_dqn.targets` (the formulas are
+there): Q is learnt on the EXECUTED action, and the next state's value mixes the greedy recommendation, followed
+with probability theta, with the human's own choice. theta is one constant compliance level, fixed or estimated
+online (:class:`~sb3_adherence.adherence_dqn.estimator.ComplianceEstimator`); acting greedily on Q gives the best
+recommendation. A compliance that depends on the state and the recommendation is
+:class:`~sb3_adherence.adherence_dqn.contextual.ContextualAdherenceDQN`; learning from recorded drives of the
+driver alone is :func:`~sb3_adherence.adherence_dqn.offline.learn_offline`.
 """
 
 from __future__ import annotations
@@ -28,7 +14,7 @@ from __future__ import annotations
 import io
 import pathlib
 import warnings
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -37,7 +23,8 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule, TensorDict
 from stable_baselines3.dqn.policies import CnnPolicy, DQNPolicy, MlpPolicy, MultiInputPolicy
 from torch.nn import functional as F
 
@@ -47,22 +34,19 @@ from sb3_adherence.adherence_dqn.buffers import (
     AdherenceReplayBufferSamples,
     check_replay_buffer_class,
 )
-from sb3_adherence.adherence_dqn.compliance_net import COMPLIANCE_MODELS, ComplianceNet, recommendation_values
+from sb3_adherence.adherence_dqn.checks import check_bool, check_net_arch
 from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
-from sb3_adherence.adherence_dqn.targets import gradient_step, greedy_next_q_values
-from sb3_adherence.contract import check_discrete_action_space, check_theta
-
-if TYPE_CHECKING:
-    from sb3_adherence.adherence_dqn.offline import OfflineDataset
+from sb3_adherence.adherence_dqn.targets import (
+    BASELINE_TARGETS,
+    adherence_next_values,
+    baseline_next_q_values,
+    conservative_penalty,
+    gradient_step,
+    td_targets,
+)
+from sb3_adherence.contract import AdherenceSteps, check_discrete_action_space, check_theta
 
 SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
-
-BASELINE_TARGETS = ("sampled", "expected")
-EXPLORATIONS = ("uniform", "informative")
-
-
-def _batch_size(obs_tensor: th.Tensor | dict[str, th.Tensor]) -> int:
-    return len(next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor)
 
 
 class AdherenceDQN(DQN):
@@ -122,21 +106,6 @@ class AdherenceDQN(DQN):
     :param exploration_decay: if given, epsilon is multiplied by this factor at the end of every episode
         (the paper: 0.995), from ``exploration_initial_eps`` down to ``exploration_final_eps``, instead of
         SB3's linear schedule.
-    :param compliance_model: ``"constant"`` (default): one theta for every state and recommendation (the paper);
-        ``"contextual"``: learn theta_hat(x, u) and the human's own distribution p_hat(b | x) online from the replay
-        buffer (a :class:`~.compliance_net.ComplianceNet`, saved with the model), use them in the
-        target and recommend ``argmax_u theta_hat(x, u) Q(x, u) + (1 - theta_hat(x, u)) B_hat(x)``.
-        Its calibration is logged as ``train/compliance_log_loss`` and ``train/compliance_brier``.
-    :param compliance_model_kwargs: keyword arguments of the ComplianceNet (``learning_rate``, ``net_arch``, ...);
-        the features extractor defaults to the policy's
-    :param double_q: pick the next state's greedy action with the online network and value it with the target
-        network (double Q, van Hasselt et al. 2016) instead of ``max_a Q_target(x', a)``;
-        :class:`sb3_adherence.DoubleDQN` is the same change to SB3's DQN
-    :param exploration: how an exploratory recommendation is drawn while collecting experience:
-        ``"uniform"`` (default, DQN's epsilon-greedy) or ``"informative"``: uniformly among the actions other than
-        the human's own choice at that step (the last step's ``next_baseline_action``; uniform at an episode's
-        first step, where it is not known yet). Recommending the human's own choice teaches nothing about the
-        compliance level, and the human executes it anyway.
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
@@ -147,12 +116,6 @@ class AdherenceDQN(DQN):
     }
     replay_buffer: AdherenceReplayBuffer
     compliance_estimator: ComplianceEstimator
-    #: Weight of :meth:`conservative_penalty` in the loss; set by :func:`sb3_adherence.learn_offline` for its
-    #: gradient steps only (a class default, so models saved before it existed load unchanged).
-    conservative_weight: float = 0.0
-    # Class defaults too, so that models saved before these options existed load with their behaviour.
-    double_q: bool = False
-    exploration: str = "uniform"
 
     def __init__(
         self,
@@ -187,10 +150,6 @@ class AdherenceDQN(DQN):
         initial_theta: float = 0.5,
         baseline_target: str | None = None,
         exploration_decay: float | None = None,
-        compliance_model: str = "constant",
-        compliance_model_kwargs: dict[str, Any] | None = None,
-        double_q: bool = False,
-        exploration: str = "uniform",
         _init_setup_model: bool = True,
     ) -> None:
         if isinstance(env, str):
@@ -202,21 +161,14 @@ class AdherenceDQN(DQN):
             check_replay_buffer_class(replay_buffer_class)
         if n_steps != 1:
             raise ValueError(f"AdherenceDQN uses a one-step target: n_steps must be 1, got {n_steps}.")
-        if optimize_memory_usage:
+        if check_bool(optimize_memory_usage, "optimize_memory_usage"):
             raise ValueError("AdherenceDQN does not support optimize_memory_usage=True: set it to False.")
         if baseline_target is not None and baseline_target not in BASELINE_TARGETS:
             raise ValueError(f"baseline_target must be one of {BASELINE_TARGETS} or None, got {baseline_target!r}.")
         if exploration_decay is not None and not 0.0 < exploration_decay <= 1.0:
             raise ValueError(f"exploration_decay must be in (0, 1] (per-episode factor), got {exploration_decay!r}.")
-        if exploration not in EXPLORATIONS:
-            raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {exploration!r}.")
-        if compliance_model not in COMPLIANCE_MODELS:
-            raise ValueError(f"compliance_model must be one of {COMPLIANCE_MODELS}, got {compliance_model!r}.")
-        if compliance_model == "contextual" and theta is not None:
-            raise ValueError(
-                "theta fixes one compliance level for every state, compliance_model='contextual' learns theta(x, u): "
-                "pass theta=None, or use compliance_model='constant'."
-            )
+        if policy_kwargs is not None and "net_arch" in policy_kwargs:
+            check_net_arch(policy_kwargs["net_arch"], "policy_kwargs['net_arch']")
 
         super().__init__(
             policy,
@@ -256,13 +208,6 @@ class AdherenceDQN(DQN):
         if baseline_target == "expected":
             # A new dict: SB3 keeps the caller's, which may be reused for another model.
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_baseline_probs": True}
-        self.compliance_model = compliance_model
-        self.compliance_model_kwargs = {} if compliance_model_kwargs is None else dict(compliance_model_kwargs)
-        self.compliance_net: ComplianceNet | None = None
-        self.double_q = bool(double_q)
-        self.exploration = exploration
-        # The human's own choice at each env's current observation, -1 where unknown (informative exploration).
-        self._next_baseline_actions: np.ndarray | None = None
 
         if _init_setup_model:
             self._setup_model()
@@ -274,86 +219,64 @@ class AdherenceDQN(DQN):
         # Also reached by load(), with the buffer class stored in the file.
         check_replay_buffer_class(self.replay_buffer_class, self.observation_space)
         super()._setup_model()
-        if self.compliance_model == "contextual":
-            kwargs = {
-                "initial_theta": self.compliance_estimator.initial_theta,
-                "features_extractor_class": self.policy.features_extractor_class,
-                "features_extractor_kwargs": self.policy.features_extractor_kwargs,
-                "normalize_images": self.policy.normalize_images,
-                **self.compliance_model_kwargs,
-            }
-            self.compliance_net = ComplianceNet(self.observation_space, self.action_space, **kwargs).to(self.device)
 
-    def _excluded_save_params(self) -> list[str]:
-        # Belongs to the env's current step, not to the model.
-        return [*super()._excluded_save_params(), "_next_baseline_actions"]
+    def set_parameters(
+        self, load_path_or_dict: str | TensorDict, exact_match: bool = True, device: th.device | str = "auto"
+    ) -> None:
+        """Load the networks' parameters from a saved model or a dict (see ``BaseAlgorithm.set_parameters``).
 
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, tensors = super()._get_torch_save_params()
-        if self.compliance_net is not None:
-            state_dicts = [*state_dicts, "compliance_net", "compliance_net.optimizer"]
-        return state_dicts, tensors
+        :param load_path_or_dict: a saved model (path or file-like), or a dict of state dicts by module name
+        :param exact_match: every module of this model must be given (``False``: only some of them)
+        :param device: the device to load them on
+        :raises ValueError: when they hold modules this class does not have, naming the class to load them with
+        """
+        params = load_path_or_dict if isinstance(load_path_or_dict, dict) else (
+            load_from_zip_file(load_path_or_dict, device=device, load_data=False)[1]
+        )
+        self._check_parameters(set(params), exact_match)
+        super().set_parameters(params, exact_match=exact_match, device=device)
 
-    def _contextual_net(self) -> ComplianceNet:
-        if self.compliance_net is None:
+    def _check_parameters(self, names: set[str], exact_match: bool) -> None:
+        """Raise if the saved modules ``names`` do not fit this class, naming the class to load them with.
+
+        :param names: the module names of the saved parameters (``policy``, ``policy.optimizer``, ...)
+        :param exact_match: whether every module of this model must be among them (subclasses check it)
+        """
+        own_modules = set(self._get_torch_save_params()[0])
+        unknown = sorted(names - own_modules)
+        if unknown:
+            saved_by = "a ContextualAdherenceDQN" if "compliance_net" in unknown else "another algorithm"
+            load_with = "ContextualAdherenceDQN.load" if "compliance_net" in unknown else "that algorithm's load"
             raise ValueError(
-                "This model has one constant compliance level (compliance_model='constant'): it learns neither "
-                "theta(x, u) nor the human's own distribution. Train with compliance_model='contextual'."
+                f"The parameters hold {unknown}, which a {type(self).__name__} does not have: they were saved by "
+                f"{saved_by}. Load the file with {load_with}, or pass only {sorted(own_modules)}."
             )
-        return self.compliance_net
 
-    def _probabilities(self, observations: np.ndarray | dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        net = self._contextual_net()
-        obs_tensor, _ = self.policy.obs_to_tensor(observations)
-        with th.no_grad():
-            theta, baseline_probs = net.probabilities(obs_tensor)
-        return theta.cpu().numpy(), baseline_probs.cpu().numpy()
+    def _observation_tensor(
+        self, observations: np.ndarray | dict[str, np.ndarray]
+    ) -> tuple[PyTorchObs, bool, int]:
+        """The observations as tensors, whether they are a batch, and their number (see ``obs_to_tensor``).
+
+        A Dict observation must have every key of the space (the error names the missing ones).
+        """
+        if isinstance(self.observation_space, spaces.Dict):
+            if not isinstance(observations, dict):
+                raise TypeError(f"The observation space is a Dict: pass a dict of arrays, got {type(observations)}.")
+            missing = sorted(set(self.observation_space.spaces) - set(observations))
+            if missing:
+                raise KeyError(f"The observations lack the key(s) {missing} of the Dict observation space.")
+        obs_tensor, vectorized = self.policy.obs_to_tensor(observations)
+        n_observations = len(next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor)
+        return obs_tensor, vectorized, n_observations
 
     def predict_compliance(self, observations: np.ndarray | dict[str, np.ndarray]) -> np.ndarray:
         """``theta_hat(x, u)``: the estimated probability that the human executes each recommendation.
 
         :param observations: a batch of observations
-        :return: shape (n, n_actions); with ``compliance_model="constant"`` the one ``theta_hat`` everywhere
+        :return: shape (n, n_actions): here the one constant ``theta_hat`` everywhere
         """
-        if self.compliance_net is None:
-            n_observations = _batch_size(self.policy.obs_to_tensor(observations)[0])
-            return np.full((n_observations, self.action_space.n), self.theta_hat)
-        return self._probabilities(observations)[0]
-
-    def predict_baseline(self, observations: np.ndarray | dict[str, np.ndarray]) -> np.ndarray:
-        """``p_hat(b | x)``: the estimated distribution of the human's own choice (``compliance_model="contextual"``).
-
-        :param observations: a batch of observations
-        :return: probabilities of shape (n, n_actions)
-        """
-        return self._probabilities(observations)[1]
-
-    def predict(
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """The recommendation, epsilon-greedy like DQN's (see ``DQN.predict``).
-
-        With ``compliance_model="contextual"`` the greedy recommendation is
-        ``argmax_u theta_hat(x, u) Q(x, u) + (1 - theta_hat(x, u)) B_hat(x)``, not ``argmax_a Q(x, a)``
-        (``model.policy.predict`` still gives the latter: the best action to EXECUTE).
-        """
-        if self.compliance_net is None:
-            return super().predict(observation, state, episode_start, deterministic)
-        obs_tensor, vectorized = self.policy.obs_to_tensor(observation)
-        if not deterministic and np.random.rand() < self.exploration_rate:
-            actions = np.array([self.action_space.sample() for _ in range(_batch_size(obs_tensor))])
-        else:
-            self.policy.set_training_mode(False)
-            with th.no_grad():
-                theta, baseline_probs = self.compliance_net.probabilities(obs_tensor)
-                actions = recommendation_values(self.q_net(obs_tensor), theta, baseline_probs).argmax(dim=1)
-            actions = actions.cpu().numpy()
-        actions = actions.reshape((-1, *self.action_space.shape))
-        return (actions if vectorized else actions.squeeze(axis=0)), state
+        n_observations = self._observation_tensor(observations)[2]
+        return np.full((n_observations, self.action_space.n), self.theta_hat)
 
     @property
     def theta_hat(self) -> float:
@@ -371,19 +294,30 @@ class AdherenceDQN(DQN):
         self.compliance_estimator.reset(initial_theta)
 
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
-        """Load a replay buffer saved by :meth:`save_replay_buffer` (an AdherenceReplayBuffer, not DQN's).
+        """Load a replay buffer saved by :meth:`save_replay_buffer` (an AdherenceReplayBuffer of the same spaces).
 
         :param path: Path to the pickled replay buffer.
         :param truncate_last_traj: see ``OffPolicyAlgorithm.load_replay_buffer``
+        :raises ValueError: if it is not an adherence buffer or not of this model's spaces (it is then not loaded)
         """
         previous = self.replay_buffer
         super().load_replay_buffer(path, truncate_last_traj)
-        if not isinstance(self.replay_buffer, AdherenceReplayBuffer):
-            loaded, self.replay_buffer = type(self.replay_buffer).__name__, previous
+        loaded, problem = self.replay_buffer, None
+        if not isinstance(loaded, AdherenceReplayBuffer):
+            problem = (
+                f"is a {type(loaded).__name__}, without the executed and baseline actions AdherenceDQN learns from "
+                "(a buffer saved by SB3's DQN?)"
+            )
+        else:
+            for name in ("observation_space", "action_space"):
+                if getattr(loaded, name) != getattr(self, name):
+                    problem = f"has the {name} {getattr(loaded, name)}, the model {getattr(self, name)}"
+                    break
+        if problem is not None:
+            self.replay_buffer = previous
             raise ValueError(
-                f"The replay buffer in {path!r} is a {loaded}, without the executed and baseline actions "
-                "AdherenceDQN learns from (a buffer saved by SB3's DQN?): it was not loaded. Load a buffer "
-                "saved by AdherenceDQN.save_replay_buffer, or collect new transitions."
+                f"The replay buffer in {path!r} {problem}: it was not loaded. Load a buffer saved by "
+                "save_replay_buffer of a model of the same env, or collect new transitions."
             )
 
     def _store_transition(
@@ -397,27 +331,16 @@ class AdherenceDQN(DQN):
     ) -> None:
         # The buffer checks the infos against the contract and keeps the parsed fields of this step.
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-        steps = replay_buffer.last_steps  # type: ignore[attr-defined]  (an AdherenceReplayBuffer, see _setup_model)
+        self._observe_steps(replay_buffer.last_steps, dones)  # type: ignore[attr-defined]  (see _setup_model)
+
+    def _observe_steps(self, steps: AdherenceSteps, dones: np.ndarray) -> None:
+        """Take in what the last env step showed of the human (one row per env): the compliance estimate counts it.
+
+        :param steps: the adherence fields of the step's infos
+        :param dones: which envs' episodes ended with it
+        """
         self.compliance_estimator.update(steps.recommended_actions, steps.baseline_actions, steps.executed_actions)
         self.n_finished_episodes += int(np.count_nonzero(dones))
-        # After an episode's end, next_baseline_action refers to the terminal observation, not to the reset one.
-        self._next_baseline_actions = np.where(dones, -1, steps.next_baseline_actions)
-
-    def _sample_action(
-        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
-    ) -> tuple[np.ndarray, np.ndarray]:
-        if self.exploration == "uniform" or self._next_baseline_actions is None:
-            return super()._sample_action(learning_starts, action_noise, n_envs)
-        # Epsilon-greedy as in DQN.predict (every action random before learning_starts, as in SB3), but a random
-        # recommendation is one of the n - 1 actions the human would not take anyway, where that choice is known.
-        epsilon = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
-        greedy_actions, _ = self.predict(self._last_obs, deterministic=True)
-        baseline_actions = self._next_baseline_actions
-        n_actions = int(self.action_space.n)
-        other_actions = (baseline_actions + np.random.randint(1, n_actions, size=n_envs)) % n_actions
-        random_actions = np.where(baseline_actions >= 0, other_actions, np.random.randint(n_actions, size=n_envs))
-        actions = np.where(np.random.rand(n_envs) < epsilon, random_actions, greedy_actions)
-        return actions, actions
 
     def _on_step(self) -> None:
         super()._on_step()
@@ -427,67 +350,39 @@ class AdherenceDQN(DQN):
             self.exploration_rate = max(self.exploration_final_eps, decayed)
             self.logger.record("rollout/exploration_rate", self.exploration_rate)
 
-    def _baseline_next_q_values(self, next_q_values: th.Tensor, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
-        """Value of the human's own choice at the next state, B(x'), shape (batch, 1)."""
-        if self.baseline_target == "sampled":
-            return th.gather(next_q_values, dim=1, index=replay_data.next_baseline_actions.long())
-        # Rows without probabilities hold the one-hot of the sampled action, so this is the sampled value there.
-        return (next_q_values * replay_data.next_baseline_probs).sum(dim=1, keepdim=True)
+    def _selecting_q_values(self, next_observations: PyTorchObs, next_q_values: th.Tensor) -> th.Tensor:
+        """``Q_select(x', .)``, which picks the next state's recommendation: the target network's, as in DQN."""
+        return next_q_values
 
-    def target_q_values(self, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
-        """The adherence-aware TD target of a minibatch, shape (batch, 1).
+    def target_q_values(self, replay_data: AdherenceReplayBufferSamples, theta: float | None = None) -> th.Tensor:
+        """The adherence-aware TD target of a minibatch, shape (batch, 1) (see :mod:`.targets`).
 
         :param replay_data: a minibatch from the adherence replay buffer
-        :return: ``r + gamma * (1 - done) * [theta_hat * max_a Q'(x', a) + (1 - theta_hat) * B(x')]``
+        :param theta: the compliance level; ``None``: :attr:`theta_hat`
+        :return: ``r + gamma * (1 - done) * [theta * Q_target(x', u') + (1 - theta) * B(x')]``
         """
-        if self.compliance_net is not None:
-            return self._contextual_target_q_values(replay_data)
-        theta_hat = self.theta_hat
+        theta = self.theta_hat if theta is None else theta
         with th.no_grad():
             next_q_values = self.q_net_target(replay_data.next_observations)
-            greedy_values = greedy_next_q_values(self, replay_data.next_observations, next_q_values, self.double_q)
-            next_values = theta_hat * greedy_values
-            if theta_hat < 1.0:
-                next_values = next_values + (1.0 - theta_hat) * self._baseline_next_q_values(next_q_values, replay_data)
-            return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
+            selecting_q_values = self._selecting_q_values(replay_data.next_observations, next_q_values)
+            baseline_values = baseline_next_q_values(next_q_values, replay_data, self.baseline_target)
+            next_values = adherence_next_values(next_q_values, selecting_q_values, theta, baseline_values)
+            return td_targets(replay_data, next_values, self.gamma)
 
-    def conservative_penalty(self, q_values: th.Tensor, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
-        """The conservative (CQL) penalty of a minibatch: ``mean(logsumexp_a Q(x, a) - Q(x, executed_action))``.
+    def _train_compliance(self, replay_data: AdherenceReplayBufferSamples) -> dict[str, float]:
+        """Learn about the human from a minibatch, before the Q step; returns metrics to log (none here)."""
+        return {}
 
-        It lowers the values of actions the data does not show at a state, which are otherwise never trained
-        (Kumar et al. 2020, "Conservative Q-Learning for Offline Reinforcement Learning", CQL(H)).
-
-        :param q_values: ``Q(x, .)`` of the minibatch's observations, shape (batch, n_actions)
-        :param replay_data: the minibatch
-        :return: the penalty, a scalar tensor
-        """
-        executed_q_values = th.gather(q_values, dim=1, index=replay_data.executed_actions)
-        penalty = (th.logsumexp(q_values, dim=1, keepdim=True) - executed_q_values).mean()
-        self.logger.record_mean("train/conservative_penalty", penalty.item())
-        return penalty
-
-    def _contextual_target_q_values(self, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
-        # u' is the recommendation the model would make at x' (from theta_hat and p_hat, as in predict); its value
-        # then takes B(x') from the data like the constant target. This is max_u' [...] of the module docstring
-        # when p_hat is exact, and stays unbiased with the sampled B(x') (maximizing over a sampled B would not).
-        with th.no_grad():
-            next_q_values = self.q_net_target(replay_data.next_observations)
-            theta, baseline_probs = self.compliance_net.probabilities(replay_data.next_observations)
-            # With double Q the online network picks u' and the target network values it, as in the constant case.
-            selecting_q_values = self.q_net(replay_data.next_observations) if self.double_q else next_q_values
-            values = recommendation_values(selecting_q_values, theta, baseline_probs)
-            recommended = values.argmax(dim=1, keepdim=True)
-            theta = th.gather(theta, dim=1, index=recommended)
-            next_values = theta * th.gather(next_q_values, dim=1, index=recommended) + (
-                1.0 - theta
-            ) * self._baseline_next_q_values(next_q_values, replay_data)
-            return replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_values
-
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+    def train(
+        self, gradient_steps: int, batch_size: int = 100, theta: float | None = None, conservative_weight: float = 0.0
+    ) -> None:
         """Do ``gradient_steps`` gradient steps on the adherence-aware target, Q indexed by the executed action.
 
         :param gradient_steps: number of gradient steps
         :param batch_size: minibatch size
+        :param theta: the compliance level of the target; ``None``: :attr:`theta_hat`
+            (:func:`~sb3_adherence.adherence_dqn.offline.learn_offline` passes the one the recommender will face)
+        :param conservative_weight: weight of the conservative penalty (CQL; see :mod:`.targets`); 0 online
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
@@ -496,26 +391,26 @@ class AdherenceDQN(DQN):
         compliance_metrics: list[dict[str, float]] = []
         for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            if self.compliance_net is not None:
-                compliance_metrics.append(self.compliance_net.train_step(replay_data))
-            target_q_values = self.target_q_values(replay_data)
+            compliance_metrics.append(self._train_compliance(replay_data))
+            target_q_values = self.target_q_values(replay_data, theta)
             # The value of what the human actually did, not of what was recommended.
             q_values = self.q_net(replay_data.observations)
             current_q_values = th.gather(q_values, dim=1, index=replay_data.executed_actions)
             loss = F.smooth_l1_loss(current_q_values, target_q_values)
-            if self.conservative_weight > 0.0:
-                loss = loss + self.conservative_weight * self.conservative_penalty(q_values, replay_data)
+            if conservative_weight > 0.0:
+                penalty = conservative_penalty(q_values, replay_data.executed_actions)
+                self.logger.record_mean("train/conservative_penalty", penalty.item())
+                loss = loss + conservative_weight * penalty
             losses.append(gradient_step(self, loss))
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", np.mean(losses))
-        self.logger.record("train/theta_hat", self.theta_hat)
-        for key in ("compliance_log_loss", "compliance_brier", "informative_fraction", "baseline_log_loss"):
-            # Calibration of theta_hat on the informative transitions of the batches, before each step.
+        self.logger.record("train/theta_hat", self.theta_hat if theta is None else theta)
+        for key in dict.fromkeys(key for metrics in compliance_metrics for key in metrics):
+            # Means over the batches, each measured before its step (a key may be missing from some batches).
             values = [metrics[key] for metrics in compliance_metrics if key in metrics]
-            if values:
-                self.logger.record(f"train/{key}", np.mean(values))
+            self.logger.record(f"train/{key}", np.mean(values))
 
     def dump_logs(self) -> None:
         """Write the adherence scalars (``adherence/...``) along with SB3's rollout and train scalars."""
@@ -543,7 +438,6 @@ class AdherenceDQN(DQN):
         """
         if reset_num_timesteps:
             self.n_finished_episodes = 0
-            self._next_baseline_actions = None  # the env is reset
         final_timesteps = total_timesteps + (0 if reset_num_timesteps else self.num_timesteps)
         if final_timesteps <= self.learning_starts:
             warnings.warn(
@@ -559,19 +453,3 @@ class AdherenceDQN(DQN):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
-
-    def learn_offline(
-        self: SelfAdherenceDQN, dataset: OfflineDataset, gradient_steps: int, **kwargs: Any
-    ) -> SelfAdherenceDQN:
-        """Train on recorded drives of the driver alone, with no env interaction.
-
-        See :func:`~sb3_adherence.adherence_dqn.offline.learn_offline` for the parameters.
-
-        :param dataset: the recorded drives
-        :param gradient_steps: number of gradient steps
-        :param kwargs: keyword arguments of :func:`sb3_adherence.adherence_dqn.offline.learn_offline`
-        :return: the trained model
-        """
-        from sb3_adherence.adherence_dqn.offline import learn_offline
-
-        return learn_offline(self, dataset, gradient_steps, **kwargs)

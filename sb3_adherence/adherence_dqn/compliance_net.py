@@ -1,6 +1,7 @@
-"""What AdherenceDQN learns about the human: theta_hat(x, u) and the human's own choice p_hat(b | x).
+"""What ContextualAdherenceDQN learns about the human: theta_hat(x, u) and the human's own choice p_hat(b | x).
 
-With ``compliance_model="contextual"`` AdherenceDQN trains a :class:`ComplianceNet` on its replay buffer:
+:class:`~sb3_adherence.adherence_dqn.contextual.ContextualAdherenceDQN` trains a :class:`ComplianceNet` on its
+replay buffer:
 
 - ``theta_hat(x, u)``, the probability that the human executes recommendation ``u`` in state ``x``, from the
   informative transitions (``recommended != baseline``), where ``executed == recommended`` exactly when the
@@ -9,7 +10,7 @@ With ``compliance_model="contextual"`` AdherenceDQN trains a :class:`ComplianceN
   carries for its next state (``next_baseline_probs``; the one-hot of ``next_baseline_action`` when the env gives
   no probabilities), so that the recommendation can be made from the observation alone.
 
-Both feed :func:`recommendation_values`, the value of recommending ``u``::
+Both feed :func:`~sb3_adherence.adherence_dqn.targets.recommendation_values`, the value of recommending ``u``::
 
     theta_hat(x, u) * Q(x, u) + (1 - theta_hat(x, u)) * B_hat(x),   B_hat(x) = sum_b p_hat(b | x) * Q(x, b)
 """
@@ -28,24 +29,11 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
+from sb3_adherence.adherence_dqn.checks import check_net_arch
 from sb3_adherence.contract import check_discrete_action_space, check_theta
-
-COMPLIANCE_MODELS = ("constant", "contextual")
 
 #: ``initial_theta`` is clipped to this distance from 0 and 1, where its logit would be infinite.
 INITIAL_THETA_MARGIN = 1e-3
-
-
-def recommendation_values(q_values: th.Tensor, theta: th.Tensor, baseline_probs: th.Tensor) -> th.Tensor:
-    """The value of recommending each action: ``theta * Q + (1 - theta) * B``, shape (batch, n_actions).
-
-    :param q_values: ``Q(x, a)`` of the executed action, shape (batch, n_actions)
-    :param theta: probability of executing each recommendation, shape (batch, n_actions)
-    :param baseline_probs: the human's own action distribution, shape (batch, n_actions)
-    :return: the values; their argmax is the best recommendation
-    """
-    baseline_values = (baseline_probs * q_values).sum(dim=1, keepdim=True)
-    return theta * q_values + (1.0 - theta) * baseline_values
 
 
 class ComplianceNet(BaseModel):
@@ -61,7 +49,7 @@ class ComplianceNet(BaseModel):
     :param net_arch: hidden layer sizes of each head
     :param activation_fn: activation function
     :param initial_theta: the compliance estimate before training
-    :param features_extractor_class: features extractor (AdherenceDQN passes its policy's)
+    :param features_extractor_class: features extractor (ContextualAdherenceDQN passes its policy's)
     :param features_extractor_kwargs: keyword arguments of the features extractor
     :param normalize_images: whether to divide image observations by 255
     :param optimizer_class: optimizer class
@@ -92,7 +80,7 @@ class ComplianceNet(BaseModel):
             optimizer_kwargs=optimizer_kwargs,
         )
         n_actions = check_discrete_action_space(action_space)
-        net_arch = [64, 64] if net_arch is None else net_arch
+        net_arch = [64, 64] if net_arch is None else check_net_arch(net_arch, "net_arch")
         theta = min(max(check_theta(initial_theta, "initial_theta"), INITIAL_THETA_MARGIN), 1 - INITIAL_THETA_MARGIN)
         self.features_extractor = self.make_features_extractor()
         features_dim = self.features_extractor.features_dim

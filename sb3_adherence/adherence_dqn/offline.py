@@ -2,20 +2,20 @@
 
 A recorded drive of the driver alone still trains ``Q(x, executed action)``: every executed action is the
 human's own choice, and the adherence-aware target needs no more than the executed action, the reward, the next
-observation and the human's own choice there (see :mod:`.adherence_dqn`). The compliance level the
+observation and the human's own choice there (see :mod:`.targets`). The compliance level the
 recommender will face is not in such data; the user gives it.
 
 - :func:`record_driver_drives` records such drives from any env that follows the info contract
   (:mod:`sb3_adherence.contract`) and whose human ignores recommendations (``theta = 0``);
 - :class:`OfflineDataset` holds them, checks them and saves them as an ``.npz`` file;
-- :func:`learn_offline` (also :meth:`AdherenceDQN.learn_offline <sb3_adherence.AdherenceDQN.learn_offline>`)
-  puts them in the model's replay buffer and runs the model's own ``train()``, with no env interaction.
+- :func:`learn_offline` puts them in the model's replay buffer and runs the model's own ``train()`` with the
+  given theta and conservative weight, with no env interaction.
 
 The driver never takes some actions in some situations (the paper's driver never changes lanes above its
 congestion speed): their Q-values get no data, and the ``max`` of the target and the greedy recommendation read
 them anyway. ``learn_offline(..., conservative_weight=alpha)`` adds the conservative penalty of CQL
-(:meth:`AdherenceDQN.conservative_penalty <sb3_adherence.AdherenceDQN.conservative_penalty>`), which pushes those
-values below the ones the data supports.
+(:func:`~sb3_adherence.adherence_dqn.targets.conservative_penalty`), which pushes those values below the ones the
+data supports.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
 from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBuffer
+from sb3_adherence.adherence_dqn.contextual import ContextualAdherenceDQN
 from sb3_adherence.contract import (
     PROBS_SUM_ATOL,
     check_baseline_probs,
@@ -380,8 +381,8 @@ def learn_offline(
         nothing about it). ``None`` uses the model's fixed ``theta``; a model that estimates theta online needs it.
         It applies to these gradient steps only; the model's ``theta`` is unchanged afterwards.
     :param conservative_weight: weight ``alpha >= 0`` of the conservative penalty
-        (:meth:`~sb3_adherence.AdherenceDQN.conservative_penalty`) against the extrapolation to actions the driver
-        never takes in a situation; 0 (default) is the plain adherence-aware target
+        (:func:`~sb3_adherence.adherence_dqn.targets.conservative_penalty`) against the extrapolation to actions the
+        driver never takes in a situation; 0 (default) is the plain adherence-aware target
     :param batch_size: minibatch size (default: the model's ``batch_size``)
     :param log_interval: write the logs (``train/...``, ``offline/...``) every this many gradient steps,
         at step ``model._n_updates``
@@ -395,10 +396,10 @@ def learn_offline(
             f"learn_offline trains an AdherenceDQN, got {type(model).__name__}: a Q indexed by the recommendation "
             "learns nothing about recommendations from drives without any."
         )
-    if model.compliance_net is not None:
+    if isinstance(model, ContextualAdherenceDQN):
         raise ValueError(
-            "learn_offline needs compliance_model='constant': a contextual model learns theta(x, u) from steps where "
-            "a recommendation differed from the human's own choice, and the recorded drives have none."
+            "learn_offline needs an AdherenceDQN with one constant theta: a ContextualAdherenceDQN learns theta(x, u) "
+            "from steps where a recommendation differed from the human's own choice, and the recorded drives have none."
         )
     if theta is None:
         if model.theta is None:
@@ -412,6 +413,7 @@ def learn_offline(
         raise ValueError(f"gradient_steps must be at least 1, got {gradient_steps}.")
     if conservative_weight < 0:
         raise ValueError(f"conservative_weight must be >= 0, got {conservative_weight}.")
+    conservative_weight = float(conservative_weight)
     if log_interval < 1:
         raise ValueError(f"log_interval must be at least 1, got {log_interval}.")
     if not isinstance(model.observation_space, spaces.Box):
@@ -423,26 +425,20 @@ def learn_offline(
     batch_size = model.batch_size if batch_size is None else batch_size
     if not model._custom_logger:  # as in learn(): a logger given by set_logger is kept
         model._logger = configure_logger(model.verbose, model.tensorboard_log, tb_log_name, reset_num_timesteps=True)
-    saved_theta, saved_weight = model.theta, model.conservative_weight
-    model.theta, model.conservative_weight = theta, float(conservative_weight)
     target_interval = max(model.target_update_interval, 1)
-    try:
-        done = 0
-        while done < gradient_steps:
-            # Train up to the next target-network copy, log dump or the end, whichever comes first.
-            chunk = min(target_interval - done % target_interval, log_interval - done % log_interval,
-                        gradient_steps - done)
-            model.train(gradient_steps=chunk, batch_size=batch_size)
-            done += chunk
-            if done % target_interval == 0:
-                polyak_update(model.q_net.parameters(), model.q_net_target.parameters(), model.tau)
-                polyak_update(model.batch_norm_stats, model.batch_norm_stats_target, 1.0)
-            if done % log_interval == 0 or done == gradient_steps:
-                model.logger.record("offline/gradient_steps", done)
-                model.logger.record("offline/theta", theta)
-                model.logger.record("offline/conservative_weight", float(conservative_weight))
-                model.logger.record("offline/transitions", len(dataset))
-                model.logger.dump(step=model._n_updates)
-    finally:
-        model.theta, model.conservative_weight = saved_theta, saved_weight
+    done = 0
+    while done < gradient_steps:
+        # Train up to the next target-network copy, log dump or the end, whichever comes first.
+        chunk = min(target_interval - done % target_interval, log_interval - done % log_interval, gradient_steps - done)
+        model.train(chunk, batch_size, theta=theta, conservative_weight=conservative_weight)
+        done += chunk
+        if done % target_interval == 0:
+            polyak_update(model.q_net.parameters(), model.q_net_target.parameters(), model.tau)
+            polyak_update(model.batch_norm_stats, model.batch_norm_stats_target, 1.0)
+        if done % log_interval == 0 or done == gradient_steps:
+            model.logger.record("offline/gradient_steps", done)
+            model.logger.record("offline/theta", theta)
+            model.logger.record("offline/conservative_weight", conservative_weight)
+            model.logger.record("offline/transitions", len(dataset))
+            model.logger.dump(step=model._n_updates)
     return model

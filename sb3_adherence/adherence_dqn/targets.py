@@ -1,37 +1,135 @@
-"""The double-Q target (van Hasselt, Guez, Silver, "Deep Reinforcement Learning with Double Q-learning", AAAI 2016).
+"""The adherence-aware TD target and the gradient step: the algorithm's math in one place.
 
-DQN's target takes the value of the next state as ``max_a Q_target(x', a)``: the same noisy estimates pick the
-action and value it, so the target is biased upwards. Double Q picks with the online network and values with the
-target network::
+The human executes the recommendation with probability theta, otherwise its own (baseline) choice b. Q is learnt
+on the EXECUTED action, and the value of the next state mixes the two things the human may do there
+(Faros et al. 2023; Sun, Bang, Malikopoulos 2025)::
 
-    y = r + gamma * (1 - done) * Q_target(x', argmax_a Q(x', a))
+    y = r + gamma * (1 - done) * [theta * Q_target(x', u') + (1 - theta) * B(x')]
+    u' = argmax_u Q_select(x', u)              Q_select = Q_target (DQN); the online Q with double Q
+    B(x') = Q_target(x', b')                   baseline_target="sampled": the human's recorded next choice b'
+          = sum_b p_b(b | x') * Q_target(x', b) baseline_target="expected": its expectation, lower variance
 
-:class:`DoubleDQN` is SB3's DQN with this target, the regular-DQN counterpart of ``AdherenceDQN(double_q=True)``,
-so that the two can be compared with the same change to both.
+    loss = Huber(Q(x, executed), y) + alpha * mean(logsumexp_a Q(x, a) - Q(x, executed))   (alpha: CQL, offline)
+
+With a contextual compliance theta_hat(x, u) and the human's own distribution p_hat(b | x) (learnt by
+:class:`~.contextual.ContextualAdherenceDQN`), the value of recommending u is :func:`recommendation_values`::
+
+    V(x, u) = theta_hat(x, u) * Q(x, u) + (1 - theta_hat(x, u)) * sum_b p_hat(b | x) * Q(x, b)
+    y = r + gamma * (1 - done) * [theta_hat(x', u') * Q_target(x', u') + (1 - theta_hat(x', u')) * B(x')]
+    u' = argmax_u V(x', u), V computed with Q_select
+
+Acting greedily: with a constant theta the best recommendation is ``argmax_a Q(x, a)`` (recommending a is worth
+``theta * Q(x, a) + (1 - theta) * B(x)``); with a contextual one it is ``argmax_u V(x, u)``.
 """
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
-from torch.nn import functional as F
+
+from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
+
+#: How the human's own choice at the next state enters the target (``None``: expected where the env gives
+#: probabilities, sampled where it does not).
+BASELINE_TARGETS = ("sampled", "expected")
+
+ArrayOrTensor = TypeVar("ArrayOrTensor", np.ndarray, th.Tensor)
 
 
-def greedy_next_q_values(
-    model: DQN, next_observations: th.Tensor, next_q_values: th.Tensor, double_q: bool
-) -> th.Tensor:
-    """The value of acting greedily at the next state, shape (batch, 1).
+def recommendation_values(
+    q_values: ArrayOrTensor, theta: float | ArrayOrTensor, baseline_probs: ArrayOrTensor
+) -> ArrayOrTensor:
+    """The value of recommending each action: ``theta * Q + (1 - theta) * B``, numpy arrays or torch tensors.
 
-    :param model: the DQN whose online network picks the action (``double_q``)
-    :param next_observations: the minibatch's next observations
-    :param next_q_values: ``Q_target(x', .)``, shape (batch, n_actions)
-    :param double_q: ``Q_target(x', argmax_a Q(x', a))`` if True, else ``max_a Q_target(x', a)``
+    ``B = sum_b p_b(b) * Q(b)`` is the value of the human's own choice; whether the human complies is independent
+    of what its own choice would have been.
+
+    :param q_values: ``Q(x, a)``, the value of EXECUTING ``a``, shape (batch, n_actions)
+    :param theta: probability of executing each recommendation: a number or shape (batch, n_actions)
+    :param baseline_probs: the human's own action distribution, shape (batch, n_actions)
+    :return: the values, shape (batch, n_actions); their argmax is the best recommendation
     """
-    if not double_q:
-        return next_q_values.max(dim=1, keepdim=True).values
-    greedy_actions = model.q_net(next_observations).argmax(dim=1, keepdim=True)
-    return th.gather(next_q_values, dim=1, index=greedy_actions)
+    baseline_values = (baseline_probs * q_values).sum(1, keepdims=True)
+    return theta * q_values + (1.0 - theta) * baseline_values
+
+
+def baseline_next_q_values(
+    next_q_values: th.Tensor, replay_data: AdherenceReplayBufferSamples, baseline_target: str | None
+) -> th.Tensor:
+    """B(x'), the value of the human's own choice at the next state, shape (batch, 1).
+
+    :param next_q_values: ``Q_target(x', .)``, shape (batch, n_actions)
+    :param replay_data: the minibatch
+    :param baseline_target: ``"sampled"``, ``"expected"`` or ``None`` (see :data:`BASELINE_TARGETS`)
+    """
+    if baseline_target == "sampled":
+        return th.gather(next_q_values, dim=1, index=replay_data.next_baseline_actions.long())
+    # Rows without probabilities hold the one-hot of the sampled action, so this is the sampled value there.
+    return (next_q_values * replay_data.next_baseline_probs).sum(dim=1, keepdim=True)
+
+
+def td_targets(replay_data: AdherenceReplayBufferSamples, next_values: th.Tensor, gamma: float) -> th.Tensor:
+    """``r + gamma * (1 - done) * next_values``, shape (batch, 1)."""
+    return replay_data.rewards + (1 - replay_data.dones) * gamma * next_values
+
+
+def adherence_next_values(
+    next_q_values: th.Tensor, selecting_q_values: th.Tensor, theta: float, baseline_values: th.Tensor
+) -> th.Tensor:
+    """``theta * Q_target(x', u') + (1 - theta) * B(x')`` with ``u' = argmax_u Q_select(x', u)``, shape (batch, 1).
+
+    :param next_q_values: ``Q_target(x', .)``
+    :param selecting_q_values: ``Q_select(x', .)``, which picks ``u'`` (``next_q_values`` itself for DQN's max)
+    :param theta: the constant compliance level
+    :param baseline_values: B(x'), from :func:`baseline_next_q_values`
+    """
+    greedy_actions = selecting_q_values.argmax(dim=1, keepdim=True)
+    next_values = theta * th.gather(next_q_values, dim=1, index=greedy_actions)
+    if theta < 1.0:
+        next_values = next_values + (1.0 - theta) * baseline_values
+    return next_values
+
+
+def contextual_next_values(
+    next_q_values: th.Tensor,
+    selecting_q_values: th.Tensor,
+    theta: th.Tensor,
+    baseline_probs: th.Tensor,
+    baseline_values: th.Tensor,
+) -> th.Tensor:
+    """``theta(x', u') Q_target(x', u') + (1 - theta(x', u')) B(x')``, ``u' = argmax_u V(x', u)``, shape (batch, 1).
+
+    ``u'`` is the recommendation the model would make at x' (:func:`recommendation_values` of ``Q_select`` with
+    theta_hat and p_hat); its value then takes B(x') from the data like the constant target. This is the module's
+    ``max_u V`` when p_hat is exact, and stays unbiased with the sampled B(x') (maximizing over a sampled B would
+    not).
+
+    :param next_q_values: ``Q_target(x', .)``
+    :param selecting_q_values: ``Q_select(x', .)``
+    :param theta: ``theta_hat(x', .)``, shape (batch, n_actions)
+    :param baseline_probs: ``p_hat(. | x')``, shape (batch, n_actions)
+    :param baseline_values: B(x'), from :func:`baseline_next_q_values`
+    """
+    recommended = recommendation_values(selecting_q_values, theta, baseline_probs).argmax(dim=1, keepdim=True)
+    theta = th.gather(theta, dim=1, index=recommended)
+    return theta * th.gather(next_q_values, dim=1, index=recommended) + (1.0 - theta) * baseline_values
+
+
+def conservative_penalty(q_values: th.Tensor, executed_actions: th.Tensor) -> th.Tensor:
+    """The conservative (CQL) penalty of a minibatch: ``mean(logsumexp_a Q(x, a) - Q(x, executed_action))``.
+
+    It lowers the values of actions the data does not show at a state, which are otherwise never trained
+    (Kumar et al. 2020, "Conservative Q-Learning for Offline Reinforcement Learning", CQL(H)).
+
+    :param q_values: ``Q(x, .)`` of the minibatch's observations, shape (batch, n_actions)
+    :param executed_actions: the executed actions, shape (batch, 1)
+    :return: the penalty, a scalar tensor
+    """
+    executed_q_values = th.gather(q_values, dim=1, index=executed_actions)
+    return (th.logsumexp(q_values, dim=1, keepdim=True) - executed_q_values).mean()
 
 
 def gradient_step(model: DQN, loss: th.Tensor) -> float:
@@ -41,32 +139,3 @@ def gradient_step(model: DQN, loss: th.Tensor) -> float:
     th.nn.utils.clip_grad_norm_(model.policy.parameters(), model.max_grad_norm)
     model.policy.optimizer.step()
     return loss.item()
-
-
-class DoubleDQN(DQN):
-    """SB3's DQN with the double-Q target; every parameter is DQN's, with the same meaning (see ``DQN``)."""
-
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """Do ``gradient_steps`` gradient steps on the double-Q target.
-
-        :param gradient_steps: number of gradient steps
-        :param batch_size: minibatch size
-        """
-        self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
-
-        losses = []
-        for _ in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            # gamma ** n with n-step replay (DQN's n_steps), gamma otherwise.
-            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
-            with th.no_grad():
-                next_q_values = self.q_net_target(replay_data.next_observations)
-                next_values = greedy_next_q_values(self, replay_data.next_observations, next_q_values, double_q=True)
-                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_values
-            q_values = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
-            losses.append(gradient_step(self, F.smooth_l1_loss(q_values, target_q_values)))
-
-        self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/loss", np.mean(losses))

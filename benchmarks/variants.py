@@ -1,0 +1,174 @@
+"""The algorithm variants tried by ``algorithm_variants.py``, which its pre-registered selection did not choose.
+
+- :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``) and informative exploration
+  (``exploration="informative"``);
+- :class:`DoubleDQN`: SB3's DQN with the double-Q target, the regular-DQN counterpart of ``double_q``;
+- :func:`algorithm_class`: the class a benchmark method's overrides name.
+
+Double Q (van Hasselt, Guez, Silver, "Deep Reinforcement Learning with Double Q-learning", AAAI 2016): DQN's
+target values the next state as ``max_a Q_target(x', a)``, so the same noisy estimates pick the action and value
+it and the target is biased upwards. Double Q picks with the online network and values with the target network::
+
+    y = r + gamma * (1 - done) * Q_target(x', argmax_a Q(x', a))
+
+In AdherenceDQN's target (:mod:`sb3_adherence.adherence_dqn.targets`) this is ``Q_select = Q``, the online network.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import DQN
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs
+from stable_baselines3.dqn.policies import DQNPolicy
+from torch.nn import functional as F
+
+from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
+from sb3_adherence.adherence_dqn.checks import check_bool
+from sb3_adherence.adherence_dqn.targets import gradient_step
+from sb3_adherence.contract import AdherenceSteps
+
+EXPLORATIONS = ("uniform", "informative")
+
+
+class AdherenceDQNVariant(AdherenceDQN):
+    """AdherenceDQN with the options the selection did not choose; every other parameter is AdherenceDQN's.
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param double_q: pick the next state's recommendation with the online network and value it with the target
+        network (double Q) instead of ``max_a Q_target(x', a)``; :class:`DoubleDQN` is the same change to DQN
+    :param exploration: how an exploratory recommendation is drawn while collecting experience:
+        ``"uniform"`` (DQN's epsilon-greedy) or ``"informative"``: uniformly among the actions other than the
+        human's own choice at that step (the last step's ``next_baseline_action``; uniform at an episode's first
+        step, where it is not known yet). Recommending the human's own choice teaches nothing about the
+        compliance level, and the human executes it anyway.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    :param kwargs: the keyword arguments of :class:`~sb3_adherence.AdherenceDQN`
+    """
+
+    def __init__(
+        self,
+        policy: str | type[DQNPolicy],
+        env: GymEnv | str,
+        *,
+        double_q: bool = False,
+        exploration: str = "uniform",
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if exploration not in EXPLORATIONS:
+            raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {exploration!r}.")
+        double_q = check_bool(double_q, "double_q")
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)
+        self.double_q = double_q
+        self.exploration = exploration
+        # The human's own choice at each env's current observation, -1 where unknown (informative exploration).
+        self._next_baseline_actions: np.ndarray | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    def _excluded_save_params(self) -> list[str]:
+        # Belongs to the env's current step, not to the model.
+        return [*super()._excluded_save_params(), "_next_baseline_actions"]
+
+    def _selecting_q_values(self, next_observations: PyTorchObs, next_q_values: th.Tensor) -> th.Tensor:
+        return self.q_net(next_observations) if self.double_q else next_q_values
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, Any]:
+        if reset_num_timesteps:
+            self._next_baseline_actions = None  # the env is reset
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    def _observe_steps(self, steps: AdherenceSteps, dones: np.ndarray) -> None:
+        super()._observe_steps(steps, dones)
+        # After an episode's end, next_baseline_action refers to the terminal observation, not to the reset one.
+        self._next_baseline_actions = np.where(dones, -1, steps.next_baseline_actions)
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if self.exploration == "uniform" or self._next_baseline_actions is None:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        # Epsilon-greedy as in DQN.predict (every action random before learning_starts, as in SB3), but a random
+        # recommendation is one of the n - 1 actions the human would not take anyway, where that choice is known.
+        epsilon = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
+        greedy_actions, _ = self.predict(self._last_obs, deterministic=True)
+        baseline_actions = self._next_baseline_actions
+        n_actions = int(self.action_space.n)
+        other_actions = (baseline_actions + np.random.randint(1, n_actions, size=n_envs)) % n_actions
+        random_actions = np.where(baseline_actions >= 0, other_actions, np.random.randint(n_actions, size=n_envs))
+        actions = np.where(np.random.rand(n_envs) < epsilon, random_actions, greedy_actions)
+        return actions, actions
+
+
+class DoubleDQN(DQN):
+    """SB3's DQN with the double-Q target; every parameter is DQN's, with the same meaning (see ``DQN``)."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """Do ``gradient_steps`` gradient steps on the double-Q target.
+
+        :param gradient_steps: number of gradient steps
+        :param batch_size: minibatch size
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+
+        losses = []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # gamma ** n with n-step replay (DQN's n_steps), gamma otherwise.
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            with th.no_grad():
+                greedy_actions = self.q_net(replay_data.next_observations).argmax(dim=1, keepdim=True)
+                next_values = th.gather(self.q_net_target(replay_data.next_observations), dim=1, index=greedy_actions)
+                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_values
+            q_values = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
+            losses.append(gradient_step(self, F.smooth_l1_loss(q_values, target_q_values)))
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))
+
+
+def algorithm_class(algo: str, kwargs: dict[str, Any]) -> type[DQN]:
+    """The class of a benchmark method's algorithm; pops from ``kwargs`` the keys that chose it.
+
+    The benchmarks' methods (``paper_table.METHODS``) name their options by the keys they had when they were
+    arguments of AdherenceDQN itself: ``("double_q", True)``, ``("exploration", "informative")``,
+    ``("compliance_model", "contextual")`` (and ``compliance_model_kwargs`` in ``compliance_drift.py``). Those
+    overrides are hashed into the fingerprints of the committed run cache (``benchmarks/results/runs/``), so they
+    keep their names and this function maps them to the classes that now hold the options.
+
+    :param algo: ``"dqn"`` or ``"adherence_dqn"`` (a method's ``algo``)
+    :param kwargs: the run's algorithm keyword arguments; ``double_q`` of ``dqn``, ``compliance_model`` and
+        ``compliance_model_kwargs`` are popped (the latter becomes ``compliance_net_kwargs``)
+    :return: DQN or DoubleDQN for ``dqn``; AdherenceDQN, AdherenceDQNVariant or ContextualAdherenceDQN otherwise
+    """
+    if algo == "dqn":
+        return DoubleDQN if check_bool(kwargs.pop("double_q", False), "double_q") else DQN
+    if algo != "adherence_dqn":
+        raise ValueError(f"algo must be 'dqn' or 'adherence_dqn', got {algo!r}.")
+    compliance_model = kwargs.pop("compliance_model", "constant")
+    net_kwargs = kwargs.pop("compliance_model_kwargs", None)
+    variant_options = sorted({"double_q", "exploration"} & set(kwargs))
+    if compliance_model == "contextual":
+        if variant_options:
+            raise ValueError(f"{variant_options} are options of AdherenceDQNVariant, not of ContextualAdherenceDQN.")
+        if net_kwargs is not None:
+            kwargs["compliance_net_kwargs"] = net_kwargs
+        return ContextualAdherenceDQN
+    if compliance_model != "constant":
+        raise ValueError(f"compliance_model must be 'constant' or 'contextual', got {compliance_model!r}.")
+    if net_kwargs is not None:
+        raise ValueError("compliance_model_kwargs configure the contextual model: add compliance_model='contextual'.")
+    return AdherenceDQNVariant if variant_options else AdherenceDQN
