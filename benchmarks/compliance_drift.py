@@ -24,7 +24,8 @@ from benchmarks.runner import stats
 from benchmarks.runner.cli import count
 from benchmarks.runner.paths import RESULTS
 from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
-from sb3_adherence import AdherenceDQN, DriftingCompliance, linear_drift
+from benchmarks.variants import algorithm_class
+from sb3_adherence import DriftingCompliance, linear_drift
 from tests.mdps import LANE_GAMMA, lane_env  # the test suite's lane MDP, imported from the repository root
 
 THETA_BEFORE, THETA_AFTER = 0.8, 0.3
@@ -80,7 +81,8 @@ def run(job: tuple[str, int, argparse.Namespace]) -> pd.DataFrame:
     kwargs = {**TRAINING, **METHODS[method]}
     if kwargs.get("compliance_model") == "contextual":
         kwargs["compliance_model_kwargs"] = {"net_arch": [32]}
-    model = AdherenceDQN("MlpPolicy", lane_env(DriftingCompliance(schedule)), seed=seed, device="cpu", **kwargs)
+    algorithm = algorithm_class("adherence_dqn", kwargs)
+    model = algorithm("MlpPolicy", lane_env(DriftingCompliance(schedule)), seed=seed, device="cpu", **kwargs)
     callback = TrackingCallback(schedule, args.every)
     model.learn(args.steps, callback=callback)
     return pd.DataFrame(callback.rows).assign(method=method, seed=seed)

@@ -34,9 +34,9 @@ from benchmarks.runner.models import DriverDistribution, build_model, greedy_pol
 from benchmarks.runner.paths import RESULTS
 from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
 from benchmarks.runner.specs import RunSpec
+from sb3_adherence.adherence_dqn.targets import recommendation_values
 from sb3_adherence.envs.lane_change.human import contextual_theta
 from sb3_adherence.evaluation import run_episodes
-from sb3_adherence.tabular import recommendation_values
 
 
 def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:
@@ -56,7 +56,7 @@ def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:
         q_values = model.q_net(tensor).detach().cpu().numpy()
         n_actions = q_values.shape[1]
         theta = contextual_theta(np.repeat(observation[None], n_actions, 0), np.arange(n_actions), config)[None]
-        values = recommendation_values(q_values, env.probs[None], theta)[0]
+        values = recommendation_values(q_values, theta, env.probs[None])[0]
         constant_rule, best = int(np.argmax(q_values[0])), int(np.argmax(values))
         chosen = act(observation)
         records.append({

@@ -13,7 +13,7 @@ from benchmarks.adherence_map import map_specs
 from benchmarks.runner import stats
 from benchmarks.runner.cache import inputs_fingerprint
 from benchmarks.runner.models import build_model
-from sb3_adherence import AdherenceDQN, DoubleDQN
+from benchmarks.variants import AdherenceDQNVariant, DoubleDQN
 
 
 def test_selection_reuses_the_maps_runs_of_the_plain_pair_and_runs_the_variants_apart():
@@ -60,7 +60,7 @@ def test_each_variant_builds_the_model_it_names():
     regular_double = build_model(specs["regular_dqn_double"])[0]
     assert type(regular_double) is DoubleDQN
     adherence_double = build_model(specs["adherence_dqn_double"])[0]
-    assert isinstance(adherence_double, AdherenceDQN) and adherence_double.double_q
+    assert type(adherence_double) is AdherenceDQNVariant and adherence_double.double_q
     informative = build_model(specs["adherence_dqn_informative_exploration"])[0]
     assert informative.exploration == "informative" and not informative.double_q
 
