@@ -70,7 +70,7 @@ def training_speed(zoo_file: str, train_steps: int) -> float:
     import torch as th
 
     from sb3_adherence import AdherenceDQN
-    from sb3_adherence.evaluation import read_zoo_hyperparameters
+    from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
     th.set_num_threads(1)
     kwargs, env_kwargs, _ = read_zoo_hyperparameters(zoo_file, "LaneChange-v0")

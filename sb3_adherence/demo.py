@@ -17,7 +17,8 @@ import numpy as np
 
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.callbacks import EpisodeMetricsCallback, ProgressLineCallback
-from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes
+from sb3_adherence.evaluation import run_driver_alone, run_episodes
+from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
 ENV_ID = "LaneChange-v0"
 ACTION_NAMES = ("left", "keep", "right")

@@ -13,8 +13,8 @@ of the command line unchanged::
 ``train`` checks the hyperparameter file before rl_zoo3 uses it (:class:`CheckedExperimentManager`): an empty file,
 ``learning_rate: fast``, ``double_q: "no"`` or a misspelt key stop it with one line naming the file, the key and what
 to write, not a traceback from inside rl_zoo3. The Python expressions of the file (``policy_kwargs`` and the others of
-:data:`~sb3_adherence.evaluation.EXPRESSION_KEYS`) are read by
-:func:`~sb3_adherence.evaluation.evaluate_zoo_expression`, which runs no code; rl_zoo3 would ``eval`` them.
+:data:`~sb3_adherence.zoo_config.EXPRESSION_KEYS`) are read by
+:func:`~sb3_adherence.zoo_config.evaluate_zoo_expression`, which runs no code; rl_zoo3 would ``eval`` them.
 The classes a file names (``callback``, ``env_wrapper``, ...) are imported, as rl_zoo3 imports them, and must be of
 their kind (a ``callback`` a ``BaseCallback``). A ``-conf`` Python file (``.py``) is code and runs as such.
 
@@ -51,8 +51,8 @@ from rl_zoo3.train import train
 from rl_zoo3.utils import ALGOS
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
-from sb3_adherence.evaluation import ZooConfigError, check_zoo_hyperparameters, read_zoo_file
 from sb3_adherence.hyperparams import convert_adherence_dqn_params, sample_adherence_dqn_params
+from sb3_adherence.zoo_config import ZooConfigError, check_zoo_hyperparameters, read_zoo_file
 
 ALGO_NAME = "adherence_dqn"
 PROG = "python -m sb3_adherence.zoo"

@@ -25,8 +25,8 @@ from timeouts import BENCHMARK_TIMEOUT_S
 
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.callbacks import EpisodeMetricsCallback
-from sb3_adherence.evaluation import read_zoo_hyperparameters
 from sb3_adherence.hyperparams import convert_adherence_dqn_params, sample_adherence_dqn_params
+from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
 TESTS_DIR = Path(__file__).resolve().parent
 CONFIGS_DIR = TESTS_DIR.parent / "zoo_configs"

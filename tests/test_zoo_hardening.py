@@ -18,7 +18,7 @@ from rl_zoo3.utils import ALGOS
 from stable_baselines3 import DQN
 
 from sb3_adherence import AdherenceDQN
-from sb3_adherence.evaluation import (
+from sb3_adherence.zoo_config import (
     EXPRESSION_KEYS,
     ZooConfigError,
     check_zoo_hyperparameters,

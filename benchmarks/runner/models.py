@@ -20,12 +20,19 @@ from sb3_adherence.contract import (
     NEXT_BASELINE_PROBS,
     RECOMMENDED_ACTION,
 )
-from sb3_adherence.evaluation import read_zoo_hyperparameters, run_driver_alone, run_episodes
+from sb3_adherence.evaluation import run_driver_alone, run_episodes
+from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
 
 def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
     """The algorithm kwargs, env kwargs and ``n_timesteps`` of ``zoo_configs/<zoo_set>/<algo>.yml``."""
-    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), ENV_ID)
+    from stable_baselines3 import DQN
+
+    from sb3_adherence import AdherenceDQN
+
+    # Each file is checked against the arguments of its own algorithm (a dqn.yml with an AdherenceDQN key fails).
+    algo_class = DQN if algo == "dqn" else AdherenceDQN
+    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), ENV_ID, algo_class)
 
 
 def make_env(theta: float, env_kwargs: dict[str, Any]) -> gym.Env:
