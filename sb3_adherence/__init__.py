@@ -14,8 +14,9 @@ from sb3_adherence.adherence_dqn.buffers import (
 )
 from sb3_adherence.adherence_dqn.compliance_net import ComplianceNet
 from sb3_adherence.adherence_dqn.contextual import ContextualAdherenceDQN
+from sb3_adherence.adherence_dqn.dataset import OfflineDataset, OfflineDatasetError
 from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
-from sb3_adherence.adherence_dqn.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
+from sb3_adherence.adherence_dqn.offline import learn_offline, record_driver_drives
 from sb3_adherence.contract import AdherenceInfoError
 from sb3_adherence.human.compliance import (
     ConstantCompliance,

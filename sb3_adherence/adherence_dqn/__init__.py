@@ -6,7 +6,8 @@
 - :mod:`.buffers`: the replay buffers that store recommended, baseline and executed actions;
 - :mod:`.estimator`: :class:`ComplianceEstimator`, the online estimate theta_hat;
 - :mod:`.compliance_net`: :class:`ComplianceNet`, the network of theta_hat(x, u) and p_hat(b | x);
-- :mod:`.offline`: recorded drives and learning from them (it uses AdherenceDQN; AdherenceDQN does not use it);
+- :mod:`.dataset`: :class:`OfflineDataset`, recorded drives of the driver alone, checked, as an ``.npz`` file;
+- :mod:`.offline`: recording drives and learning from them (it uses AdherenceDQN; AdherenceDQN does not use it);
 - :mod:`.checks`: the checks of the learner's arguments.
 """
 
@@ -18,8 +19,9 @@ from sb3_adherence.adherence_dqn.buffers import (
 )
 from sb3_adherence.adherence_dqn.compliance_net import ComplianceNet
 from sb3_adherence.adherence_dqn.contextual import ContextualAdherenceDQN
+from sb3_adherence.adherence_dqn.dataset import OfflineDataset, OfflineDatasetError
 from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
-from sb3_adherence.adherence_dqn.offline import OfflineDataset, OfflineDatasetError, learn_offline, record_driver_drives
+from sb3_adherence.adherence_dqn.offline import learn_offline, record_driver_drives
 
 __all__ = [
     "AdherenceDQN",

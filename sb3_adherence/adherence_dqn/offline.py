@@ -7,7 +7,8 @@ recommender will face is not in such data; the user gives it.
 
 - :func:`record_driver_drives` records such drives from any env that follows the info contract
   (:mod:`sb3_adherence.contract`) and whose human ignores recommendations (``theta = 0``);
-- :class:`OfflineDataset` holds them, checks them and saves them as an ``.npz`` file;
+- :class:`~sb3_adherence.adherence_dqn.dataset.OfflineDataset` holds them, checks them and saves them as an
+  ``.npz`` file;
 - :func:`learn_offline` puts them in the model's replay buffer and runs the model's own ``train()`` with the
   given theta and conservative weight, with no env interaction.
 
@@ -20,8 +21,6 @@ data supports.
 
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass, fields
 from typing import Any
 
 import gymnasium as gym
@@ -32,9 +31,11 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
 from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBuffer
+from sb3_adherence.adherence_dqn.checks import check_bool, check_non_negative_float, check_positive_int
 from sb3_adherence.adherence_dqn.contextual import ContextualAdherenceDQN
+from sb3_adherence.adherence_dqn.dataset import OfflineDataset, rows_text
 from sb3_adherence.contract import (
-    PROBS_SUM_ATOL,
+    COMPLIANCE_PROBABILITY,
     check_baseline_probs,
     check_discrete_action_space,
     check_theta,
@@ -44,198 +45,6 @@ from sb3_adherence.contract import (
 #: Reset-info key of the human's baseline distribution at the initial state. The contract does not require it
 #: (LaneChange-v0 gives it); without it the first row of an episode holds the one-hot of the baseline action.
 RESET_BASELINE_PROBS = "baseline_probs"
-
-
-class OfflineDatasetError(ValueError):
-    """A recorded dataset is malformed; the message names the field."""
-
-
-@dataclass(frozen=True)
-class OfflineDataset:
-    r"""Transitions of drives of the driver alone (every executed action is the human's own choice).
-
-    One row per transition, ``N`` rows, episodes in contiguous rows; ``n_actions`` is the size of the
-    Discrete action space (the second dimension of the probability fields). Checked on creation
-    (:class:`OfflineDatasetError` names the first bad field). Saved by :meth:`save` as an ``.npz`` file
-    with one array per field, under the field's name.
-
-    :param observations: (N, \*obs_shape), the observation space's dtype: the state of each step
-    :param executed_actions: (N,) int64: what the human did (its own choice: the same as ``baseline_actions``)
-    :param rewards: (N,) float32: the reward of the step
-    :param next_observations: (N, \*obs_shape): the observation the step returned (on the last step of an
-        episode, the final observation, before any reset)
-    :param terminated: (N,) bool: the episode ended in a true terminal state (no value after it). A step
-        cut by a time limit is ``truncated``, not terminated, and its target bootstraps from the next observation
-    :param truncated: (N,) bool: the episode was cut here (time limit) without reaching a terminal state
-    :param baseline_actions: (N,) int64: the human's own choice at ``observations``
-    :param baseline_probs: (N, n_actions) float32: the human's distribution at ``observations`` (the one-hot of
-        ``baseline_actions`` where the env did not give it: at an episode's first step, unless the reset info has
-        ``baseline_probs``; everywhere for an env without ``next_baseline_probs``)
-    :param next_baseline_actions: (N,) int64: the human's own choice at ``next_observations``
-    :param next_baseline_probs: (N, n_actions) float32: its distribution there (the one-hot of
-        ``next_baseline_actions`` where the env gave none, as in the replay buffer)
-    :param episode_ids: (N,) int64: the episode of each row (0, 1, ... in recording order)
-    """
-
-    observations: np.ndarray
-    executed_actions: np.ndarray
-    rewards: np.ndarray
-    next_observations: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    baseline_actions: np.ndarray
-    baseline_probs: np.ndarray
-    next_baseline_actions: np.ndarray
-    next_baseline_probs: np.ndarray
-    episode_ids: np.ndarray
-
-    def __post_init__(self) -> None:
-        for name in self.field_names():
-            object.__setattr__(self, name, np.asarray(getattr(self, name)))
-        self._validate()
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        """The names of the fields, in the order of the class (the arrays of the ``.npz`` file)."""
-        return tuple(field.name for field in fields(cls))
-
-    def __len__(self) -> int:
-        return len(self.rewards)
-
-    @property
-    def n_actions(self) -> int:
-        """The size of the Discrete action space."""
-        return int(self.baseline_probs.shape[1])
-
-    @property
-    def n_episodes(self) -> int:
-        """The number of (possibly unfinished) episodes."""
-        return len(np.unique(self.episode_ids))
-
-    def _validate(self) -> None:
-        n_rows = len(self.rewards) if self.rewards.ndim else 0
-        if n_rows == 0:
-            raise OfflineDatasetError("rewards is empty: an OfflineDataset needs at least one transition.")
-        for name in self.field_names():
-            array = getattr(self, name)
-            if array.ndim == 0 or len(array) != n_rows:
-                length = "a scalar" if array.ndim == 0 else f"{len(array)} rows"
-                raise OfflineDatasetError(
-                    f"{name} has {length}, rewards has {n_rows}: every field needs one row per transition."
-                )
-        for name in ("rewards", "executed_actions", "terminated", "truncated", "baseline_actions",
-                     "next_baseline_actions", "episode_ids"):
-            if getattr(self, name).ndim != 1:
-                raise OfflineDatasetError(f"{name} must have shape (N,), got {getattr(self, name).shape}.")
-        if self.baseline_probs.ndim != 2 or self.baseline_probs.shape[1] < 1:
-            raise OfflineDatasetError(
-                f"baseline_probs must have shape (N, n_actions), got {self.baseline_probs.shape}."
-            )
-        for name, other in (("next_observations", "observations"), ("next_baseline_probs", "baseline_probs")):
-            shape, other_shape = getattr(self, name).shape, getattr(self, other).shape
-            if shape != other_shape:
-                raise OfflineDatasetError(f"{name} has shape {shape}, {other} {other_shape}: they must match.")
-        for name in ("observations", "next_observations", "rewards", "baseline_probs", "next_baseline_probs"):
-            array = getattr(self, name)
-            if not np.issubdtype(array.dtype, np.number) or np.issubdtype(array.dtype, np.complexfloating):
-                raise OfflineDatasetError(f"{name} must hold real numbers, got dtype {array.dtype}.")
-            bad = ~np.isfinite(array.reshape(n_rows, -1)).all(axis=1)
-            if bad.any():
-                raise OfflineDatasetError(f"{name} has non-finite values (NaN or inf) at rows {_rows(bad)}.")
-        self._validate_actions()
-        self._validate_probs()
-        self._validate_episodes()
-
-    def _validate_actions(self) -> None:
-        n_actions = self.n_actions
-        for name in ("executed_actions", "baseline_actions", "next_baseline_actions", "episode_ids"):
-            array = getattr(self, name)
-            if not np.issubdtype(array.dtype, np.integer):
-                raise OfflineDatasetError(f"{name} must hold integers, got dtype {array.dtype}.")
-        for name in ("executed_actions", "baseline_actions", "next_baseline_actions"):
-            array = getattr(self, name)
-            bad = (array < 0) | (array >= n_actions)
-            if bad.any():
-                raise OfflineDatasetError(
-                    f"{name} has actions outside Discrete({n_actions}) (the width of baseline_probs) at rows "
-                    f"{_rows(bad)}: values {np.unique(array[bad]).tolist()}."
-                )
-        differ = self.executed_actions != self.baseline_actions
-        if differ.any():
-            raise OfflineDatasetError(
-                f"executed_actions differs from baseline_actions at rows {_rows(differ)}: an OfflineDataset "
-                "holds drives of the driver alone, where every executed action is the human's own choice."
-            )
-
-    def _validate_probs(self) -> None:
-        rows = np.arange(len(self))
-        for name, actions in (("baseline_probs", self.baseline_actions),
-                              ("next_baseline_probs", self.next_baseline_actions)):
-            probs = getattr(self, name)
-            bad = (probs < 0).any(axis=1) | (np.abs(probs.sum(axis=1) - 1.0) > PROBS_SUM_ATOL)
-            if bad.any():
-                raise OfflineDatasetError(
-                    f"{name} has rows that are not probability distributions (non-negative, summing to 1) at "
-                    f"rows {_rows(bad)}: first bad row {probs[bad][0].tolist()}."
-                )
-            impossible = probs[rows, actions] <= 0.0
-            if impossible.any():
-                action_name = "baseline_actions" if name == "baseline_probs" else "next_baseline_actions"
-                raise OfflineDatasetError(
-                    f"{name} gives probability 0 to the recorded {action_name} at rows {_rows(impossible)}."
-                )
-
-    def _validate_episodes(self) -> None:
-        for name in ("terminated", "truncated"):
-            array = getattr(self, name)
-            if array.dtype != np.bool_:
-                raise OfflineDatasetError(f"{name} must be a bool array, got dtype {array.dtype}.")
-        both = self.terminated & self.truncated
-        if both.any():
-            raise OfflineDatasetError(
-                f"terminated and truncated are both true at rows {_rows(both)}: a step that reaches a terminal "
-                "state is terminated only."
-            )
-        starts = np.flatnonzero(np.diff(self.episode_ids) != 0) + 1
-        if len(np.unique(self.episode_ids)) != len(starts) + 1:
-            raise OfflineDatasetError("episode_ids must number contiguous rows: an episode's rows must be together.")
-        ended_mid_episode = (self.terminated | self.truncated)[:-1].copy()
-        ended_mid_episode[starts - 1] = False
-        if ended_mid_episode.any():
-            raise OfflineDatasetError(
-                f"terminated or truncated is true at rows {_rows(ended_mid_episode)} where their episode (episode_ids) "
-                "continues: an episode's end must be its last row."
-            )
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Save as a compressed ``.npz`` file: one array per field, under the field's name.
-
-        :param path: the file (numpy adds ``.npz`` when it is missing)
-        """
-        np.savez_compressed(path, **{name: getattr(self, name) for name in self.field_names()})
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> OfflineDataset:
-        """Load and check a dataset saved by :meth:`save` (or written by hand in the same format).
-
-        :param path: the ``.npz`` file
-        :return: the dataset
-        :raises OfflineDatasetError: naming a missing or malformed field
-        """
-        with np.load(path, allow_pickle=False) as arrays:
-            missing = [name for name in cls.field_names() if name not in arrays.files]
-            if missing:
-                raise OfflineDatasetError(
-                    f"{os.fspath(path)} lacks the field(s) {missing}: an OfflineDataset file holds "
-                    f"{list(cls.field_names())}."
-                )
-            return cls(**{name: arrays[name] for name in cls.field_names()})
-
-
-def _rows(mask: np.ndarray, shown: int = 5) -> str:
-    rows = np.flatnonzero(mask)
-    more = f" and {len(rows) - shown} more" if len(rows) > shown else ""
-    return f"{rows[:shown].tolist()}{more}"
 
 
 def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None) -> OfflineDataset:
@@ -254,8 +63,7 @@ def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None)
     if isinstance(env, VecEnv):
         raise TypeError("record_driver_drives takes a gymnasium env, not a VecEnv: pass one env (e.g. gym.make(...)).")
     n_actions = check_discrete_action_space(env.action_space)
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}.")
+    n_episodes = check_positive_int(n_episodes, "n_episodes")
     recommendation_rng = np.random.default_rng(seed)
     rows: dict[str, list[Any]] = {name: [] for name in OfflineDataset.field_names()}
     for episode in range(n_episodes):
@@ -270,10 +78,15 @@ def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None)
             steps = parse_step_infos([info], n_actions)
             executed, baseline = int(steps.executed_actions[0]), int(steps.baseline_actions[0])
             if executed != baseline:
+                probability = info.get(COMPLIANCE_PROBABILITY)
+                at_step = "" if probability is None else f" (its compliance probability there: {probability:g})"
                 raise ValueError(
-                    f"Step {step} of episode {episode}: the human executed {executed}, not its own choice {baseline}: "
-                    "record_driver_drives needs a human who ignores recommendations; build the env with theta=0 "
-                    "(gym.make('LaneChange-v0', theta=0.0), HumanComplianceWrapper(env, baseline_policy, theta=0.0))."
+                    f"Step {step} of episode {episode}: the human followed the recommendation {executed}, not its own "
+                    f"choice {baseline}{at_step}: record_driver_drives needs a human who never follows one. theta=0 "
+                    "gives one only with a constant compliance: a trust human keeps its trust at or above its floor "
+                    "(0.05 by default for compliance='trust'), a drifting or contextual one moves from theta. Record "
+                    "with gym.make('LaneChange-v0', theta=0.0) (compliance='constant', the default) or "
+                    "HumanComplianceWrapper(env, baseline_policy, theta=0.0)."
                 )
             if probs is None:
                 probs = np.eye(n_actions)[baseline]
@@ -303,6 +116,32 @@ def record_driver_drives(env: gym.Env, n_episodes: int, seed: int | None = None)
     return OfflineDataset(**{name: np.asarray(column, dtype=dtypes[name]) for name, column in rows.items()})
 
 
+def _stored_observations(dataset: OfflineDataset, name: str, replay_buffer: AdherenceReplayBuffer) -> np.ndarray:
+    """The dataset's ``name`` in the buffer's dtype, checked there: finite and within the observation space's bounds.
+
+    :raises ValueError: naming the rows that are not
+    """
+    space = replay_buffer.observation_space
+    with np.errstate(over="ignore"):  # an overflow is reported below, naming the rows
+        observations = getattr(dataset, name).astype(replay_buffer.observations.dtype)
+    n_rows = len(observations)
+    flat = observations.reshape(n_rows, -1)
+    bad = ~np.isfinite(flat).all(axis=1)
+    if bad.any():
+        raise ValueError(
+            f"The dataset's {name} are not finite as {observations.dtype} (the model's observation dtype) at rows "
+            f"{rows_text(bad)}."
+        )
+    if isinstance(space, spaces.Box):
+        outside = ((flat < space.low.reshape(-1)) | (flat > space.high.reshape(-1))).any(axis=1)
+        if outside.any():
+            raise ValueError(
+                f"The dataset's {name} lie outside the model's observation space {space} at rows {rows_text(outside)}: "
+                "record the drives in the env the model was built for."
+            )
+    return observations
+
+
 def add_to_replay_buffer(dataset: OfflineDataset, replay_buffer: AdherenceReplayBuffer) -> None:
     """Append the dataset's transitions to an adherence replay buffer (oldest data overwritten when it wraps).
 
@@ -312,6 +151,7 @@ def add_to_replay_buffer(dataset: OfflineDataset, replay_buffer: AdherenceReplay
 
     :param dataset: the recorded drives
     :param replay_buffer: the buffer (the model's ``replay_buffer``)
+    :raises ValueError: if the dataset does not fit the buffer (nothing is added then)
     """
     n_envs, n_rows = replay_buffer.n_envs, len(dataset)
     if n_rows % n_envs:
@@ -335,13 +175,16 @@ def add_to_replay_buffer(dataset: OfflineDataset, replay_buffer: AdherenceReplay
         raise ValueError(
             f"The dataset has {dataset.n_actions} actions, the model's action space {replay_buffer.n_actions}."
         )
+    observations, next_observations = (
+        _stored_observations(dataset, name, replay_buffer) for name in ("observations", "next_observations")
+    )
     slots = (replay_buffer.pos + np.arange(n_slots)) % replay_buffer.buffer_size
 
     def put(buffer_array: np.ndarray, values: np.ndarray) -> None:
         buffer_array[slots] = values.reshape(n_slots, n_envs, *buffer_array.shape[2:])
 
-    put(replay_buffer.observations, dataset.observations)
-    put(replay_buffer.next_observations, dataset.next_observations)
+    put(replay_buffer.observations, observations)
+    put(replay_buffer.next_observations, next_observations)
     put(replay_buffer.actions, dataset.baseline_actions)
     put(replay_buffer.rewards, dataset.rewards)
     put(replay_buffer.dones, dataset.terminated)
@@ -408,21 +251,25 @@ def learn_offline(
                 "recommender will face>, or build the model with a fixed theta."
             )
         theta = model.theta
+    # Every argument is checked before anything is added to the buffer.
+    if not isinstance(dataset, OfflineDataset):
+        raise TypeError(
+            f"dataset must be an OfflineDataset, got {type(dataset).__name__}: read a file with "
+            "OfflineDataset.load(path), or build one with OfflineDataset(**arrays)."
+        )
     theta = check_theta(theta)
-    if gradient_steps < 1:
-        raise ValueError(f"gradient_steps must be at least 1, got {gradient_steps}.")
-    if conservative_weight < 0:
-        raise ValueError(f"conservative_weight must be >= 0, got {conservative_weight}.")
-    conservative_weight = float(conservative_weight)
-    if log_interval < 1:
-        raise ValueError(f"log_interval must be at least 1, got {log_interval}.")
+    gradient_steps = check_positive_int(gradient_steps, "gradient_steps")
+    conservative_weight = check_non_negative_float(conservative_weight, "conservative_weight")
+    batch_size = model.batch_size if batch_size is None else check_positive_int(batch_size, "batch_size")
+    log_interval = check_positive_int(log_interval, "log_interval")
+    if not isinstance(tb_log_name, str):
+        raise TypeError(f"tb_log_name must be a string, got {tb_log_name!r}.")
     if not isinstance(model.observation_space, spaces.Box):
         raise ValueError(f"learn_offline needs a Box observation space, got {model.observation_space}.")
-    if add_dataset:
+    if check_bool(add_dataset, "add_dataset"):
         add_to_replay_buffer(dataset, model.replay_buffer)
     elif model.replay_buffer.size() == 0:
         raise ValueError("add_dataset=False trains on the replay buffer, and it is empty: add the dataset first.")
-    batch_size = model.batch_size if batch_size is None else batch_size
     if not model._custom_logger:  # as in learn(): a logger given by set_logger is kept
         model._logger = configure_logger(model.verbose, model.tensorboard_log, tb_log_name, reset_num_timesteps=True)
     target_interval = max(model.target_update_interval, 1)
