@@ -9,8 +9,9 @@
   *Perceived risk*: a change at speed (ego faster than ``compliance_high_speed_kmh``) feels riskier and is followed
   with a further factor ``compliance_high_speed_factor``. The leaders' speeds are those of the observation (a
   missing leader is the paper's virtual vehicle, at the ego's speed), so the model is a function of the
-  observation alone and an agent can learn it from the observation (``AdherenceDQN(compliance_model=
-  "contextual")``). The own lane's follower, which the env's lane speed also averages, is not observed.
+  observation alone and an agent can learn it from the observation
+  (:class:`~sb3_adherence.adherence_dqn.contextual.ContextualAdherenceDQN`). The own lane's follower, which the
+  env's lane speed also averages, is not observed.
 - ``"drift"``: theta moves linearly from ``theta`` to ``compliance_drift_final_theta`` over
   ``compliance_drift_episodes`` episodes (a :class:`~sb3_adherence.human.compliance.DriftingCompliance` on
   episodes), constant within an episode. The clock counts the human's episodes (resets) since the env was made:
