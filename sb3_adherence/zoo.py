@@ -11,9 +11,9 @@ of the command line unchanged::
     python -m sb3_adherence.zoo record_video --algo adherence_dqn --env LaneChange-v0 -f logs -n 300
 
 ``train`` checks the hyperparameter file before rl_zoo3 uses it (:class:`CheckedExperimentManager`): an empty file,
-``learning_rate: fast``, ``double_q: "no"`` or a misspelt key stop it with one line naming the file, the key and what
-to write, not a traceback from inside rl_zoo3. The Python expressions of the file (``policy_kwargs`` and the others of
-:data:`~sb3_adherence.zoo_config.EXPRESSION_KEYS`) are read by
+``learning_rate: fast``, a bool option given as ``"no"`` or a misspelt key stop it with one line naming the file, the
+key and what to write, not a traceback from inside rl_zoo3. The Python expressions of the file (``policy_kwargs``
+and the others of :data:`~sb3_adherence.zoo_config.EXPRESSION_KEYS`) are read by
 :func:`~sb3_adherence.zoo_config.evaluate_zoo_expression`, which runs no code; rl_zoo3 would ``eval`` them.
 The classes a file names (``callback``, ``env_wrapper``, ...) are imported, as rl_zoo3 imports them, and must be of
 their kind (a ``callback`` a ``BaseCallback``). A ``-conf`` Python file (``.py``) is code and runs as such.

@@ -167,8 +167,9 @@ def check_zoo_hyperparameters(
     """Check one zoo entry as rl_zoo3 will use it; evaluate its expression strings safely.
 
     Every key is one of :data:`ZOO_KEYS` or an argument of ``algo_class``; an argument whose default is a bool takes
-    a bool (``double_q: "no"`` is refused, not read as true), one whose default is a number takes a number; the
-    schedules are a number or ``lin_<number>``; the class names of :data:`CLASS_KEYS` name a class of their kind.
+    a bool (``optimize_memory_usage: "no"`` is refused, not read as true), one whose default is a number takes a
+    number; the schedules are a number or ``lin_<number>``; the class names of :data:`CLASS_KEYS` name a class of
+    their kind.
 
     :param hyperparameters: the entry (after rl_zoo3's command-line overrides, on its ``train`` path)
     :param source: the file and entry, for error messages

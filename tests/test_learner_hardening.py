@@ -9,8 +9,8 @@ from stable_baselines3 import DQN
 
 from benchmarks.variants import AdherenceDQNVariant, algorithm_class
 from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN, HumanComplianceWrapper
-from sb3_adherence.evaluation import read_zoo_hyperparameters
 from sb3_adherence.tabular import FiniteMDPEnv
+from sb3_adherence.zoo_config import ZooConfigError, read_zoo_hyperparameters
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -100,10 +100,8 @@ def test_numpy_bools_are_bools():
 def test_a_bool_option_given_as_a_string_in_a_zoo_file_is_an_error(tmp_path):
     path = tmp_path / "adherence_dqn.yml"
     path.write_text('LaneChange-v0:\n  n_timesteps: 100\n  double_q: "no"\n  learning_starts: 20\n')
-    kwargs, _, _ = read_zoo_hyperparameters(str(path), "LaneChange-v0")
-    algorithm = algorithm_class("adherence_dqn", kwargs)
-    with pytest.raises(TypeError, match="double_q must be True or False, got 'no'"):
-        algorithm("MlpPolicy", shortcut_env(0.5), **kwargs)
+    with pytest.raises(ZooConfigError, match="double_q is 'no': write true or false"):
+        read_zoo_hyperparameters(str(path), "LaneChange-v0", AdherenceDQNVariant)
     with pytest.raises(TypeError, match="double_q must be True or False, got 'no'"):
         algorithm_class("dqn", {"double_q": "no"})
 

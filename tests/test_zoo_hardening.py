@@ -116,7 +116,10 @@ BAD_ENTRIES = [
     ({"learning_rate": "lin_fast"}, "learning_rate is 'lin_fast': write a number"),
     ({"gamma": "9.5e-1"}, "gamma is '9.5e-1': write a number (PyYAML reads 1e-4 without a dot as a string"),
     ({"batch_size": True}, "batch_size is True: write a number"),
-    ({"double_q": "no"}, "double_q is 'no': write true or false (a YAML bool, without quotes)."),
+    (
+        {"optimize_memory_usage": "no"},
+        "optimize_memory_usage is 'no': write true or false (a YAML bool, without quotes).",
+    ),
     ({"optimize_memory_usage": 0}, "optimize_memory_usage is 0: write true or false"),
     ({"n_timesteps": None}, "n_timesteps is None: write a positive number"),
     ({"n_timesteps": "1e5"}, "n_timesteps is '1e5': write a positive number"),
@@ -190,7 +193,10 @@ def run_launcher_train(config_path: Path, log_folder: Path, *extra: str) -> subp
 LAUNCHER_CASES = {
     "empty": ("", "is empty: write one entry of hyperparameters per env id"),
     "learning_rate": ({"learning_rate": "fast"}, f"(hyperparameters for {ENV_ID}): learning_rate is 'fast': write"),
-    "double_q": ({"double_q": "no"}, f"(hyperparameters for {ENV_ID}): double_q is 'no': write true or false"),
+    "optimize_memory_usage": (
+        {"optimize_memory_usage": "no"},
+        f"(hyperparameters for {ENV_ID}): optimize_memory_usage is 'no': write true or false",
+    ),
     "policy_kwargs": (
         {"policy_kwargs": '__import__("os").system("touch {marker}")'},
         f"(hyperparameters for {ENV_ID}): policy_kwargs: a call of __import__('os').system is not allowed",
@@ -219,6 +225,7 @@ def test_the_launcher_stops_on_a_bad_file_with_one_error_and_runs_nothing(case: 
 
 
 def test_the_launcher_names_command_line_overrides(tmp_path: Path) -> None:
-    result = run_launcher_train(PAPER_CONFIG, tmp_path / "logs", "--hyperparams", "double_q:'no'")
+    result = run_launcher_train(PAPER_CONFIG, tmp_path / "logs", "--hyperparams", "optimize_memory_usage:'no'")
     assert result.returncode == 2, result.stderr[-3000:]
-    assert f"(hyperparameters for {ENV_ID}, with --hyperparams double_q): double_q is 'no'" in result.stderr
+    where = f"(hyperparameters for {ENV_ID}, with --hyperparams optimize_memory_usage)"
+    assert f"{where}: optimize_memory_usage is 'no'" in result.stderr
