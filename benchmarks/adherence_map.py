@@ -3,7 +3,9 @@
 At each true compliance theta, AdherenceDQN (theta estimated online, from the default ``initial_theta`` 0.5) and
 SB3's DQN train with ``zoo_configs/tuned/``; each run's learning curve is evaluated on validation episodes at
 several step counts (the budgets), and the final model on the fixed test episodes. The driver alone (one run,
-it ignores recommendations whatever theta) is the baseline. At theta 0.3 and 0.5 both also train with the
+it ignores recommendations whatever theta) is the baseline; the recommenders that need no learning (constant and
+scripted advice) are one run each at every theta, on the same episodes, and every result stands next to the best of
+them. At theta 0.3 and 0.5 both also train with the
 paper's hyperparameters (``zoo_configs/paper/``, at the map's budget); at theta 0.5 AdherenceDQN also starts its
 estimate at 0.9, away from the truth. The runs go through the shared runner (``benchmarks.runner``: its cache
 and executors).
@@ -38,6 +40,7 @@ from benchmarks.runner.cli import add_run_arguments, count, run_and_report
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.rule_comparison import RULES_NOTE, against_best_rule_columns, best_rule, rules_table
 from benchmarks.runner.specs import (
     ENV_ID,
     MAP_BUDGET,
@@ -47,6 +50,7 @@ from benchmarks.runner.specs import (
     RunSpec,
     driver_alone_specs,
     make_specs,
+    rule_specs,
 )
 from benchmarks.runner.tables import tidy_table
 
@@ -128,6 +132,7 @@ def map_specs(
     specs += make_specs(
         preset_name, preset.budget, PRIOR_METHOD, [t for t in thetas if t in preset.prior_thetas], seeds
     )
+    specs += rule_specs(preset_name, preset.budget, thetas)
     return [spec for spec in specs if methods is None or spec.method in methods]
 
 
@@ -165,6 +170,32 @@ def _sample_efficiency(runs: Any, theta: float) -> dict[str, Any] | None:
 
 def _ratio(estimate: stats.Estimate, budget: float) -> stats.Estimate:
     return stats.Estimate(estimate.point / budget, estimate.low / budget, estimate.high / budget, estimate.n)
+
+
+def rules_section(runs: Any, thetas: tuple[float, ...]) -> list[str]:
+    """Both DQNs against the best rule that needs no learning at each theta (test episodes), and every rule."""
+    import pandas as pd
+
+    rows = []
+    for theta in thetas:
+        if best := best_rule(runs, theta):
+            row = {"theta": f"{theta:g}", "best rule": best[0], "its return": f"{best[1]:.2f}"}
+            for method, label in ((METHOD_A, "AdherenceDQN"), (METHOD_B, "Regular DQN")):
+                scores = stats.run_scores(runs, "return", method=method, theta=theta, split="test")
+                if len(scores):
+                    row |= against_best_rule_columns(label, scores, best)
+            rows.append(row)
+    return [
+        "## Against the best recommender that needs no learning (test episodes)",
+        "",
+        RULES_NOTE,
+        "",
+        stats.markdown_table(pd.DataFrame(rows)) if rows else "No rule run yet.",
+        "",
+        "Every rule's test return:",
+        "",
+        rules_table(runs, thetas),
+    ]
 
 
 def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ...], budgets: tuple[int, ...]) -> None:
@@ -278,7 +309,7 @@ def write_report(
     preset = MAP_PRESETS[preset_name]
     budgets = preset.budget.curve_timesteps
     prefix = "adherence_map" if preset_name == "full" else f"adherence_map_{preset_name}"
-    trained_thetas = {r["spec"]["theta"] for r in results if r["spec"]["method"] != "baseline"}
+    trained_thetas = {r["spec"]["theta"] for r in results if METHODS[r["spec"]["method"]].algo is not None}
     present_thetas = tuple(theta for theta in preset.thetas if theta in trained_thetas)
     runs = tidy_table(results, baseline_thetas=present_thetas)
     runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
@@ -324,6 +355,7 @@ def write_report(
             *(f"- {name}: {estimate.format()} (n = {estimate.n} seeds per theta)" for name, estimate in pooled.items()),
             "",
         ]
+    lines += [*rules_section(runs, present_thetas), ""]
     efficiency = {theta: e for theta in present_thetas if (e := _sample_efficiency(runs, theta)) is not None}
     lines += [
         "## Sample efficiency (validation curves)",

@@ -6,7 +6,9 @@ Methods, all with the same training budget and evaluated on the same fixed set o
 - ``regular_dqn``: SB3's DQN unchanged, on the same env (partial compliance is noise to it);
 - ``full_compliance_dqn``: AdherenceDQN with theta fixed to 1 (Q on executed actions, assumes full compliance);
 - ``adherence_dqn_oracle``: AdherenceDQN with theta fixed to the true value;
-- ``adherence_dqn``: AdherenceDQN with theta estimated online.
+- ``adherence_dqn``: AdherenceDQN with theta estimated online;
+- the recommenders that need no learning (constant and scripted advice, ``benchmarks.runner.recommenders``): one
+  run each at every theta of the table and the sweep, next to which every learned result stands.
 
 A theta sweep then compares AdherenceDQN, regular DQN and the baseline at several true compliance levels.
 Hyperparameters come from the rl-zoo files in ``zoo_configs/`` (one place for them); learning curves are
@@ -39,15 +41,27 @@ from benchmarks.runner.executors import run_all
 from benchmarks.runner.models import zoo_hyperparameters
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
 from benchmarks.runner.provenance import provenance, provenance_markdown, run_commits_markdown
+from benchmarks.runner.rule_comparison import (
+    RULES_NOTE,
+    against_best_rule,
+    best_rule,
+    best_rule_text,
+    minus_rule,
+    rule_scores,
+    rules_metric_table,
+    rules_table,
+)
 from benchmarks.runner.specs import (
     ENV_ID,
     METHODS,
     PAPER_THETA,
+    RULE_METHODS,
     TINY_OVERRIDES,
     Budget,
     RunSpec,
     driver_alone_specs,
     make_specs,
+    rule_specs,
 )
 from benchmarks.runner.tables import tidy_table
 
@@ -76,6 +90,8 @@ PRESETS = {
     "smoke": Preset(Budget("tuned", 400, 3, 1, n_curve_points=2, overrides=TINY_OVERRIDES), 2, (0.5,), 1),
 }
 
+#: The metrics of the table of the rules that need no learning.
+RULE_COLUMNS = ("return", "travel_time", "average_speed_kmh", "crashed", "lane_changes")
 TABLE_METHODS = ("baseline", "regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn")
 SWEEP_METHODS = ("baseline", "regular_dqn", "adherence_dqn")
 
@@ -94,8 +110,12 @@ METRICS: dict[str, tuple[str, tuple[float, float, float] | None]] = {
 
 
 def paper_table_specs(preset_name: str, sweep: bool = True) -> list[RunSpec]:
-    """The runs of a preset: the driver alone, every table method at theta 0.5 and (with ``sweep``) the sweep."""
+    """The runs of a preset: the driver alone, every table method at theta 0.5 and (with ``sweep``) the sweep.
+
+    The rules that need no learning run at theta 0.5 and every theta of the sweep.
+    """
     preset = PRESETS[preset_name]
+    sweep_thetas = preset.sweep_thetas if sweep else ()
     specs = driver_alone_specs(preset_name, preset.budget) + [
         spec
         for method in TABLE_METHODS
@@ -104,9 +124,8 @@ def paper_table_specs(preset_name: str, sweep: bool = True) -> list[RunSpec]:
     ]
     # The driver alone ignores recommendations whatever theta: the table's baseline run serves every theta.
     for method in SWEEP_METHODS[1:]:
-        specs += make_specs(
-            preset_name, preset.budget, method, preset.sweep_thetas if sweep else (), range(preset.n_sweep_seeds)
-        )
+        specs += make_specs(preset_name, preset.budget, method, sweep_thetas, range(preset.n_sweep_seeds))
+    specs += rule_specs(preset_name, preset.budget, dict.fromkeys((PAPER_THETA, *sweep_thetas)))
     return list(dict.fromkeys(specs))  # the sweep reuses the table's theta = 0.5 runs
 
 
@@ -116,7 +135,7 @@ def final_scores(runs: Any, metric: str, method: str, theta: float) -> np.ndarra
 
 
 def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
-    """Each trained method against the baseline (travel time) and against Regular DQN (return), across seeds."""
+    """Each trained method against the baseline (travel time), Regular DQN and the best rule (return), across seeds."""
     baseline_time = float(np.nanmean(final_scores(runs, "travel_time", "baseline", theta)))
     regular_return = final_scores(runs, "return", "regular_dqn", theta)
     lines = []
@@ -138,6 +157,9 @@ def comparisons(runs: Any, methods: tuple[str, ...], theta: float) -> list[str]:
             f"{stats.probability_of_improvement(scores, regular_return).format()} "
             f"(n = {stats.n_runs(scores)} and {stats.n_runs(regular_return)} seeds)"
         )
+    if best := best_rule(runs, theta):
+        lines += [f"- {against_best_rule(METHODS[method].label, final_scores(runs, 'return', method, theta), best)}"
+                  for method in methods if method != "baseline"]  # fmt: skip
     steps, adherence = stats.run_curves(runs, "return", method="adherence_dqn", theta=theta, split="validation")
     _, regular = stats.run_curves(runs, "return", method="regular_dqn", theta=theta, split="validation")
     if len(steps) >= 2 and len(adherence) and len(regular):
@@ -156,24 +178,28 @@ def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: di
     import pandas as pd
 
     budget = PRESETS[preset_name].budget
-    header = ["Metric", *(METHODS[m].label for m in TABLE_METHODS), "Paper: Baseline", "Paper: Regular RL",
-              "Paper: Adherence RL"]  # fmt: skip
+    best = best_rule(runs, PAPER_THETA)
+    rules = [rule for rule in RULE_METHODS if len(final_scores(runs, "return", rule, PAPER_THETA))]
+    shown = (*TABLE_METHODS, best[0]) if best else TABLE_METHODS
+    header = ["Metric", *(METHODS[m].label for m in TABLE_METHODS), *([f"Best rule: {best[0]}"] if best else []),
+              "Paper: Baseline", "Paper: Regular RL", "Paper: Adherence RL"]  # fmt: skip
     rows, csv_rows = [], []
     for metric, (label, paper) in METRICS.items():
         cells = []
-        for method in TABLE_METHODS:
+        for method in dict.fromkeys((*TABLE_METHODS, *rules)):
             scores = final_scores(runs, metric, method, PAPER_THETA)
             iqm, mean = stats.aggregate(scores, "iqm"), stats.aggregate(scores, "mean")
-            cells.append(iqm.format())
+            if method in shown:
+                cells.append(iqm.format())
             csv_rows.append({"metric": metric, "method": method, "iqm": iqm.point, "iqm_low": iqm.low,
                              "iqm_high": iqm.high, "mean": mean.point, "mean_low": mean.low, "mean_high": mean.high,
                              "n_runs": iqm.n})  # fmt: skip
         rows.append([label, *cells, *([f"{value:g}" for value in paper] if paper else ["", "", ""])])
     tested = stats.select(runs, split="test", theta=PAPER_THETA)
-    trained = tested[tested["method"] != "baseline"]
+    trained = tested[tested["method"].isin(TABLE_METHODS[1:])]
     theta_hats = final_scores(runs, "theta_hat", "adherence_dqn", PAPER_THETA)
     n_timesteps = budget.n_timesteps or zoo_hyperparameters(budget.zoo_set, "adherence_dqn")[2]
-    seeds = tested.groupby("method")["seed"].nunique()
+    seeds = trained.groupby("method")["seed"].nunique()
     lines = [
         f"# Paper table on {ENV_ID} (preset `{preset_name}`)",
         "",
@@ -182,9 +208,10 @@ def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: di
         run_commits_markdown(tested["commit"]),
         "",
         f"True theta {PAPER_THETA}; {n_timesteps} training steps per run with the `zoo_configs/{budget.zoo_set}/` "
-        f"hyperparameters; {int(seeds.drop('baseline').min())} training seeds per method; {budget.n_test_episodes} "
+        f"hyperparameters; {int(seeds.min())} training seeds per method; {budget.n_test_episodes} "
         "fixed test episodes, averaged within each run. IQM [95% stratified-bootstrap CI] across training seeds "
-        "(rliable); the baseline is one run (the driver alone has no training seed), so it has no CI. Travel "
+        "(rliable); the baseline is one run (the driver alone has no training seed), so it has no CI, nor has the "
+        "best rule that needs no learning (the column before the paper's). Travel "
         "times are those of the drives that reached the stop line (crashes are in the crash rate). The paper's "
         "cumulative and speed rewards are shifted by an unstated constant and its reward weights are not given, "
         "so only signs and orderings of the reward rows compare.",
@@ -196,6 +223,12 @@ def write_table(output_dir: str, preset_name: str, runs: Any, run_provenance: di
         f"theta_hat at the end of training (estimated): {stats.aggregate(theta_hats).format()}",
         "",
         *comparisons(runs, TABLE_METHODS, PAPER_THETA),
+        "",
+        f"## Recommenders that need no learning at theta {PAPER_THETA} (test episodes)",
+        "",
+        RULES_NOTE,
+        "",
+        rules_metric_table(runs, PAPER_THETA, {metric: METRICS[metric][0] for metric in RULE_COLUMNS}),
         "",
     ]
     markdown = "\n".join(lines)
@@ -241,10 +274,13 @@ def write_sweep(output_dir: str, preset_name: str, runs: Any, run_provenance: di
         provenance_markdown(run_provenance).rstrip(),
         "",
         f"{preset.n_sweep_seeds} training seed(s) per method and theta; IQM [95% CI] across training seeds (no CI "
-        "from a single seed, nor for the baseline, one run of the driver alone whatever theta); test episodes.",
+        "from a single seed, nor for the baseline, one run of the driver alone whatever theta); test episodes. "
+        "Each learned method stands next to the best rule that needs no learning at the same theta (its return, "
+        "and the learned method's IQM return minus it).",
         "",
     ]
     header = ["theta", *(f"{METHODS[m].label}: {label}" for m in SWEEP_METHODS for label in plot_metrics.values()),
+              "Best rule: return", "AdherenceDQN - best rule, return", "Regular DQN - best rule, return",
               "P(AdherenceDQN > Regular DQN), return"]  # fmt: skip
     rows, csv_rows = [], []
     plt = pyplot()
@@ -257,20 +293,33 @@ def write_sweep(output_dir: str, preset_name: str, runs: Any, run_provenance: di
             errors = np.abs(np.array([[e.low, e.high] for e in estimates]).T - points)
             axis.errorbar(np.array(thetas) + offset, points, yerr=errors, marker="o", capsize=3,
                           label=METHODS[method].label)  # fmt: skip
+    bests = {theta: best for theta in thetas if (best := best_rule(runs, theta))}
+    for axis, metric in zip(axes, plot_metrics, strict=True):
+        best_values = [rule_scores(runs, theta, metric)[best[0]] for theta, best in bests.items()]
+        axis.plot(list(bests), best_values, "k--", marker="x", label="best rule without learning (one run)")
     for theta in thetas:
         cells = []
-        for method in SWEEP_METHODS:
+        rules = [rule for rule in RULE_METHODS if len(final_scores(runs, "return", rule, theta))]
+        for method in (*SWEEP_METHODS, *rules):
             for metric in plot_metrics:
                 estimate = stats.aggregate(final_scores(runs, metric, method, theta))
-                cells.append(estimate.format())
+                if method in SWEEP_METHODS:
+                    cells.append(estimate.format())
                 csv_rows.append({"theta": theta, "method": method, "metric": metric, "iqm": estimate.point,
                                  "iqm_low": estimate.low, "iqm_high": estimate.high, "n_runs": estimate.n})  # fmt: skip
+        if best := bests.get(theta):
+            cells += [best_rule_text(best), *(minus_rule(final_scores(runs, "return", method, theta), best[1]).format()
+                                              for method in ("adherence_dqn", "regular_dqn"))]  # fmt: skip
+        else:
+            cells += ["n/a"] * 3
         improvement = stats.probability_of_improvement(
             final_scores(runs, "return", "adherence_dqn", theta), final_scores(runs, "return", "regular_dqn", theta)
         )
         rows.append([f"{theta:g}", *cells, improvement.format()])
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
+    lines += ["", "## Recommenders that need no learning: test return at each theta", "", RULES_NOTE, "",
+              rules_table(runs, thetas)]  # fmt: skip
     for axis, label in zip(axes, plot_metrics.values(), strict=True):
         axis.set(xlabel="true theta (compliance)", ylabel=f"{label}, IQM across seeds",
                  title=f"{label.capitalize()} on the test episodes")  # fmt: skip

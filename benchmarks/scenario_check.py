@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -19,56 +18,10 @@ import numpy as np
 
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 from benchmarks.runner.provenance import provenance_markdown, write_report
-from sb3_adherence.envs.lane_change.logic import (
-    KEEP,
-    LEFT,
-    RIGHT,
-    RoadLayout,
-    TrafficSnapshot,
-    lane_change_allowed,
-    lane_speeds,
-)
+from benchmarks.runner.recommenders import RECOMMENDERS, Recommender, rule_policy
 from sb3_adherence.evaluation import EPISODE_METRICS, LANE_CHANGE_ENV_ID, run_driver_alone, run_episodes
 
-Recommender = Callable[[TrafficSnapshot, RoadLayout], int]
 SLOW_SPEED = 10.0 / 3.6  # a vehicle slower than this counts as queued [m/s]
-
-
-def leave_merge_lane_early(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
-    """Move from the leftmost lane (where the entrance merges) to the second lane, stay in the straight lanes."""
-    if snapshot.ego_lane == 0:
-        return RIGHT
-    if snapshot.ego_lane >= layout.n_lanes - layout.right_turn_lanes:
-        return LEFT
-    return KEEP
-
-
-def fastest_straight_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
-    """Go to the faster of the adjacent lanes that lead straight on; back left out of the right-turn lanes."""
-    straight_lanes = layout.destination_lanes(0)
-    if snapshot.ego_lane not in straight_lanes:
-        return LEFT
-    speeds = lane_speeds(snapshot, layout)
-    allowed = lane_change_allowed(snapshot, layout)
-    best, best_speed = KEEP, speeds[0] + 0.5
-    for action, direction, ok in ((LEFT, -1, allowed[0]), (RIGHT, 1, allowed[1])):
-        if ok and snapshot.ego_lane + direction in straight_lanes and speeds.get(direction, -1.0) > best_speed:
-            best, best_speed = action, speeds[direction]
-    return best
-
-
-def stay_in_straight_lanes(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
-    """Keep, except back left out of the right-turn lanes."""
-    return LEFT if snapshot.ego_lane >= layout.n_lanes - layout.right_turn_lanes else KEEP
-
-
-RECOMMENDERS: dict[str, Recommender] = {
-    "leave_merge_lane_early": leave_merge_lane_early,
-    "fastest_straight_lane": fastest_straight_lane,
-    "stay_in_straight_lanes": stay_in_straight_lanes,
-}
-
-
 FINAL_KEYS = (*EPISODE_METRICS, "missed_route")
 #: Columns of the table: (name, key of the episode dicts of :func:`run_episodes`).
 COLUMNS = (
@@ -106,10 +59,7 @@ def figures(recommender: Recommender | None, theta: float, seeds: range, baselin
         episodes = run_driver_alone({"baseline": baseline}, seeds, **options)
     else:
         env = gym.make(LANE_CHANGE_ENV_ID, theta=theta, baseline=baseline)
-        lane_change = env.unwrapped
-        episodes = run_episodes(
-            lambda observation: recommender(lane_change.snapshot(), lane_change.layout), env, seeds, **options
-        )
+        episodes = run_episodes(rule_policy(recommender, env), env, seeds, **options)
     # nanmean: a drive that crashed or timed out has no travel time.
     row = {name: float(np.nanmean([episode[key] for episode in episodes])) for name, key in COLUMNS}
     for name, key in (("travel_time_ci95", "travel_time"), ("average_speed_ci95", "average_speed_kmh")):

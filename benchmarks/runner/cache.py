@@ -44,7 +44,7 @@ def inputs_fingerprint(spec: RunSpec) -> str:
     # Added after results were cached: in the key only where set, so those results stay valid.
     added = {name: value for name, value in
              (("overrides", spec.definition.overrides), ("env_config", spec.env_config),
-              ("stages", spec.stage_inputs())) if value}  # fmt: skip
+              ("stages", spec.stage_inputs()), ("recommender", spec.definition.recommender)) if value}  # fmt: skip
     digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:
         with open(os.path.join(ROOT, "zoo_configs", spec.zoo_set, f"{spec.definition.algo}.yml"), "rb") as file:

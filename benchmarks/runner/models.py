@@ -218,8 +218,31 @@ class DriverDistribution(gym.Wrapper):
         return observation, reward, terminated, truncated, info
 
 
+def untrained_episodes(spec: RunSpec) -> Callable[[Any], list[dict[str, float]]]:
+    """``seeds -> episodes`` of a method without training: the driver alone, or a rule followed with probability theta.
+
+    Both in the zoo file's env (with the spec's env config); each call meets a fresh env.
+    """
+    import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+    from benchmarks.runner.recommenders import RULES, rule_policy
+
+    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
+    env_kwargs = with_env_config(env_kwargs, spec.env_config)
+    name = spec.definition.recommender
+    if name is None:
+        return lambda seeds: run_driver_alone(env_kwargs, seeds, ENV_ID)
+    if name not in RULES:
+        raise KeyError(f"Method {spec.method!r}: no recommender {name!r}; use one of {sorted(RULES)}.")
+
+    def rule_episodes(seeds: Any) -> list[dict[str, float]]:
+        env = make_env(spec.theta, env_kwargs)
+        return run_episodes(rule_policy(RULES[name], env), env, seeds)
+
+    return rule_episodes
+
+
 def run(spec: RunSpec) -> dict[str, Any]:
-    """Train (unless baseline) and evaluate one method at one theta and seed.
+    """Train (unless a method without training) and evaluate one method at one theta and seed.
 
     :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
         on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
@@ -231,14 +254,11 @@ def run(spec: RunSpec) -> dict[str, Any]:
     started, cpu_started = time.perf_counter(), time.process_time()
     record = spec_record(spec)
     if method.algo is None:
-        import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
-
-        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
-        env_kwargs = with_env_config(env_kwargs, spec.env_config)
+        episodes = untrained_episodes(spec)
         record.update(
             n_timesteps=0,
-            curve=[{"timesteps": 0, "episodes": run_driver_alone(env_kwargs, budget.validation_seeds, ENV_ID)}],
-            test=run_driver_alone(env_kwargs, budget.test_seeds, ENV_ID),
+            curve=[{"timesteps": 0, "episodes": episodes(budget.validation_seeds)}],
+            test=episodes(budget.test_seeds),
             n_updates=0,
             train_seconds=0.0,
             train_cpu_seconds=0.0,

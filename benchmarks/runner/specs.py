@@ -70,6 +70,9 @@ class Method:
     :param initial_theta: AdherenceDQN's estimate before any informative step (None: the algorithm's default)
     :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs for this method (after the
         budget's); in the cache key only where set (see :func:`~benchmarks.runner.cache.inputs_fingerprint`)
+    :param recommender: a recommender that needs no learning (a key of
+        :data:`~benchmarks.runner.recommenders.RULES`, ``algo`` None), followed with probability theta; in the cache
+        key only where set
     """
 
     label: str
@@ -78,6 +81,19 @@ class Method:
     zoo_set: str | None = None
     initial_theta: float | None = None
     overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
+    recommender: str | None = field(default=None, repr=False)
+
+
+#: The recommenders that need no learning (the keys of :data:`~benchmarks.runner.recommenders.RULES`, named here so
+#: that this module imports no env): constant advice, then the scenario check's scripted recommenders.
+RULE_METHODS = (
+    "constant_left",
+    "constant_keep",
+    "constant_right",
+    "leave_merge_lane_early",
+    "fastest_straight_lane",
+    "stay_in_straight_lanes",
+)
 
 
 METHODS: dict[str, Method] = {
@@ -100,6 +116,8 @@ METHODS: dict[str, Method] = {
     "adherence_dqn_contextual": Method(
         "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
     ),
+    # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
+    **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS},
 }
 
 
@@ -164,6 +182,11 @@ def make_specs(
 def driver_alone_specs(preset: str, budget: Budget) -> list[RunSpec]:
     """The driver alone's run: it ignores every recommendation, so one run with no training seed serves every theta."""
     return make_specs(preset, budget, "baseline", [PAPER_THETA], [0])
+
+
+def rule_specs(preset: str, budget: Budget, thetas: Any) -> list[RunSpec]:
+    """The runs of every recommender that needs no learning at each theta: one run each (no training, seed 0)."""
+    return [spec for rule in RULE_METHODS for spec in make_specs(preset, budget, rule, thetas, [0])]
 
 
 #: The adherence map's budget (``benchmarks.adherence_map``), also that of the algorithm variants, which reuse the

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from benchmarks.runner.specs import METHODS, PAPER_THETA, TINY_BUDGET, Budget, RunSpec, driver_alone_specs, make_specs
+from benchmarks.runner.specs import (
+    METHODS,
+    PAPER_THETA,
+    TINY_BUDGET,
+    Budget,
+    RunSpec,
+    driver_alone_specs,
+    make_specs,
+    rule_specs,
+)
 from benchmarks.structural_edge.stages import OFFLINE_METHOD, OfflineSpec, TransferSpec
 
 
@@ -51,7 +60,10 @@ def cache_preset(preset_name: str) -> str:
 
 
 def transfer_specs(preset_name: str) -> list[RunSpec]:
-    """The driver alone, the pretrained-then-transferred runs and the from-scratch runs on the new drivers."""
+    """The driver alone, the pretrained-then-transferred runs and the from-scratch runs on the new drivers.
+
+    With them, the rules that need no learning at each new driver's theta and at the pretraining (and offline) theta.
+    """
     preset, folder = PRESETS[preset_name], cache_preset(preset_name)
     seeds = range(preset.first_seed, preset.first_seed + preset.n_seeds)
     specs = driver_alone_specs(folder, preset.budget)
@@ -62,7 +74,7 @@ def transfer_specs(preset_name: str) -> list[RunSpec]:
             for seed in seeds
         ]  # fmt: skip
         specs += make_specs(folder, preset.budget, method, preset.new_thetas, seeds)
-    return specs
+    return specs + rule_specs(folder, preset.budget, (*preset.new_thetas, PAPER_THETA))
 
 
 def offline_specs(preset_name: str, conservative_weights: tuple[float, ...], fine_tune: bool) -> list[RunSpec]:

@@ -9,7 +9,8 @@ import numpy as np
 from benchmarks.runner import stats
 from benchmarks.runner.cache import PROVENANCE_KEYS
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
-from benchmarks.runner.specs import PAPER_THETA
+from benchmarks.runner.rule_comparison import RULES_NOTE, best_rule, best_rule_text, minus_rule, rules_table
+from benchmarks.runner.specs import PAPER_THETA, RULE_METHODS
 from benchmarks.runner.tables import tidy_rows
 from benchmarks.structural_edge.presets import EdgePreset
 from benchmarks.structural_edge.stages import METRICS, UNSUPPORTED, UNSUPPORTED_PROBABILITY, VALUE_COLUMNS
@@ -61,12 +62,13 @@ def tables(results: list[dict[str, Any]], preset: EdgePreset) -> tuple[Any, Any]
 
     rows = [row for result in results for row in result_rows(result, (*preset.new_thetas, PAPER_THETA))]
     frame = pd.DataFrame(rows)
-    transfer_methods = ("baseline", "regular_dqn", "adherence_dqn", "regular_dqn_transfer", "adherence_dqn_transfer")
+    transfer_methods = ("baseline", "regular_dqn", "adherence_dqn", "regular_dqn_transfer", "adherence_dqn_transfer",
+                        *RULE_METHODS)  # fmt: skip
     transfer = frame[frame["method"].isin(transfer_methods)].drop(columns=["conservative_weight", "gradient_steps"],
                                                                    errors="ignore")  # fmt: skip
     offline = frame[
         frame["method"].isin(("adherence_dqn_offline", "adherence_dqn_offline_finetuned"))
-        | (frame["method"].isin(("baseline", "adherence_dqn")) & np.isclose(frame["theta"], PAPER_THETA))
+        | (frame["method"].isin(("baseline", "adherence_dqn", *RULE_METHODS)) & np.isclose(frame["theta"], PAPER_THETA))
     ].drop(columns=["pretrain_theta"])
     return transfer.reset_index(drop=True), offline.reset_index(drop=True)
 
@@ -121,8 +123,19 @@ def transfer_section(runs: Any, preset: EdgePreset) -> list[str]:
             f"{stats.probability_of_improvement(scores['adherence_dqn'][1], scores['regular_dqn'][1]).format()}",
             f"- AdherenceDQN's theta_hat after fine-tuning (from its prior 0.5): "
             f"{stats.aggregate(theta_hat).format(3)}",
-            "",
         ]
+        if best := best_rule(runs, theta):
+            scratch = {m: stats.run_scores(runs, "return", method=m, theta=theta, split="test") for m in scores}
+            lines += [
+                f"- {LABELS[method]} - best rule that needs no learning {best_rule_text(best)}, return IQM difference: "
+                f"zero-shot {minus_rule(scores[method][0], best[1]).format()}, fine-tuned "
+                f"{minus_rule(scores[method][1], best[1]).format()}, from scratch "
+                f"{minus_rule(scratch[method], best[1]).format()}"
+                for method in ("adherence_dqn", "regular_dqn")
+            ]
+        lines.append("")
+    lines += [f"Rules that need no learning on the new drivers. {RULES_NOTE}", "",
+              rules_table(runs, preset.new_thetas), ""]  # fmt: skip
     return lines
 
 
@@ -165,6 +178,9 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
         for candidate in preset.conservative_weights
     ]  # fmt: skip
     rows.append(row("online AdherenceDQN (reference)", method="adherence_dqn"))
+    best = best_rule(runs, PAPER_THETA)
+    if best:
+        rows.append(row(f"best rule that needs no learning: {best[0]} (one run)", method=best[0]))
     lines = [
         "## Recorded drives of the driver alone: offline AdherenceDQN, then online",
         "",
@@ -187,6 +203,8 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
         steps, curves = stats.run_curves(runs, "return", method="adherence_dqn_offline_finetuned", split="validation")
         _, scratch_curves = stats.run_curves(runs, "return", method="adherence_dqn", split="validation")
         scratch = stats.run_scores(runs, "return", method="adherence_dqn", split="test")
+        offline_scores = stats.run_scores(runs, "return", method="adherence_dqn_offline", split="test",
+                                          conservative_weight=weight, gradient_steps=last)  # fmt: skip
         lines += [
             f"Online fine-tuning from the offline start (CQL weight {weight:g}) against AdherenceDQN from scratch, "
             f"{preset.budget.n_timesteps} steps:",
@@ -198,6 +216,10 @@ def offline_section(runs: Any, preset: EdgePreset, weight: float) -> list[str]:
             f"- mean validation return over the budget (normalized AUC): from the offline start "
             f"{stats.aggregate(stats.area_under_curve(steps, curves)).format()}, from scratch "
             f"{stats.aggregate(stats.area_under_curve(steps[1:], scratch_curves)).format()}",
+            *([f"- against the best rule that needs no learning {best_rule_text(best)}, return IQM difference: "
+               f"after fine-tuning {minus_rule(finetuned, best[1]).format()}, offline alone (CQL weight {weight:g}) "
+               f"{minus_rule(offline_scores, best[1]).format()}, from scratch {minus_rule(scratch, best[1]).format()}"]
+              if best else []),
             "",
         ]
     return lines
