@@ -7,6 +7,8 @@ import sys
 import pandas as pd
 from timeouts import BENCHMARK_TIMEOUT_S
 
+from benchmarks.runner.specs import RULE_METHODS
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -28,7 +30,8 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
     result = run_map(tmp_path)  # the rest; the first session's runs are reused, not redone
     assert {name: os.path.getmtime(cache / name) for name in first} == first
     # baseline + 2 DQNs x 2 thetas x 2 seeds + paper hyperparameters (2 x 2 seeds) + initial_theta 0.9 (2 seeds)
-    assert len(os.listdir(cache)) == 1 + 8 + 4 + 2
+    # + one run of each rule at each theta
+    assert len(os.listdir(cache)) == 1 + 8 + 4 + 2 + 2 * len(RULE_METHODS)
     assert "full map (" in result.stdout and "h wall on 2 otherwise idle cores" in result.stdout
 
     runs = pd.read_csv(tmp_path / "adherence_map_tiny_runs.csv")
@@ -46,6 +49,7 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
 
     summary = (tmp_path / "adherence_map_tiny.md").read_text()
     assert "IQM return difference" in summary and "Sample efficiency" in summary
+    assert "AdherenceDQN - best rule" in summary and "Rule: constant_left" in summary
     for figure in ("heatmap", "sample_efficiency", "profiles", "curves"):
         assert (tmp_path / f"adherence_map_tiny_{figure}.png").stat().st_size > 0
 

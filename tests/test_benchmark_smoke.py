@@ -11,7 +11,7 @@ from timeouts import BENCHMARK_TIMEOUT_S
 
 from benchmarks.runner.models import run
 from benchmarks.runner.provenance import run_commits_markdown
-from benchmarks.runner.specs import Budget, make_specs
+from benchmarks.runner.specs import RULE_METHODS, Budget, make_specs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAINED = {"regular_dqn", "full_compliance_dqn", "adherence_dqn_oracle", "adherence_dqn"}
@@ -29,10 +29,14 @@ def test_paper_table_smoke_preset_trains_every_method_and_resumes(tmp_path):
     run_smoke(tmp_path)
     with open(tmp_path / "paper_table_smoke.csv") as file:
         rows = [row for row in csv.DictReader(file) if row["metric"] == "travel_time"]
-    assert {row["method"] for row in rows} == {"baseline", *TRAINED}
+    assert {row["method"] for row in rows} == {"baseline", *TRAINED, *RULE_METHODS}
     assert all(float(row["iqm_low"]) <= float(row["iqm"]) <= float(row["iqm_high"]) for row in rows)
     for name in ("paper_table_smoke.md", "learning_curves_smoke.png", "theta_sweep_smoke.png"):
         assert (tmp_path / name).stat().st_size > 0
+    # Every learned result stands next to the best rule that needs no learning.
+    assert "| Best rule: " in (tmp_path / "paper_table_smoke.md").read_text()
+    assert "- AdherenceDQN (estimated theta) - best rule " in (tmp_path / "paper_table_smoke.md").read_text()
+    assert "AdherenceDQN - best rule, return" in (tmp_path / "theta_sweep_smoke.md").read_text()
 
     runs = pd.read_csv(tmp_path / "paper_table_smoke_runs.csv")
     assert {"theta", "method", "seed", "timesteps", "split", "return", "travel_time", "average_speed_kmh",
@@ -48,7 +52,8 @@ def test_paper_table_smoke_preset_trains_every_method_and_resumes(tmp_path):
     assert validation.groupby(["method", "seed"])["timesteps"].nunique().eq(2).all()
 
     cached = sorted(os.listdir(tmp_path / "runs" / "smoke"))
-    assert len(cached) == 9  # baseline + 4 methods x 2 seeds; the sweep at theta 0.5 reuses them
+    # baseline + 4 methods x 2 seeds + one run of each rule; the sweep at theta 0.5 reuses them
+    assert len(cached) == 9 + len(RULE_METHODS)
     # A second call finds every run in the cache and redoes none of them.
     before = {name: os.path.getmtime(tmp_path / "runs" / "smoke" / name) for name in cached}
     run_smoke(tmp_path)
@@ -59,8 +64,8 @@ def test_paper_table_smoke_preset_runs_as_ray_tasks(tmp_path):
 
     run_smoke(tmp_path, "--executor", "ray", "--workers", "2", "--no-sweep")
     runs = pd.read_csv(tmp_path / "paper_table_smoke_runs.csv")
-    assert set(runs["method"]) == {"baseline", *TRAINED}
-    assert len(os.listdir(tmp_path / "runs" / "smoke")) == 9
+    assert set(runs["method"]) == {"baseline", *TRAINED, *RULE_METHODS}
+    assert len(os.listdir(tmp_path / "runs" / "smoke")) == 9 + len(RULE_METHODS)
     assert (tmp_path / "paper_table_smoke.md").stat().st_size > 0
 
 

@@ -11,6 +11,7 @@ import pytest
 from timeouts import BENCHMARK_TIMEOUT_S
 
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+from benchmarks.runner.specs import RULE_METHODS
 from benchmarks.structural_edge.stages import UNSUPPORTED_PROBABILITY, SupportCheck
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -60,9 +61,12 @@ def test_tiny_preset_runs_every_stage_writes_the_tables_and_resumes(tmp_path):
 
     summary = (tmp_path / "structural_edge_tiny.md").read_text()
     assert "New driver theta = 0.2" in summary and "(chosen)" in summary
+    assert "AdherenceDQN - best rule that needs no learning" in summary
+    assert set(transfer[transfer["method"].isin(RULE_METHODS)]["theta"]) == {0.2, 0.5}
     assert (tmp_path / "structural_edge_tiny.png").stat().st_size > 0
     cached = sorted(os.listdir(tmp_path / "runs" / "structural_edge_tiny"))
-    assert len(cached) == 1 + 2 * (2 + 2) + 2 * 2 + 2  # baseline, transfer + scratch, offline, fine-tuned
+    # baseline, transfer + scratch, offline, fine-tuned, each rule at the new theta and at 0.5
+    assert len(cached) == 1 + 2 * (2 + 2) + 2 * 2 + 2 + 2 * len(RULE_METHODS)
     before = {name: os.path.getmtime(tmp_path / "runs" / "structural_edge_tiny" / name) for name in cached}
     run_tiny(tmp_path)
     assert before == {name: os.path.getmtime(tmp_path / "runs" / "structural_edge_tiny" / name) for name in cached}
