@@ -40,7 +40,14 @@ from benchmarks.runner.cli import add_run_arguments, count, run_and_report
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
-from benchmarks.runner.rule_comparison import RULES_NOTE, against_best_rule_columns, best_rule, rules_table
+from benchmarks.runner.rule_comparison import (
+    RULES_NOTE,
+    against_best_rule_columns,
+    best_rule,
+    minus_rule,
+    rule_scores,
+    rules_table,
+)
 from benchmarks.runner.specs import (
     ENV_ID,
     MAP_BUDGET,
@@ -172,23 +179,34 @@ def _ratio(estimate: stats.Estimate, budget: float) -> stats.Estimate:
     return stats.Estimate(estimate.point / budget, estimate.low / budget, estimate.high / budget, estimate.n)
 
 
-def rules_section(runs: Any, thetas: tuple[float, ...]) -> list[str]:
-    """Both DQNs against the best rule that needs no learning at each theta (test episodes), and every rule."""
+def rules_section(runs: Any, thetas: tuple[float, ...], final_budget: int) -> list[str]:
+    """Both DQNs against the best rule that needs no learning at each theta (test episodes), and every rule.
+
+    Also on the validation episodes at the final budget, against the same rule's validation return.
+    """
     import pandas as pd
 
     rows = []
     for theta in thetas:
         if best := best_rule(runs, theta):
-            row = {"theta": f"{theta:g}", "best rule": best[0], "its return": f"{best[1]:.2f}"}
+            validation = rule_scores(runs, theta, split="validation")[best[0]]
+            row = {"theta": f"{theta:g}", "best rule": best[0], "its return": f"{best[1]:.2f}",
+                   "its validation return": f"{validation:.2f}"}  # fmt: skip
             for method, label in ((METHOD_A, "AdherenceDQN"), (METHOD_B, "Regular DQN")):
                 scores = stats.run_scores(runs, "return", method=method, theta=theta, split="test")
                 if len(scores):
                     row |= against_best_rule_columns(label, scores, best)
+                final = stats.run_scores(runs, "return", method=method, theta=theta, split="validation",
+                                         timesteps=final_budget)  # fmt: skip
+                if len(final):
+                    row[f"{label} - best rule, validation"] = minus_rule(final, validation).format()
             rows.append(row)
     return [
         "## Against the best recommender that needs no learning (test episodes)",
         "",
         RULES_NOTE,
+        f"The validation columns compare the final models ({final_budget} steps) with the same rule on the "
+        "validation episodes.",
         "",
         stats.markdown_table(pd.DataFrame(rows)) if rows else "No rule run yet.",
         "",
@@ -355,7 +373,7 @@ def write_report(
             *(f"- {name}: {estimate.format()} (n = {estimate.n} seeds per theta)" for name, estimate in pooled.items()),
             "",
         ]
-    lines += [*rules_section(runs, present_thetas), ""]
+    lines += [*rules_section(runs, present_thetas, budgets[-1]), ""]
     efficiency = {theta: e for theta in present_thetas if (e := _sample_efficiency(runs, theta)) is not None}
     lines += [
         "## Sample efficiency (validation curves)",
