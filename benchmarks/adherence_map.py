@@ -279,8 +279,9 @@ def plot_profiles(path: str, runs: Any, thetas: tuple[float, ...], n_thresholds:
     """Performance profiles on the test episodes: the fraction of runs whose return exceeds each threshold."""
     plt = pyplot()
 
-    final = stats.select(runs, split="test")
     methods = ("baseline", METHOD_B, METHOD_A)
+    final = stats.select(runs, split="test")
+    final = final[final["method"].isin(methods)]  # the thresholds span the plotted methods' returns only
     figure, axes = plt.subplots(1, len(thetas), figsize=(4 * len(thetas), 3.6), squeeze=False, sharey=True)
     thresholds = np.linspace(final["return"].min(), final["return"].max(), n_thresholds)
     for axis, theta in zip(axes[0], thetas, strict=True):
