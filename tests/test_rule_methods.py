@@ -1,5 +1,7 @@
 """The recommenders that need no learning as runner methods: their runs, their cache keys, the best of them."""
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pandas as pd
@@ -99,3 +101,12 @@ def test_the_best_rule_has_the_highest_return_and_a_learned_method_minus_it_keep
     assert shifted.n == 5
     np.testing.assert_allclose([shifted.point, shifted.low, shifted.high], np.array([plain.point, plain.low,
                                                                                       plain.high]) + 29.5)  # fmt: skip
+
+
+def test_the_budgets_env_id_is_in_the_cache_key_only_where_it_is_not_lane_change_and_reaches_the_run():
+    (spec,) = [spec for spec in rule_specs("tiny", TINY_BUDGET, [0.3]) if spec.method == "constant_left"]
+    other = dataclasses.replace(spec, budget=dataclasses.replace(TINY_BUDGET, env_id="Other-v0"))
+    same = dataclasses.replace(spec, budget=dataclasses.replace(TINY_BUDGET, env_id="LaneChange-v0"))
+    assert inputs_fingerprint(same) == inputs_fingerprint(spec) != inputs_fingerprint(other)
+    with pytest.raises(Exception, match="Other-v0"):  # the zoo file has no section for it
+        other.execute()

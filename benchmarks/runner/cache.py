@@ -15,7 +15,7 @@ import os
 from typing import Any
 
 from benchmarks.runner.paths import ROOT
-from benchmarks.runner.specs import RunSpec
+from benchmarks.runner.specs import ENV_ID, RunSpec
 
 #: Bumped when a cached result's format or meaning changes: older results are then redone.
 RESULT_FORMAT = 3
@@ -44,7 +44,8 @@ def inputs_fingerprint(spec: RunSpec) -> str:
     # Added after results were cached: in the key only where set, so those results stay valid.
     added = {name: value for name, value in
              (("overrides", spec.definition.overrides), ("env_config", spec.env_config),
-              ("stages", spec.stage_inputs()), ("recommender", spec.definition.recommender)) if value}  # fmt: skip
+              ("stages", spec.stage_inputs()), ("recommender", spec.definition.recommender),
+              ("env_id", spec.budget.env_id if spec.budget.env_id != ENV_ID else None)) if value}  # fmt: skip
     digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:
         with open(os.path.join(ROOT, "zoo_configs", spec.zoo_set, f"{spec.definition.algo}.yml"), "rb") as file:

@@ -24,22 +24,22 @@ from sb3_adherence.evaluation import run_driver_alone, run_episodes
 from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
 
-def zoo_hyperparameters(zoo_set: str, algo: str) -> tuple[dict[str, Any], dict[str, Any], int]:
-    """The algorithm kwargs, env kwargs and ``n_timesteps`` of ``zoo_configs/<zoo_set>/<algo>.yml``."""
+def zoo_hyperparameters(zoo_set: str, algo: str, env_id: str = ENV_ID) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """The algorithm kwargs, env kwargs and ``n_timesteps`` of ``env_id`` in ``zoo_configs/<zoo_set>/<algo>.yml``."""
     from stable_baselines3 import DQN
 
     from sb3_adherence import AdherenceDQN
 
     # Each file is checked against the arguments of its own algorithm (a dqn.yml with an AdherenceDQN key fails).
     algo_class = DQN if algo == "dqn" else AdherenceDQN
-    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), ENV_ID, algo_class)
+    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), env_id, algo_class)
 
 
-def make_env(theta: float, env_kwargs: dict[str, Any]) -> gym.Env:
-    """The benchmark's env at true compliance ``theta``."""
-    import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+def make_env(theta: float, env_kwargs: dict[str, Any], env_id: str = ENV_ID) -> gym.Env:
+    """The benchmark's env (``env_id``) at true compliance ``theta``."""
+    import sb3_adherence  # noqa: F401  (registers the project's envs)
 
-    return gym.make(ENV_ID, **{**env_kwargs, "theta": theta})
+    return gym.make(env_id, **{**env_kwargs, "theta": theta})
 
 
 def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
@@ -90,7 +90,7 @@ class InformativeSteps(gym.Wrapper):
 
 def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int]:
     """The run's algorithm kwargs (zoo file, then the budget's and the method's overrides), env kwargs and steps."""
-    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, spec.definition.algo)
+    kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, spec.definition.algo, spec.budget.env_id)
     kwargs.update(dict(spec.budget.overrides))
     kwargs.update(dict(spec.definition.overrides))
     return kwargs, with_env_config(env_kwargs, spec.env_config), spec.budget.n_timesteps or zoo_timesteps
@@ -121,7 +121,8 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
         if method.initial_theta is not None:
             kwargs["initial_theta"] = method.initial_theta
     algorithm = algorithm_class(method.algo, kwargs)
-    model = algorithm("MlpPolicy", make_env(spec.theta, env_kwargs), seed=spec.seed, device="cpu", **kwargs)
+    env = make_env(spec.theta, env_kwargs, spec.budget.env_id)
+    model = algorithm("MlpPolicy", env, seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
 
 
@@ -226,16 +227,17 @@ def untrained_episodes(spec: RunSpec) -> Callable[[Any], list[dict[str, float]]]
     import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
     from benchmarks.runner.recommenders import RULES, rule_policy
 
-    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn")
+    env_id = spec.budget.env_id
+    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", env_id)
     env_kwargs = with_env_config(env_kwargs, spec.env_config)
     name = spec.definition.recommender
     if name is None:
-        return lambda seeds: run_driver_alone(env_kwargs, seeds, ENV_ID)
+        return lambda seeds: run_driver_alone(env_kwargs, seeds, env_id)
     if name not in RULES:
         raise KeyError(f"Method {spec.method!r}: no recommender {name!r}; use one of {sorted(RULES)}.")
 
     def rule_episodes(seeds: Any) -> list[dict[str, float]]:
-        env = make_env(spec.theta, env_kwargs)
+        env = make_env(spec.theta, env_kwargs, env_id)
         return run_episodes(rule_policy(RULES[name], env), env, seeds)
 
     return rule_episodes
@@ -267,7 +269,11 @@ def run(spec: RunSpec) -> dict[str, Any]:
 
     model, env_kwargs, n_timesteps = build_model(spec)
     curve, evaluation_wall, evaluation_cpu = learn_with_curve(
-        model, n_timesteps, budget.curve(n_timesteps), make_env(spec.theta, env_kwargs), budget.validation_seeds
+        model,
+        n_timesteps,
+        budget.curve(n_timesteps),
+        make_env(spec.theta, env_kwargs, budget.env_id),
+        budget.validation_seeds,
     )
     train_seconds = time.perf_counter() - started - evaluation_wall
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu

@@ -29,6 +29,8 @@ class Budget:
     :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs
     :param test_seed_start: the test episodes are seeds ``test_seed_start + i``
     :param validation_seed_start: the learning-curve episodes are seeds ``validation_seed_start + i``
+    :param env_id: the registered env the runs train and are evaluated in (its section of the zoo file); in the
+        cache key only where it is not ``LaneChange-v0``
     """
 
     zoo_set: str
@@ -40,6 +42,7 @@ class Budget:
     overrides: tuple[tuple[str, Any], ...] = ()
     test_seed_start: int = TEST_SEED_START
     validation_seed_start: int = VALIDATION_SEED_START
+    env_id: str = field(default=ENV_ID, repr=False)
 
     def curve(self, n_timesteps: int) -> tuple[int, ...]:
         """The learning-curve step counts of a run of ``n_timesteps``."""
