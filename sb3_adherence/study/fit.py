@@ -45,11 +45,11 @@ EPSILON = 1e-9
 def situation_cells(decisions: Any) -> np.ndarray:
     """The situation cell of each decision: (speed bin, left allowed, right allowed) as one integer.
 
-    :param decisions: a DataFrame with the columns of :data:`~.driving.SITUATION_FIELDS`
+    :param decisions: a DataFrame (or a mapping of arrays) with the columns of :data:`~.driving.SITUATION_FIELDS`
     :return: the cells, int64
     """
-    speed_bin = np.minimum(np.floor(decisions["ego_speed_kmh"].to_numpy() / SPEED_BIN_KMH), MAX_SPEED_BIN)
-    left, right = decisions["allowed_left"].to_numpy(bool), decisions["allowed_right"].to_numpy(bool)
+    speed_bin = np.minimum(np.floor(np.asarray(decisions["ego_speed_kmh"], float) / SPEED_BIN_KMH), MAX_SPEED_BIN)
+    left, right = np.asarray(decisions["allowed_left"], bool), np.asarray(decisions["allowed_right"], bool)
     return speed_bin.astype(np.int64) * 4 + left * 2 + right
 
 
@@ -88,9 +88,10 @@ class OwnPolicy:
 
 def context_features(decisions: Any) -> np.ndarray:
     """The features f(x, u) of :data:`CONTEXT_FEATURES` for decisions with a recommendation, shape (n, 4)."""
-    u = decisions["recommendation"].to_numpy(np.int64)
-    allowed = np.where(u == LEFT, decisions["allowed_left"], np.where(u == RIGHT, decisions["allowed_right"], True))
-    speed = decisions["ego_speed_kmh"].to_numpy(float) / 50.0
+    u = np.asarray(decisions["recommendation"], np.int64)
+    left, right = np.asarray(decisions["allowed_left"], bool), np.asarray(decisions["allowed_right"], bool)
+    allowed = np.where(u == LEFT, left, np.where(u == RIGHT, right, True))
+    speed = np.asarray(decisions["ego_speed_kmh"], float) / 50.0
     return np.column_stack([np.ones(len(u)), (u != KEEP).astype(float), speed, allowed.astype(float)])
 
 
@@ -262,16 +263,14 @@ def fitted_human_env(fit: ComplianceFit, config: Any, contextual: bool = False) 
     :param contextual: use theta(x, u) instead of the constant theta
     :return: the env, stepped with recommendations
     """
-    import pandas as pd
-
     from sb3_adherence.human.compliance import ContextualCompliance
     from sb3_adherence.human.wrapper import HumanComplianceWrapper
     from sb3_adherence.study.driving import PersonDrivenEnv, situation
 
     env = PersonDrivenEnv(config)
 
-    def here(recommendation: float = np.nan) -> Any:
-        return pd.DataFrame([{**situation(env), "recommendation": recommendation}])
+    def here(recommendation: int = 0) -> dict[str, np.ndarray]:
+        return {key: np.array([value]) for key, value in {**situation(env), "recommendation": recommendation}.items()}
 
     def own(observation: Any) -> np.ndarray:
         return fit.own_policy.probs(situation_cells(here()))[0]
