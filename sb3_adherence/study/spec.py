@@ -18,11 +18,10 @@ from typing import Any
 import yaml
 
 from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.human import COMPLIANCE_KEYS
 
 #: What identifies a study, a block or a participant: letters, digits, ``_`` and ``-`` (never a file name).
 CODE_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-#: The env keys the study owns: the person is the human, so the env's own simulated human executes what it is told.
-HUMAN_KEYS = tuple(key for key in LaneChangeConfig.names() if key == "theta" or key.startswith("compliance"))
 MAX_EPISODES_PER_BLOCK = 1000
 
 DEFAULT_CONSENT = (
@@ -194,7 +193,8 @@ def _text(value: Any, where: str) -> str:
 
 def _env_config(value: Any, where: str) -> LaneChangeConfig:
     overrides = dict(_mapping(value, f"{where}: key 'env'"))
-    human = sorted(set(overrides) & set(HUMAN_KEYS))
+    # The person is the human: the env's own simulated human (theta 1) executes what it is told.
+    human = sorted(set(overrides) & set(COMPLIANCE_KEYS))
     if human:
         raise StudySpecError(
             f"{where}: env key(s) {human} set the simulated human's compliance, but in a study the person is the "
