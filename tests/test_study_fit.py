@@ -25,7 +25,9 @@ def drive(theta, blocks, seed=0):
         advise = make_advise(advice)
         for episode_seed in seeds:
             observation, _ = env.reset(seed=episode_seed)
-            done, step, fields = False, 0, {"session": "s", "participant": "p", "episode": episode, "block": name}
+            fields = {"session": "s", "participant": "p", "episode": episode, "block": name}
+            fields["episode_seed"] = episode_seed
+            done, step = False, 0
             while not done:
                 recommendation, where = advise(env, observation), situation(env)
                 action = int(rng.choice(3, p=env.unwrapped.baseline_probs()))

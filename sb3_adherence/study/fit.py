@@ -227,7 +227,8 @@ def fit_compliance(decisions: Any, unit: str = "episode", n_resamples: int = 199
 
     if unit not in ("episode", "participant"):
         raise ValueError(f"unit must be 'episode' or 'participant', got {unit!r}.")
-    keys = ["session", "episode"] if unit == "episode" else ["participant"]
+    # Units in an order that does not depend on the drawn block order, so that a seeded bootstrap repeats.
+    keys = ["participant", "block", "episode_seed", "session"] if unit == "episode" else ["participant"]
     groups = {key: _Rows.of(part) for key, part in decisions.groupby(keys, sort=True)}
     rows = _Rows.concatenate(list(groups.values()))
     own = OwnPolicy.fit(rows.alone_cells, rows.alone_actions)
