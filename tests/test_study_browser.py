@@ -3,16 +3,20 @@
 One participant follows advice with probability 0.7 and otherwise drives as the paper's driver; one follows it
 with a probability that depends on the situation. The fit of their logs must recover 0.7 inside its 95 % CI and
 prefer the contextual model for the second. A server killed mid-episode keeps the completed episodes and the cut
-one is marked incomplete; a malformed message writes nothing. The screenshots in docs/_static/study/ come from here.
+one is marked incomplete; a malformed message writes nothing. The screenshots in docs/_static/study/ come from here:
+
+    STUDY_SCREENSHOTS=docs/_static/study python -m pytest -p no:xdist tests/test_study_browser.py
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -25,8 +29,13 @@ from sb3_adherence.study.logs import log_files, read_logs
 
 CHROMIUM = Path("/usr/bin/chromium")
 ROOT = Path(__file__).resolve().parents[1]
-SCREENSHOTS = ROOT / "docs" / "_static" / "study"
-pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium (.ci/run installs it)")
+# The docs' screenshots are taken anew with STUDY_SCREENSHOTS=docs/_static/study; otherwise they go to a temporary
+# folder, so that a test run leaves the repository as it was.
+SCREENSHOTS = Path(os.environ.get("STUDY_SCREENSHOTS") or tempfile.mkdtemp(prefix="study_screenshots_"))
+# In CI (.ci/run installs chromium) a missing browser fails the test instead of skipping it.
+pytestmark = pytest.mark.skipif(
+    not CHROMIUM.exists() and not os.environ.get("CI"), reason="needs Debian's chromium (.ci/run installs it)"
+)
 
 STUDY = """
 study: browser-test
