@@ -13,7 +13,11 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -c "import torch" 2>/dev/null || $(PYTHON) -m pip install --quiet torch==2.13.0
 	# The cluster extra (Ray) too: the test suite runs the benchmark as Ray tasks. Ray pinned to the tested
 	# release (a wheel on disk here); an open range would download the newest.
-	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench,cluster]" "ray==2.58.0"
+	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench,cluster,offline]" "ray==2.58.0"
+	# d3rlpy (the offline benchmark's peers) pins gymnasium==1.0.0, which would replace the project's gymnasium:
+	# installed without its requirements, which the offline extra lists (tests/test_offline_peers.py checks the
+	# parts used with gymnasium 1.4).
+	$(PYTHON) -m pip install --quiet --no-deps "d3rlpy==2.8.1"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -191,9 +191,9 @@ class OfflineSpec(RunSpec):
         )
         model, env_kwargs, n_timesteps = build_model(self, learning_starts=0, exploration_initial_eps=final_eps)
         dataset = record_driver_drives(
-            make_env(0.0, env_kwargs), self.n_drives, seed=DRIVE_SEED_START + self.seed * self.n_drives
+            make_env(0.0, env_kwargs, budget.env_id), self.n_drives, seed=DRIVE_SEED_START + self.seed * self.n_drives
         )
-        validation_env = make_env(self.theta, env_kwargs)
+        validation_env = make_env(self.theta, env_kwargs, budget.env_id)
         curve, done = [], 0
         for point in self.gradient_steps:
             learn_offline(model, dataset, point - done, theta=self.theta, conservative_weight=self.conservative_weight,
@@ -201,7 +201,7 @@ class OfflineSpec(RunSpec):
             done = point
             point_record = curve_point(model, validation_env, budget.validation_seeds, 0, evaluate)
             curve.append({**point_record, "gradient_steps": point, **value_estimates(model, dataset)})
-        test = evaluate(model, make_env(self.theta, env_kwargs), budget.test_seeds)
+        test = evaluate(model, make_env(self.theta, env_kwargs, budget.env_id), budget.test_seeds)
         stages = [_stage(self, "adherence_dqn_offline", self.theta, model, curve, test, 0)]
         stages[0].update({key: curve[-1][key] for key in VALUE_COLUMNS})
         if self.fine_tune:

@@ -10,11 +10,17 @@ import os
 import zipfile
 import zlib
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.lib.npyio import NpzFile
 
 from sb3_adherence.contract import PROBS_SUM_ATOL
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+    from gymnasium.envs.registration import EnvSpec
+    from minari import MinariDataset
 
 #: Fields stored as float32 (as in the replay buffer), and checked after the cast: 1e39 is finite only before it.
 FLOAT32_FIELDS = ("rewards", "baseline_probs", "next_baseline_probs")
@@ -228,6 +234,29 @@ class OfflineDataset:
                 f"{path} lacks the field(s) {missing}: an OfflineDataset file holds {list(cls.field_names())}."
             )
         return cls(**fields_found)
+
+    def to_minari(self, dataset_id: str, env: gym.Env | EnvSpec | str, **kwargs: Any) -> MinariDataset:
+        """Write the drives as a new Minari dataset: :func:`~sb3_adherence.adherence_dqn.minari_io.to_minari`.
+
+        :param dataset_id: the new dataset's id, e.g. ``"lane-change/driver-alone-v0"``
+        :param env: the env the drives were recorded in (its spec is recorded for ``recover_environment()``)
+        :param kwargs: the further arguments of :func:`~sb3_adherence.adherence_dqn.minari_io.to_minari`
+        :return: the Minari dataset
+        """
+        from sb3_adherence.adherence_dqn.minari_io import to_minari
+
+        return to_minari(self, dataset_id, env, **kwargs)
+
+    @classmethod
+    def from_minari(cls, dataset: MinariDataset | str) -> OfflineDataset:
+        """Read drives written by :meth:`to_minari`: :func:`~sb3_adherence.adherence_dqn.minari_io.from_minari`.
+
+        :param dataset: a ``MinariDataset`` or a local dataset's id
+        :return: the drives, checked
+        """
+        from sb3_adherence.adherence_dqn.minari_io import from_minari
+
+        return from_minari(dataset)
 
 
 def rows_text(mask: np.ndarray, shown: int = 5) -> str:
