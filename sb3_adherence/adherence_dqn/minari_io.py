@@ -104,7 +104,7 @@ def to_minari(
     :param description: the dataset's description
     :param algorithm_name: what produced the actions
     :param metadata: further keyword arguments of ``minari.create_dataset_from_buffers`` (``author``,
-        ``author_email``, ``code_permalink``, ``eval_env``, ``requirements``, ...)
+        ``author_email``, ``code_permalink``, ``eval_env`` (default: ``env``), ``requirements``, ...)
     :return: the Minari dataset
     :raises OfflineDatasetError: if the drives are not chained within an episode
     :raises ValueError: if the env's spaces do not fit the data
@@ -142,6 +142,7 @@ def to_minari(
                 BASELINE_PROBS: np.concatenate([dataset.baseline_probs[rows], dataset.next_baseline_probs[last]]),
             },
         ))  # fmt: skip
+    metadata.setdefault("eval_env", spec)  # the recording env unless told (Minari warns when none is given)
     minari_dataset = minari.create_dataset_from_buffers(
         dataset_id, buffers, env=spec, observation_space=observation_space, action_space=action_space,
         description=description, algorithm_name=algorithm_name, **metadata,
