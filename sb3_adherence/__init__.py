@@ -28,6 +28,7 @@ from sb3_adherence.human.compliance import (
 )
 from sb3_adherence.human.driver import SimulatedDriver
 from sb3_adherence.human.wrapper import HumanComplianceWrapper
+from sb3_adherence.torch_layers import EgoAttentionExtractor
 
 __version__ = "0.1.0"
 
@@ -50,6 +51,7 @@ __all__ = [
     "ContextualAdherenceDQN",
     "ContextualCompliance",
     "DriftingCompliance",
+    "EgoAttentionExtractor",
     "HumanCompliance",
     "HumanComplianceWrapper",
     "OfflineDataset",

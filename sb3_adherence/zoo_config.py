@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from torch import nn
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
+from sb3_adherence.torch_layers import EgoAttentionExtractor
 
 
 class ZooConfigError(ValueError):
@@ -46,9 +47,11 @@ CLASS_KEYS: dict[str, type] = {
     "vec_env_wrapper": VecEnvWrapper,
     "policy": BasePolicy,
 }
-#: Names a zoo expression may use besides literals and ``nn.<activation>``: those of rl_zoo3's shipped files.
+#: Names a zoo expression may use besides literals and ``nn.<activation>``: those of rl_zoo3's shipped files and this
+#: package's features extractor.
 ZOO_EXPRESSION_NAMES: dict[str, Any] = {
     "dict": dict, "HerReplayBuffer": HerReplayBuffer, "RMSpropTFLike": RMSpropTFLike,
+    "EgoAttentionExtractor": EgoAttentionExtractor,
 }  # fmt: skip
 
 
