@@ -20,8 +20,11 @@ were made with it). The report says whether each difference's 95% CI excludes 0.
     python -m benchmarks.network_choice --output
     python -m benchmarks.network_choice --n-seeds 5 --output   # more seeds: the first three are reused
 
+    python -m benchmarks.network_choice --env-id LaneChangeSituations-v0 --output   # another env (its zoo entries)
+
 Outputs in ``benchmarks/results/``: ``network_choice.md``, ``network_choice_runs.csv`` (the tidy per-run table),
-``network_choice_curves.png``.
+``network_choice_curves.png`` (for another env, ``network_choice_<env id>*``; the run cache's folder is named so too,
+so the runs of each env stay apart).
 """
 
 from __future__ import annotations
@@ -77,6 +80,13 @@ ATTENTION_METHODS = {
 #: Every compared method by name (the runner's, and the attention ones defined here).
 NETWORK_METHODS = {**METHODS, **ATTENTION_METHODS}
 LEARNERS = tuple(NETWORKS["MLP"])
+
+
+def report_prefix(env_id: str = ENV_ID) -> str:
+    """The name of the cache folder and the reports: ``network_choice``, with the env id for another env."""
+    return "network_choice" if env_id == ENV_ID else f"network_choice_{env_id}"
+
+
 #: What the report says about the rules' rows (the runner's note is about test episodes).
 RULES_NOTE_FINAL_VALIDATION = (
     "Rules (recommenders that need no learning: constant advice, and the scripted recommenders of the scenario "
@@ -87,10 +97,9 @@ RULES_NOTE_FINAL_VALIDATION = (
 )
 
 
-def network_specs(
-    budget: Budget = NETWORK_BUDGET, n_seeds: int = N_SEEDS, preset: str = "network_choice"
-) -> list[RunSpec]:
+def network_specs(budget: Budget = NETWORK_BUDGET, n_seeds: int = N_SEEDS, tiny: bool = False) -> list[RunSpec]:
     """The runs: the driver alone, every rule, then each network's learners at theta 0.5 and each seed."""
+    preset = report_prefix(budget.env_id) + ("_tiny" if tiny else "")
     specs = driver_alone_specs(preset, budget) + rule_specs(preset, budget, [PAPER_THETA])
     for methods in NETWORKS.values():
         for method in methods.values():
@@ -230,10 +239,11 @@ def write_report(output_dir: str, results: list[dict[str, Any]], run_provenance:
     import pandas as pd
 
     runs = network_runs(results)
-    runs.to_csv(os.path.join(output_dir, "network_choice_runs.csv"), index=False)
+    prefix = report_prefix(budget.env_id)
+    runs.to_csv(os.path.join(output_dir, f"{prefix}_runs.csv"), index=False)
     seeds = sorted({int(seed) for seed in runs[runs["method"].isin(ATTENTION_METHODS)]["seed"]})
     lines = [
-        f"# Network choice on {ENV_ID}: the tuned MLP against ego-attention (validation episodes only)",
+        f"# Network choice on {budget.env_id}: the tuned MLP against ego-attention (validation episodes only)",
         "",
         provenance_markdown(run_provenance).rstrip(),
         run_commits_markdown(result["commit"] for result in results),
@@ -244,7 +254,7 @@ def write_report(output_dir: str, results: list[dict[str, Any]], run_provenance:
         f"{budget.validation_seed_start}+); each final model on {budget.n_test_episodes} more validation episodes "
         f"(seeds {budget.test_seed_start}+, `{FINAL_SPLIT}`). No test episode was run. Episodes averaged within each "
         "run; IQM and 95% stratified-bootstrap CIs across training seeds (rliable). AUC: each run's mean validation "
-        "return over the budget. Per-run table: [network_choice_runs.csv](network_choice_runs.csv).",
+        f"return over the budget. Per-run table: [{prefix}_runs.csv]({prefix}_runs.csv).",
         "",
         "## Every method: IQM return [95% CI]",
         "",
@@ -269,9 +279,9 @@ def write_report(output_dir: str, results: list[dict[str, Any]], run_provenance:
         timing,
         "",
     ]  # fmt: skip
-    plot_curves(os.path.join(output_dir, "network_choice_curves.png"), runs)
+    plot_curves(os.path.join(output_dir, f"{prefix}_curves.png"), runs)
     markdown = "\n".join(lines)
-    with open(os.path.join(output_dir, "network_choice.md"), "w") as file:
+    with open(os.path.join(output_dir, f"{prefix}.md"), "w") as file:
         file.write(markdown)
     return markdown
 
@@ -280,12 +290,14 @@ def main(argv: list[str] | None = None) -> None:
     """Run the comparison from the command line (cached as it goes) and report on its runs."""
     parser = argparse.ArgumentParser(description="The tuned MLP against ego-attention, on validation episodes.")
     parser.add_argument("--n-seeds", type=count, default=N_SEEDS, help="training seeds per method (%(default)s)")
+    parser.add_argument("--env-id", default=ENV_ID,
+                        help="the registered env (its entry in the zoo files; default %(default)s)")  # fmt: skip
     parser.add_argument("--tiny", action="store_true", help="a few hundred steps per run (for the test suite)")
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    budget = TINY_NETWORK_BUDGET if args.tiny else NETWORK_BUDGET
-    specs = network_specs(budget, args.n_seeds, "network_choice_tiny" if args.tiny else "network_choice")
+    budget = dataclasses.replace(TINY_NETWORK_BUDGET if args.tiny else NETWORK_BUDGET, env_id=args.env_id)
+    specs = network_specs(budget, args.n_seeds, args.tiny)
     run_and_report(
         args, specs, specs,
         lambda results, missing: estimate_text(results, specs, missing, args.workers, what="comparison"),
