@@ -98,13 +98,15 @@ RULES_NOTE_FINAL_VALIDATION = (
 
 
 def network_specs(budget: Budget = NETWORK_BUDGET, n_seeds: int = N_SEEDS, tiny: bool = False) -> list[RunSpec]:
-    """The runs: the driver alone, every rule, then each network's learners at theta 0.5 and each seed."""
+    """The runs: the driver alone, every rule, then the four learned methods at theta 0.5, seed after seed.
+
+    Seed after seed, so that a call stopped early leaves every method with as many runs as the others (or one fewer).
+    """
     preset = report_prefix(budget.env_id) + ("_tiny" if tiny else "")
     specs = driver_alone_specs(preset, budget) + rule_specs(preset, budget, [PAPER_THETA])
-    for methods in NETWORKS.values():
-        for method in methods.values():
-            specs += [RunSpec(preset, method, PAPER_THETA, seed, budget, NETWORK_METHODS[method])
-                      for seed in range(FIRST_SEED, FIRST_SEED + n_seeds)]  # fmt: skip
+    for seed in range(FIRST_SEED, FIRST_SEED + n_seeds):
+        specs += [RunSpec(preset, method, PAPER_THETA, seed, budget, NETWORK_METHODS[method])
+                  for methods in NETWORKS.values() for method in methods.values()]  # fmt: skip
     return specs
 
 
