@@ -114,7 +114,7 @@ class EgoAttention(nn.Module):
     def __init__(self, embedding_size: int, n_heads: int) -> None:
         super().__init__()
         self.n_heads = n_heads
-        # No biases on the projections, as in rl-agents: a query or key bias only shifts every score alike.
+        # No biases on the projections, as in rl-agents' EgoAttention.
         self.query = nn.Linear(embedding_size, embedding_size, bias=False)
         self.key = nn.Linear(embedding_size, embedding_size, bias=False)
         self.value = nn.Linear(embedding_size, embedding_size, bias=False)
