@@ -132,7 +132,11 @@ def auc_scores(runs: Any, method: str) -> np.ndarray:
 
 
 def _estimate(scores: np.ndarray) -> str:
-    return stats.aggregate(scores).format() if stats.n_runs(scores) >= 2 else "n/a"
+    """IQM [95% CI] across runs; a single run's value as it is (no CI); ``n/a`` without a run."""
+    if stats.n_runs(scores) >= 2:
+        return stats.aggregate(scores).format()
+    finite = scores[np.isfinite(scores)]
+    return f"{finite[0]:.2f} (one run, no CI)" if len(finite) else "n/a"
 
 
 def method_rows(runs: Any) -> list[dict[str, Any]]:
@@ -141,7 +145,6 @@ def method_rows(runs: Any) -> list[dict[str, Any]]:
     for network, methods in NETWORKS.items():
         for learner, method in methods.items():
             final = final_scores(runs, method)
-            where = stats.select(runs, method=method, theta=PAPER_THETA, split=FINAL_SPLIT)
             rows.append({
                 "network": network,
                 "learner": learner,
@@ -149,8 +152,30 @@ def method_rows(runs: Any) -> list[dict[str, Any]]:
                 "validation AUC": _estimate(auc_scores(runs, method)),
                 "final validation": _estimate(final),
                 "travel time (s)": _estimate(final_scores(runs, method, "travel_time")),
-                "wall s per run (mean)": f"{where['run_seconds'].mean():.0f}" if len(where) else "n/a",
             })  # fmt: skip
+    return rows
+
+
+def time_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per network and learner: mean wall and CPU seconds per run, and training CPU time per step.
+
+    Wall time depends on how busy the machine was; CPU time much less so. The runs of both networks ran in the
+    same call, interleaved (seed after seed), so they met the same load.
+    """
+    rows = []
+    for network, methods in NETWORKS.items():
+        for learner, method in methods.items():
+            own = [result for result in results if result["spec"]["method"] == method]
+            if own:
+                steps = sum(result["n_timesteps"] for result in own)
+                rows.append({
+                    "network": network,
+                    "learner": learner,
+                    "runs": len(own),
+                    "wall s per run": f"{np.mean([result['seconds'] for result in own]):.0f}",
+                    "CPU s per run": f"{np.mean([result['cpu_seconds'] for result in own]):.0f}",
+                    "training CPU ms per step": f"{1000 * sum(r['train_cpu_seconds'] for r in own) / steps:.2f}",
+                })  # fmt: skip
     return rows
 
 
@@ -277,6 +302,8 @@ def write_report(output_dir: str, results: list[dict[str, Any]], run_provenance:
         RULES_NOTE_FINAL_VALIDATION,
         "",
         "## Time",
+        "",
+        stats.markdown_table(pd.DataFrame(time_rows(results))) if time_rows(results) else "No learned run yet.",
         "",
         timing,
         "",

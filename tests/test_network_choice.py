@@ -84,4 +84,5 @@ def test_the_tiny_budget_runs_every_method_on_validation_episodes_and_reports(tm
     report = (tmp_path / "network_choice.md").read_text()
     assert "No test episode was run" in report and "**Choice by the pre-registered rule**" in report
     assert "Best rule on the final-validation episodes:" in report and "the driver alone" in report
+    assert "| CPU s per run |" in report
     assert (tmp_path / "network_choice_curves.png").stat().st_size > 0
