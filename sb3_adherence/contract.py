@@ -191,7 +191,9 @@ def info_values(columns: dict[str, Any]) -> dict[str, Any]:
     """
     info: dict[str, Any] = {}
     for key, value in columns.items():
-        if isinstance(value, dict):
+        if isinstance(value, np.generic):  # the common case first: a field at one env's row
+            info[key] = value.item()
+        elif isinstance(value, dict):
             info[key] = {name: float(item) for name, item in value.items()}
         elif isinstance(value, np.ndarray) and value.ndim:
             info[key] = value.copy()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -50,6 +51,20 @@ def sample_actions(probs: np.ndarray, uniforms: Any) -> np.ndarray:
     cdf = np.cumsum(np.asarray(probs, dtype=np.float64), axis=-1)
     cdf /= cdf[..., -1:]
     return (cdf <= np.asarray(uniforms)[..., None]).sum(axis=-1)
+
+
+def sample_action(probs: Sequence[float], uniform: float) -> int:
+    """:func:`sample_actions` for one human, in Python floats: the same sums, so the same action.
+
+    numpy's per-call cost dominates on one row (the wrapper and the single env draw one at every step).
+
+    :param probs: the probabilities of the actions
+    :param uniform: a draw in [0, 1)
+    :return: the action
+    """
+    cdf = list(itertools.accumulate(probs))
+    total = cdf[-1]
+    return sum(cumulative / total <= uniform for cumulative in cdf)
 
 
 class SimulatedHumans:
@@ -178,6 +193,50 @@ class SimulatedHumans:
         self.previous_baseline_actions[rows] = self.baseline_actions[rows]
         self.observe(rows, next_baseline_probs)
 
+    def observe_one(self, index: int, baseline_probs: np.ndarray) -> None:
+        """:meth:`observe` for the one human ``index`` (what a single env or the wrapper does at every step).
+
+        :param index: the human
+        :param baseline_probs: shape (n_actions,), checked as for :meth:`observe`
+        """
+        self.baseline_probs[index] = baseline_probs
+        self.baseline_actions[index] = sample_action(baseline_probs.tolist(), self.rngs[index].random())
+        self.observed[index] = True
+
+    def respond_one(self, index: int, recommended: int, situation: Any) -> int:
+        """:meth:`respond` for the one human ``index``, with Python scalars (the same draws and the same model call).
+
+        :param index: the human
+        :param recommended: its recommendation
+        :param situation: what its compliance model sees
+        :return: what it executes
+        """
+        if not self.observed[index]:
+            raise RuntimeError("SimulatedHumans.respond() called before observe(): reset the environment first.")
+        uniform = self.rngs[index].random()
+        model = self.compliance[index]
+        try:
+            theta = float(model.probabilities([situation], np.array([recommended]))[0])
+        except ValueError as error:
+            raise ValueError(f"At step {self.episode_steps[index]} of the episode, {model!r}: {error}") from None
+        complied = uniform < theta
+        executed = recommended if complied else int(self.baseline_actions[index])
+        self.recommended[index], self.compliance_probabilities[index] = recommended, theta
+        self.complied[index], self.executed[index] = complied, executed
+        return executed
+
+    def transition_one(self, index: int, next_baseline_probs: np.ndarray, reward: float | None) -> None:
+        """:meth:`transition` for the one human ``index``.
+
+        :param index: the human
+        :param next_baseline_probs: shape (n_actions,), the baseline distribution at the next state
+        :param reward: the step's reward (None when the env gives none)
+        """
+        self.compliance[index].record_step(int(self.recommended[index]), bool(self.complied[index]), reward)
+        self.episode_steps[index] += 1
+        self.previous_baseline_actions[index] = self.baseline_actions[index]
+        self.observe_one(index, next_baseline_probs)
+
     def step_columns(self, index: Any) -> dict[str, Any]:
         """The step info fields of the adherence contract at ``index`` (a human, or a slice for all), as arrays."""
         return {
@@ -300,7 +359,7 @@ class SimulatedDriver:
         :return: the baseline action
         """
         self.situation = situation
-        self.humans.start_episodes(self._rows, self._checked(baseline_probs), [seed])
+        self.humans.start_episodes(self._rows, self._checked(baseline_probs)[None], [seed])
         return int(self.humans.baseline_actions[self.index])
 
     def observe(self, baseline_probs: np.ndarray, situation: Any = None) -> int:
@@ -312,7 +371,7 @@ class SimulatedDriver:
         :return: the baseline action
         """
         self.situation = situation
-        self.humans.observe(self._rows, self._checked(baseline_probs))
+        self.humans.observe_one(self.index, self._checked(baseline_probs))
         return int(self.humans.baseline_actions[self.index])
 
     def respond(self, recommended_action: int) -> int:
@@ -323,8 +382,7 @@ class SimulatedDriver:
         """
         if not self.humans.observed[self.index]:
             raise RuntimeError("SimulatedDriver.respond() called before observe(): reset the environment first.")
-        recommended = np.array([int(recommended_action)])
-        return int(self.humans.respond(self._rows, recommended, [self.situation])[0])
+        return self.humans.respond_one(self.index, int(recommended_action), self.situation)
 
     def transition_info(
         self, next_baseline_probs: np.ndarray, next_situation: Any = None, reward: float | None = None
@@ -337,9 +395,9 @@ class SimulatedDriver:
         :return: the contract's info fields
         """
         self.situation = next_situation
-        self.humans.transition(self._rows, self._checked(next_baseline_probs), None if reward is None else [reward])
+        self.humans.transition_one(self.index, self._checked(next_baseline_probs), reward)
         return info_values(self.humans.step_columns(self.index))
 
     def _checked(self, baseline_probs: Any) -> np.ndarray:
-        """A checked distribution, as the one row of this human (shape (1, n_actions))."""
-        return check_baseline_probs(baseline_probs, self.n_actions, where=self.source)[None]
+        """A checked distribution, shape (n_actions,)."""
+        return check_baseline_probs(baseline_probs, self.n_actions, where=self.source)
