@@ -81,10 +81,11 @@ def fast_env(seed: int) -> HumanComplianceWrapper:
 
 
 def time_learn(
-    rounds: int, block: int, net_arch: list[int], learning_starts: int
+    rounds: int, block: int, net_arch: list[int], learning_starts: int, batch_size: int = 32
 ) -> tuple[dict[str, float], float, np.ndarray]:
     """Median seconds per env step of ``learn()`` for both algorithms, their ratio, the quartiles of round ratios."""
-    kwargs = {"learning_starts": learning_starts, "policy_kwargs": {"net_arch": net_arch}, "seed": 0, "device": "cpu"}
+    kwargs = {"learning_starts": learning_starts, "policy_kwargs": {"net_arch": net_arch}, "seed": 0, "device": "cpu",
+              "batch_size": batch_size}
     models = {
         "AdherenceDQN": AdherenceDQN("MlpPolicy", fast_env(0), **kwargs),
         "DQN": DQN("MlpPolicy", fast_env(0), **kwargs),

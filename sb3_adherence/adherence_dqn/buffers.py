@@ -123,30 +123,32 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self, observations: np.ndarray, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
     ) -> th.Tensor | TensorDict:
         """The (normalized) observations of the sampled (step, env) pairs, as a tensor."""
-        return self.to_torch(self._normalize_obs(observations[batch_inds, env_indices, :], env))
+        # The fancy index made a fresh array: the tensor may share it (a copy would only cost time).
+        return self.to_torch(self._normalize_obs(observations[batch_inds, env_indices, :], env), copy=False)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
         # The parent draws its env indices internally; draw them here (the same way) so that every field
         # of a sample comes from the same (step, env) pair.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
-        data = (
-            self.actions[batch_inds, env_indices, :],
-            dones.reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
-            self.executed_actions[batch_inds, env_indices].reshape(-1, 1),
-            self.baseline_actions[batch_inds, env_indices].reshape(-1, 1),
-            self.next_baseline_actions[batch_inds, env_indices].reshape(-1, 1),
-            self.next_baseline_probs[batch_inds, env_indices, :],
-        )
-        actions, dones, rewards, *adherence_fields = map(self.to_torch, data)
+        index = (batch_inds, env_indices)
+        dones = self.dones[index] * (1 - self.timeouts[index])
+        rewards = self._normalize_reward(self.rewards[index].reshape(-1, 1), env)
+        # One array and one tensor per dtype, the fields column views of it: a tensor per field costs more.
+        integers = self.to_torch(np.column_stack((
+            self.actions[index], self.executed_actions[index], self.baseline_actions[index],
+            self.next_baseline_actions[index],
+        )), copy=False)
+        floats = self.to_torch(np.column_stack((dones, rewards, self.next_baseline_probs[index])), copy=False)
         return AdherenceReplayBufferSamples(
-            self._sample_observations(self.observations, batch_inds, env_indices, env),
-            actions,
-            self._sample_observations(self.next_observations, batch_inds, env_indices, env),
-            dones,
-            rewards,
-            *adherence_fields,
+            observations=self._sample_observations(self.observations, batch_inds, env_indices, env),
+            actions=integers[:, 0:1],
+            next_observations=self._sample_observations(self.next_observations, batch_inds, env_indices, env),
+            dones=floats[:, 0:1],
+            rewards=floats[:, 1:2],
+            executed_actions=integers[:, 1:2],
+            baseline_actions=integers[:, 2:3],
+            next_baseline_actions=integers[:, 3:4],
+            next_baseline_probs=floats[:, 2:],
         )
 
 
@@ -181,7 +183,7 @@ class AdherenceDictReplayBuffer(AdherenceReplayBuffer, DictReplayBuffer):
         normalized = self._normalize_obs(
             {key: obs[batch_inds, env_indices, :] for key, obs in observations.items()}, env
         )
-        return {key: self.to_torch(obs) for key, obs in normalized.items()}  # type: ignore[union-attr]
+        return {key: self.to_torch(obs, copy=False) for key, obs in normalized.items()}  # type: ignore[union-attr]
 
 
 def check_replay_buffer_class(buffer_class: Any, observation_space: spaces.Space | None = None) -> None:

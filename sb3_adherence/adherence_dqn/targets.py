@@ -86,8 +86,11 @@ def adherence_next_values(
     :param theta: the constant compliance level
     :param baseline_values: B(x'), from :func:`baseline_next_q_values`
     """
-    greedy_actions = selecting_q_values.argmax(dim=1, keepdim=True)
-    next_values = theta * th.gather(next_q_values, dim=1, index=greedy_actions)
+    if selecting_q_values is next_q_values:  # DQN's max: one op instead of argmax and gather, the same value
+        greedy_values = next_q_values.max(dim=1, keepdim=True).values
+    else:
+        greedy_values = th.gather(next_q_values, dim=1, index=selecting_q_values.argmax(dim=1, keepdim=True))
+    next_values = theta * greedy_values
     if theta < 1.0:
         next_values = next_values + (1.0 - theta) * baseline_values
     return next_values
