@@ -119,36 +119,47 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.last_steps = steps
         super().add(obs, next_obs, action, reward, done, infos)
 
+    def _rows(self, array: np.ndarray, flat_indices: np.ndarray) -> np.ndarray:
+        """The entries of the sampled (step, env) pairs of a ``(buffer_size, n_envs, ...)`` array, a fresh array.
+
+        ``take`` on the flattened (step, env) axis: the same entries as ``array[batch_inds, env_indices]``, in
+        half the time.
+        """
+        return array.reshape(self.buffer_size * self.n_envs, *array.shape[2:]).take(flat_indices, axis=0)
+
     def _sample_observations(
-        self, observations: np.ndarray, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+        self, observations: np.ndarray, flat_indices: np.ndarray, env: VecNormalize | None
     ) -> th.Tensor | TensorDict:
         """The (normalized) observations of the sampled (step, env) pairs, as a tensor."""
-        # The fancy index made a fresh array: the tensor may share it (a copy would only cost time).
-        return self.to_torch(self._normalize_obs(observations[batch_inds, env_indices, :], env), copy=False)
+        # The rows are a fresh array: the tensor may share it (a copy would only cost time).
+        return self.to_torch(self._normalize_obs(self._rows(observations, flat_indices), env), copy=False)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
         # The parent draws its env indices internally; draw them here (the same way) so that every field
         # of a sample comes from the same (step, env) pair.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        index = (batch_inds, env_indices)
-        dones = self.dones[index] * (1 - self.timeouts[index])
-        rewards = self._normalize_reward(self.rewards[index].reshape(-1, 1), env)
+        flat_indices = batch_inds * self.n_envs + env_indices
         # One array and one tensor per dtype, the fields column views of it: a tensor per field costs more.
-        integers = self.to_torch(np.column_stack((
-            self.actions[index], self.executed_actions[index], self.baseline_actions[index],
-            self.next_baseline_actions[index],
-        )), copy=False)
-        floats = self.to_torch(np.column_stack((dones, rewards, self.next_baseline_probs[index])), copy=False)
+        integers = np.empty((len(batch_inds), 4), dtype=np.int64)
+        for column, field in enumerate(
+            (self.actions, self.executed_actions, self.baseline_actions, self.next_baseline_actions)
+        ):
+            integers[:, column] = self._rows(field, flat_indices).reshape(-1)
+        floats = np.empty((len(batch_inds), 2 + self.n_actions), dtype=np.float32)
+        floats[:, 0] = self._rows(self.dones, flat_indices) * (1 - self._rows(self.timeouts, flat_indices))
+        floats[:, 1] = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
+        floats[:, 2:] = self._rows(self.next_baseline_probs, flat_indices)
+        integer_tensor, float_tensor = self.to_torch(integers, copy=False), self.to_torch(floats, copy=False)
         return AdherenceReplayBufferSamples(
-            observations=self._sample_observations(self.observations, batch_inds, env_indices, env),
-            actions=integers[:, 0:1],
-            next_observations=self._sample_observations(self.next_observations, batch_inds, env_indices, env),
-            dones=floats[:, 0:1],
-            rewards=floats[:, 1:2],
-            executed_actions=integers[:, 1:2],
-            baseline_actions=integers[:, 2:3],
-            next_baseline_actions=integers[:, 3:4],
-            next_baseline_probs=floats[:, 2:],
+            observations=self._sample_observations(self.observations, flat_indices, env),
+            actions=integer_tensor[:, 0:1],
+            next_observations=self._sample_observations(self.next_observations, flat_indices, env),
+            dones=float_tensor[:, 0:1],
+            rewards=float_tensor[:, 1:2],
+            executed_actions=integer_tensor[:, 1:2],
+            baseline_actions=integer_tensor[:, 2:3],
+            next_baseline_actions=integer_tensor[:, 3:4],
+            next_baseline_probs=float_tensor[:, 2:],
         )
 
 
@@ -173,16 +184,10 @@ class AdherenceDictReplayBuffer(AdherenceReplayBuffer, DictReplayBuffer):
     next_observations: dict[str, np.ndarray]  # type: ignore[assignment]
 
     def _sample_observations(  # type: ignore[override]
-        self,
-        observations: dict[str, np.ndarray],
-        batch_inds: np.ndarray,
-        env_indices: np.ndarray,
-        env: VecNormalize | None,
+        self, observations: dict[str, np.ndarray], flat_indices: np.ndarray, env: VecNormalize | None
     ) -> TensorDict:
         """The (normalized) observations of the sampled (step, env) pairs, as a dict of tensors."""
-        normalized = self._normalize_obs(
-            {key: obs[batch_inds, env_indices, :] for key, obs in observations.items()}, env
-        )
+        normalized = self._normalize_obs({key: self._rows(obs, flat_indices) for key, obs in observations.items()}, env)
         return {key: self.to_torch(obs, copy=False) for key, obs in normalized.items()}  # type: ignore[union-attr]
 
 
