@@ -137,8 +137,14 @@ def conservative_penalty(q_values: th.Tensor, executed_actions: th.Tensor) -> th
 
 def gradient_step(model: DQN, loss: th.Tensor) -> float:
     """One optimizer step of ``model``'s policy on ``loss``, with DQN's gradient clipping; returns the loss."""
-    model.policy.optimizer.zero_grad()
+    policy = model.policy
+    # The policy's parameters listed once (a rebuilt policy lists its own): clip_grad_norm_ would otherwise walk
+    # the module tree at every step. The same parameters in the same order: the same norm.
+    parameters = policy.__dict__.get("clipped_parameters")
+    if parameters is None:
+        parameters = policy.clipped_parameters = list(policy.parameters())
+    policy.optimizer.zero_grad()
     loss.backward()
-    th.nn.utils.clip_grad_norm_(model.policy.parameters(), model.max_grad_norm)
-    model.policy.optimizer.step()
+    th.nn.utils.clip_grad_norm_(parameters, model.max_grad_norm)
+    policy.optimizer.step()
     return loss.item()
