@@ -99,13 +99,14 @@ def bare_step(kwargs: dict[str, Any], optimizer_kwargs: dict[str, Any], seed: in
 
 
 def learner(kwargs: dict[str, Any], env_kwargs: dict[str, Any], n_envs: int, optimizer_kwargs: dict[str, Any],
-            seed: int = 0) -> AdherenceDQN:
+            warm_up: int, seed: int = 0) -> AdherenceDQN:
     """AdherenceDQN with the zoo file's settings, warmed up past ``learning_starts``.
 
     :param kwargs: the zoo file's algorithm kwargs
     :param env_kwargs: the zoo file's env kwargs
     :param n_envs: 1: one env (``gym.make``); more: the native vector env, one gradient step per transition
     :param optimizer_kwargs: extra kwargs of Adam (``policy_kwargs["optimizer_kwargs"]``)
+    :param warm_up: env steps of the warm-up beyond ``learning_starts``
     :param seed: of the model and the envs
     """
     kwargs = copy.deepcopy(kwargs)
@@ -117,7 +118,7 @@ def learner(kwargs: dict[str, Any], env_kwargs: dict[str, Any], n_envs: int, opt
         env = make_sb3_vec_env(n_envs, seed=seed, **env_kwargs)
         kwargs["gradient_steps"] = -1  # as many gradient steps as transitions collected: n_envs per vector step
     model = AdherenceDQN("MlpPolicy", env, seed=seed, device="cpu", **kwargs)
-    model.learn(kwargs.get("learning_starts", 100) + 500)
+    model.learn(kwargs.get("learning_starts", 100) + warm_up)
     return model
 
 
@@ -128,6 +129,7 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, nargs="*", default=[8], help="vector env sizes to measure too")
     parser.add_argument("--optimizer-kwargs", nargs="*", default=["foreach"], choices=sorted(OPTIMIZER_VARIANTS),
                         help="Adam variants measured besides the default (bare step and one-env learn)")
+    parser.add_argument("--warm-up", type=int, default=500, help="learn() steps past learning_starts before timing")
     parser.add_argument("--toy-rounds", type=int, default=15)
     parser.add_argument("--toy-block", type=int, default=2000, help="env steps per timed toy learn() block")
     parser.add_argument("--toy-learning-starts", type=int, default=1000)
@@ -143,7 +145,7 @@ def main() -> None:
         timed[f"bare step, {name} Adam"] = bare_step(kwargs, OPTIMIZER_VARIANTS[name])
     for n_envs in [1, *args.n_envs]:
         for name in variants if n_envs == 1 else ["default"]:
-            model = learner(kwargs, env_kwargs, n_envs, OPTIMIZER_VARIANTS[name])
+            model = learner(kwargs, env_kwargs, n_envs, OPTIMIZER_VARIANTS[name], args.warm_up)
             label = f"AdherenceDQN.learn, {'one env' if n_envs == 1 else f'{n_envs} envs'}, {name} Adam"
             timed[label] = lambda n_steps, model=model: model.learn(n_steps, reset_num_timesteps=False)
     for run in timed.values():  # warm-up (first-call costs)

@@ -26,6 +26,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN, HumanComplianceWrapper
 from sb3_adherence.adherence_dqn.offline import learn_offline, record_driver_drives
+from sb3_adherence.human.driver import sample_action, sample_actions
 from sb3_adherence.tabular import FiniteMDPEnv
 from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
@@ -169,6 +170,15 @@ REFERENCE: dict[str, str] = {
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_the_default_path_reproduces_the_old_code_to_the_bit(case):
     assert CASES[case]() == REFERENCE[case]
+
+
+def test_the_one_human_draw_is_the_batched_draw():
+    rng = np.random.default_rng(5)
+    probs = rng.dirichlet(np.ones(N_ACTIONS), size=2000)
+    probs[::7] = np.eye(N_ACTIONS)[rng.integers(N_ACTIONS, size=len(probs[::7]))]  # deterministic humans too
+    uniforms = rng.random(len(probs))
+    one_by_one = [sample_action(row.tolist(), uniform) for row, uniform in zip(probs, uniforms, strict=True)]
+    assert one_by_one == sample_actions(probs, uniforms).tolist()
 
 
 if __name__ == "__main__":
