@@ -138,6 +138,9 @@ class SimulatedHumans:
         :param baseline_probs: shape (len(rows), n_actions), distributions as
             :func:`~sb3_adherence.contract.check_baseline_probs` returns them (whoever computes them checks them)
         """
+        if len(rows) == 1:
+            self.observe_one(int(rows[0]), baseline_probs[0])
+            return
         uniforms = np.array([self.rngs[index].random() for index in rows.tolist()])
         self.baseline_probs[rows] = baseline_probs
         self.baseline_actions[rows] = sample_actions(baseline_probs, uniforms)
@@ -151,6 +154,8 @@ class SimulatedHumans:
         :param situations: what each one's compliance model sees (an array or a sequence)
         :return: what they execute
         """
+        if len(rows) == 1:
+            return np.array([self.respond_one(int(rows[0]), int(recommended[0]), _take(situations, slice(None)))])
         if not self.observed[rows].all():
             raise RuntimeError("SimulatedHumans.respond() called before observe(): reset the environment first.")
         indices = rows.tolist()
@@ -185,6 +190,9 @@ class SimulatedHumans:
         :param rewards: the step's reward of each, for models that learn from outcomes (None when the env gives
             none)
         """
+        if len(rows) == 1:
+            self.transition_one(int(rows[0]), next_baseline_probs[0], None if rewards is None else rewards[0])
+            return
         indices = rows.tolist()
         for position, index in enumerate(indices):
             reward = None if rewards is None else rewards[position]
@@ -203,12 +211,13 @@ class SimulatedHumans:
         self.baseline_actions[index] = sample_action(baseline_probs.tolist(), self.rngs[index].random())
         self.observed[index] = True
 
-    def respond_one(self, index: int, recommended: int, situation: Any) -> int:
+    def respond_one(self, index: int, recommended: int, situations: Any) -> int:
         """:meth:`respond` for the one human ``index``, with Python scalars (the same draws and the same model call).
 
         :param index: the human
         :param recommended: its recommendation
-        :param situation: what its compliance model sees
+        :param situations: what its compliance model sees, as one row (a one-element sequence or array, given to
+            :meth:`~.compliance.HumanCompliance.probabilities` as it is)
         :return: what it executes
         """
         if not self.observed[index]:
@@ -216,7 +225,7 @@ class SimulatedHumans:
         uniform = self.rngs[index].random()
         model = self.compliance[index]
         try:
-            theta = float(model.probabilities([situation], np.array([recommended]))[0])
+            theta = float(model.probabilities(situations, np.array([recommended]))[0])
         except ValueError as error:
             raise ValueError(f"At step {self.episode_steps[index]} of the episode, {model!r}: {error}") from None
         complied = uniform < theta
@@ -382,7 +391,7 @@ class SimulatedDriver:
         """
         if not self.humans.observed[self.index]:
             raise RuntimeError("SimulatedDriver.respond() called before observe(): reset the environment first.")
-        return self.humans.respond_one(self.index, int(recommended_action), self.situation)
+        return self.humans.respond_one(self.index, int(recommended_action), [self.situation])
 
     def transition_info(
         self, next_baseline_probs: np.ndarray, next_situation: Any = None, reward: float | None = None
