@@ -144,7 +144,7 @@ def main() -> None:
     for name in variants:
         timed[f"bare step, {name} Adam"] = bare_step(kwargs, OPTIMIZER_VARIANTS[name])
     for n_envs in [1, *args.n_envs]:
-        for name in variants if n_envs == 1 else ["default"]:
+        for name in variants:
             model = learner(kwargs, env_kwargs, n_envs, OPTIMIZER_VARIANTS[name], args.warm_up)
             label = f"AdherenceDQN.learn, {'one env' if n_envs == 1 else f'{n_envs} envs'}, {name} Adam"
             timed[label] = lambda n_steps, model=model: model.learn(n_steps, reset_num_timesteps=False)
@@ -160,6 +160,8 @@ def main() -> None:
             seconds[label].append((time.process_time() - start) / args.block)
     rates = {label: 1.0 / float(np.median(values)) for label, values in seconds.items()}
     limit = rates["bare step, default Adam"]
+    # The Adam variant of each row (the last word but one of its label), for the ratio to the same variant's step.
+    same_adam_limits = {label: rates[f"bare step, {label.split()[-2]} Adam"] for label in rates}
 
     toy_medians, toy_ratio, toy_quartiles = time_learn(
         args.toy_rounds, args.toy_block, [64, 64], args.toy_learning_starts, batch_size=64
@@ -179,10 +181,13 @@ def main() -> None:
         "step is one transition and one gradient step (on N envs: a vector step of N transitions and N gradient "
         "steps, `gradient_steps=-1`); a bare step is one gradient step and one forward.",
         "",
-        "| measured | steps/s | ratio to the bare step (default Adam) |",
-        "|---|---|---|",
+        "| measured | steps/s | ratio to the bare step (default Adam) | ratio to the bare step (same Adam) |",
+        "|---|---|---|---|",
     ]
-    lines += [f"| {label} | {rate:.0f} | {rate / limit:.3f} |" for label, rate in rates.items()]
+    lines += [
+        f"| {label} | {rate:.0f} | {rate / limit:.3f} | {rate / same_adam_limits[label]:.3f} |"
+        for label, rate in rates.items()
+    ]
     lines += [
         "",
         "Only `one env, default Adam` has the numerics of the committed runs; the vector env collects in another "

@@ -149,17 +149,18 @@ class AdherenceReplayBuffer(ReplayBuffer):
         floats[:, 0] = self._rows(self.dones, flat_indices) * (1 - self._rows(self.timeouts, flat_indices))
         floats[:, 1] = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
         floats[:, 2:] = self._rows(self.next_baseline_probs, flat_indices)
-        integer_tensor, float_tensor = self.to_torch(integers, copy=False), self.to_torch(floats, copy=False)
+        actions, executed, baseline, next_baseline = self.to_torch(integers, copy=False).split(1, dim=1)
+        dones, rewards, next_baseline_probs = self.to_torch(floats, copy=False).split([1, 1, self.n_actions], dim=1)
         return AdherenceReplayBufferSamples(
             observations=self._sample_observations(self.observations, flat_indices, env),
-            actions=integer_tensor[:, 0:1],
+            actions=actions,
             next_observations=self._sample_observations(self.next_observations, flat_indices, env),
-            dones=float_tensor[:, 0:1],
-            rewards=float_tensor[:, 1:2],
-            executed_actions=integer_tensor[:, 1:2],
-            baseline_actions=integer_tensor[:, 2:3],
-            next_baseline_actions=integer_tensor[:, 3:4],
-            next_baseline_probs=float_tensor[:, 2:],
+            dones=dones,
+            rewards=rewards,
+            executed_actions=executed,
+            baseline_actions=baseline,
+            next_baseline_actions=next_baseline,
+            next_baseline_probs=next_baseline_probs,
         )
 
 
