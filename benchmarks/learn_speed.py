@@ -17,7 +17,7 @@ process (one torch thread):
 - on a fast toy (``benchmarks.train_overhead``'s finite MDP behind ``HumanComplianceWrapper``, SB3's default
   ``train_freq=4``, batch 64): ``AdherenceDQN.learn`` against ``DQN.learn`` (target: ratio <= 1.10).
 
-    python -m benchmarks.learn_speed [--rounds 9] [--block 1000] [--n-envs 8] [--optimizer-kwargs foreach fused]
+    python -m benchmarks.learn_speed [--rounds 9] [--block 1000] [--n-envs 8] [--optimizer-kwargs fused]
     python -m benchmarks.learn_speed --output benchmarks/results/learn_speed.md   # the committed figures
 
 The report is printed; it is written to a file only with ``--output``.
@@ -52,9 +52,8 @@ OPTIMIZER_VARIANTS: dict[str, dict[str, Any]] = {"default": {}, "foreach": {"for
 
 
 def tuned_kwargs() -> tuple[dict[str, Any], dict[str, Any]]:
-    """The tuned zoo file's AdherenceDQN kwargs (without its callback, which only logs) and env kwargs."""
+    """The tuned zoo file's AdherenceDQN kwargs and env kwargs."""
     kwargs, env_kwargs, _ = read_zoo_hyperparameters(TUNED_ZOO_FILE, ENV_ID, AdherenceDQN)
-    kwargs.pop("callback", None)
     return kwargs, env_kwargs
 
 
@@ -127,7 +126,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=9, help="alternating rounds")
     parser.add_argument("--block", type=int, default=1000, help="steps (transitions) per timed block")
     parser.add_argument("--n-envs", type=int, nargs="*", default=[8], help="vector env sizes to measure too")
-    parser.add_argument("--optimizer-kwargs", nargs="*", default=["foreach"], choices=sorted(OPTIMIZER_VARIANTS),
+    parser.add_argument("--optimizer-kwargs", nargs="*", default=["fused"], choices=sorted(OPTIMIZER_VARIANTS),
                         help="Adam variants measured besides the default (bare step and one-env learn)")
     parser.add_argument("--warm-up", type=int, default=500, help="learn() steps past learning_starts before timing")
     parser.add_argument("--toy-rounds", type=int, default=15)

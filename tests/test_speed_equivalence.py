@@ -87,7 +87,6 @@ def _hash_state(digest: Any, state: object) -> None:
 def lane_change_tuned() -> str:
     """AdherenceDQN with the tuned zoo file on LaneChange-v0 (shorter warm-up and target interval)."""
     kwargs, env_kwargs, _ = read_zoo_hyperparameters(str(TUNED_ZOO_FILE), "LaneChange-v0")
-    kwargs.pop("callback", None)
     kwargs.update(learning_starts=200, target_update_interval=100)
     model = AdherenceDQN("MlpPolicy", gym.make("LaneChange-v0", **env_kwargs), seed=0, device="cpu", **kwargs)
     model.learn(700)
