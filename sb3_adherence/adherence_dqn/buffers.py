@@ -119,34 +119,48 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.last_steps = steps
         super().add(obs, next_obs, action, reward, done, infos)
 
+    def _rows(self, array: np.ndarray, flat_indices: np.ndarray) -> np.ndarray:
+        """The entries of the sampled (step, env) pairs of a ``(buffer_size, n_envs, ...)`` array, a fresh array.
+
+        ``take`` on the flattened (step, env) axis: the same entries as ``array[batch_inds, env_indices]``, in
+        half the time.
+        """
+        return array.reshape(self.buffer_size * self.n_envs, *array.shape[2:]).take(flat_indices, axis=0)
+
     def _sample_observations(
-        self, observations: np.ndarray, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+        self, observations: np.ndarray, flat_indices: np.ndarray, env: VecNormalize | None
     ) -> th.Tensor | TensorDict:
         """The (normalized) observations of the sampled (step, env) pairs, as a tensor."""
-        return self.to_torch(self._normalize_obs(observations[batch_inds, env_indices, :], env))
+        # The rows are a fresh array: the tensor may share it (a copy would only cost time).
+        return self.to_torch(self._normalize_obs(self._rows(observations, flat_indices), env), copy=False)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
         # The parent draws its env indices internally; draw them here (the same way) so that every field
         # of a sample comes from the same (step, env) pair.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
-        data = (
-            self.actions[batch_inds, env_indices, :],
-            dones.reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
-            self.executed_actions[batch_inds, env_indices].reshape(-1, 1),
-            self.baseline_actions[batch_inds, env_indices].reshape(-1, 1),
-            self.next_baseline_actions[batch_inds, env_indices].reshape(-1, 1),
-            self.next_baseline_probs[batch_inds, env_indices, :],
-        )
-        actions, dones, rewards, *adherence_fields = map(self.to_torch, data)
+        flat_indices = batch_inds * self.n_envs + env_indices
+        # One array and one tensor per dtype, the fields column views of it: a tensor per field costs more.
+        integers = np.empty((len(batch_inds), 4), dtype=np.int64)
+        for column, field in enumerate(
+            (self.actions, self.executed_actions, self.baseline_actions, self.next_baseline_actions)
+        ):
+            integers[:, column] = self._rows(field, flat_indices).reshape(-1)
+        floats = np.empty((len(batch_inds), 2 + self.n_actions), dtype=np.float32)
+        floats[:, 0] = self._rows(self.dones, flat_indices) * (1 - self._rows(self.timeouts, flat_indices))
+        floats[:, 1] = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
+        floats[:, 2:] = self._rows(self.next_baseline_probs, flat_indices)
+        actions, executed, baseline, next_baseline = self.to_torch(integers, copy=False).split(1, dim=1)
+        dones, rewards, next_baseline_probs = self.to_torch(floats, copy=False).split([1, 1, self.n_actions], dim=1)
         return AdherenceReplayBufferSamples(
-            self._sample_observations(self.observations, batch_inds, env_indices, env),
-            actions,
-            self._sample_observations(self.next_observations, batch_inds, env_indices, env),
-            dones,
-            rewards,
-            *adherence_fields,
+            observations=self._sample_observations(self.observations, flat_indices, env),
+            actions=actions,
+            next_observations=self._sample_observations(self.next_observations, flat_indices, env),
+            dones=dones,
+            rewards=rewards,
+            executed_actions=executed,
+            baseline_actions=baseline,
+            next_baseline_actions=next_baseline,
+            next_baseline_probs=next_baseline_probs,
         )
 
 
@@ -171,17 +185,11 @@ class AdherenceDictReplayBuffer(AdherenceReplayBuffer, DictReplayBuffer):
     next_observations: dict[str, np.ndarray]  # type: ignore[assignment]
 
     def _sample_observations(  # type: ignore[override]
-        self,
-        observations: dict[str, np.ndarray],
-        batch_inds: np.ndarray,
-        env_indices: np.ndarray,
-        env: VecNormalize | None,
+        self, observations: dict[str, np.ndarray], flat_indices: np.ndarray, env: VecNormalize | None
     ) -> TensorDict:
         """The (normalized) observations of the sampled (step, env) pairs, as a dict of tensors."""
-        normalized = self._normalize_obs(
-            {key: obs[batch_inds, env_indices, :] for key, obs in observations.items()}, env
-        )
-        return {key: self.to_torch(obs) for key, obs in normalized.items()}  # type: ignore[union-attr]
+        normalized = self._normalize_obs({key: self._rows(obs, flat_indices) for key, obs in observations.items()}, env)
+        return {key: self.to_torch(obs, copy=False) for key, obs in normalized.items()}  # type: ignore[union-attr]
 
 
 def check_replay_buffer_class(buffer_class: Any, observation_space: spaces.Space | None = None) -> None:

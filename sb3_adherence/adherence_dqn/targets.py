@@ -86,8 +86,11 @@ def adherence_next_values(
     :param theta: the constant compliance level
     :param baseline_values: B(x'), from :func:`baseline_next_q_values`
     """
-    greedy_actions = selecting_q_values.argmax(dim=1, keepdim=True)
-    next_values = theta * th.gather(next_q_values, dim=1, index=greedy_actions)
+    if selecting_q_values is next_q_values:  # DQN's max: one op instead of argmax and gather, the same value
+        greedy_values = next_q_values.max(dim=1, keepdim=True).values
+    else:
+        greedy_values = th.gather(next_q_values, dim=1, index=selecting_q_values.argmax(dim=1, keepdim=True))
+    next_values = theta * greedy_values
     if theta < 1.0:
         next_values = next_values + (1.0 - theta) * baseline_values
     return next_values
@@ -134,8 +137,14 @@ def conservative_penalty(q_values: th.Tensor, executed_actions: th.Tensor) -> th
 
 def gradient_step(model: DQN, loss: th.Tensor) -> float:
     """One optimizer step of ``model``'s policy on ``loss``, with DQN's gradient clipping; returns the loss."""
-    model.policy.optimizer.zero_grad()
+    policy = model.policy
+    # The policy's parameters listed once (a rebuilt policy lists its own): clip_grad_norm_ would otherwise walk
+    # the module tree at every step. The same parameters in the same order: the same norm.
+    parameters = policy.__dict__.get("clipped_parameters")
+    if parameters is None:
+        parameters = policy.clipped_parameters = list(policy.parameters())
+    policy.optimizer.zero_grad()
     loss.backward()
-    th.nn.utils.clip_grad_norm_(model.policy.parameters(), model.max_grad_norm)
-    model.policy.optimizer.step()
+    th.nn.utils.clip_grad_norm_(parameters, model.max_grad_norm)
+    policy.optimizer.step()
     return loss.item()
