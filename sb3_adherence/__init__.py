@@ -1,7 +1,8 @@
 """sb3-adherence: adherence-aware reinforcement learning for Stable-Baselines3.
 
-``import sb3_adherence`` registers the gymnasium environment ``LaneChange-v0`` (its package is imported only when
-the environment is made).
+``import sb3_adherence`` registers the gymnasium environments ``LaneChange-v0`` (the paper's scenario) and
+``LaneChangeSituations-v0`` (the same env with situations drawn per episode); their package is imported only when
+an environment is made.
 """
 
 import gymnasium as gym
@@ -31,12 +32,15 @@ from sb3_adherence.human.wrapper import HumanComplianceWrapper
 
 __version__ = "0.1.0"
 
-if "LaneChange-v0" not in gym.registry:
-    gym.register(
-        id="LaneChange-v0",
-        entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv",
-        vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
-    )
+# LaneChangeSituations-v0 is the same env with the situations' defaults (the constructor's ``scenario``).
+for _env_id, _scenario in (("LaneChange-v0", "paper"), ("LaneChangeSituations-v0", "situations")):
+    if _env_id not in gym.registry:
+        gym.register(
+            id=_env_id,
+            entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv",
+            vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
+            kwargs={} if _scenario == "paper" else {"scenario": _scenario},
+        )
 
 __all__ = [
     "AdherenceDQN",

@@ -61,18 +61,90 @@ RECOMMENDERS: dict[str, Recommender] = {
 }
 
 
+# ----------------------------------------------------------------- rules of LaneChangeSituations-v0
+#: The late rule heads for its destination's lanes this far before the solid-line zone, per lane change to go, plus
+#: :data:`LATE_MARGIN`: a change takes ~30 m at 55 km/h (2 s), and a driver who follows half the time needs a few.
+LATE_DISTANCE_PER_CHANGE = 50.0  # [m]
+LATE_MARGIN = 30.0  # [m]
+
+
+def open_destination_lanes(snapshot: TrafficSnapshot, layout: RoadLayout) -> tuple[int, ...]:
+    """The lanes of the ego's destination, without the blocked one while the stopped vehicle is ahead."""
+    lanes = layout.destination_lanes(snapshot.ego_destination)
+    if snapshot.blocked_lane is None or snapshot.blocked_position <= snapshot.ego_position:
+        return lanes
+    return tuple(lane for lane in lanes if lane != snapshot.blocked_lane) or lanes
+
+
+def toward(lane: int, lanes: tuple[int, ...]) -> int:
+    """The change toward the nearest of ``lanes`` (KEEP when ``lane`` is one of them)."""
+    if lane in lanes:
+        return KEEP
+    return RIGHT if min(lanes, key=lambda candidate: abs(candidate - lane)) > lane else LEFT
+
+
+def go_to_destination_lanes(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Go to the lanes of the ego's destination now (the left two straight on, the right two to turn), keep there."""
+    return toward(snapshot.ego_lane, layout.destination_lanes(snapshot.ego_destination))
+
+
+def avoid_blocked_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Go to the destination's lanes now, but out of (and not into) the blocked lane while the block is ahead."""
+    return toward(snapshot.ego_lane, open_destination_lanes(snapshot, layout))
+
+
+def fastest_destination_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """:func:`avoid_blocked_lane`; within those lanes, the faster adjacent one (as :func:`fastest_straight_lane`)."""
+    lanes = open_destination_lanes(snapshot, layout)
+    if snapshot.ego_lane not in lanes:
+        return toward(snapshot.ego_lane, lanes)
+    speeds = lane_speeds(snapshot, layout)
+    allowed = lane_change_allowed(snapshot, layout)
+    best, best_speed = KEEP, speeds[0] + 0.5
+    for action, direction, ok in ((LEFT, -1, allowed[0]), (RIGHT, 1, allowed[1])):
+        if ok and snapshot.ego_lane + direction in lanes and speeds.get(direction, -1.0) > best_speed:
+            best, best_speed = action, speeds[direction]
+    return best
+
+
+def destination_lanes_late(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Keep (out of the blocked lane) until the destination's lanes must be reached, then go there.
+
+    "Must": closer to the solid-line zone than :data:`LATE_DISTANCE_PER_CHANGE` per change to go plus
+    :data:`LATE_MARGIN`. Stays out of the slow right-turn queue as long as it can.
+    """
+    lanes = open_destination_lanes(snapshot, layout)
+    changes = min(abs(lane - snapshot.ego_lane) for lane in lanes)
+    blocked_ahead = snapshot.blocked_lane == snapshot.ego_lane and snapshot.blocked_position > snapshot.ego_position
+    distance = layout.solid_zone_start - snapshot.ego_position
+    if changes and (blocked_ahead or distance < LATE_DISTANCE_PER_CHANGE * changes + LATE_MARGIN):
+        return toward(snapshot.ego_lane, lanes)
+    return KEEP
+
+
+#: The scripted recommenders of the situations (LaneChangeSituations-v0): what an engineer would write knowing the
+#: destination and the stopped vehicle (``benchmarks.runner.specs.SITUATION_RULE_METHODS``).
+SITUATION_RECOMMENDERS: dict[str, Recommender] = {
+    "go_to_destination_lanes": go_to_destination_lanes,
+    "avoid_blocked_lane": avoid_blocked_lane,
+    "fastest_destination_lane": fastest_destination_lane,
+    "destination_lanes_late": destination_lanes_late,
+}
+
+
 def constant(action: int) -> Recommender:
     """The recommender of ``action`` whatever the traffic."""
     return lambda snapshot, layout: action
 
 
-#: Every recommender that needs no learning, by method name: constant advice (the ego starts in the leftmost lane,
-#: so "left" means "stay in the leftmost lane"), then the scripted ones.
+#: Every recommender that needs no learning, by method name: constant advice (in LaneChange-v0 the ego starts in the
+#: leftmost lane, so "left" means "stay in the leftmost lane"), then the scripted ones (of both scenarios).
 RULES: dict[str, Recommender] = {
     "constant_left": constant(LEFT),
     "constant_keep": constant(KEEP),
     "constant_right": constant(RIGHT),
     **RECOMMENDERS,
+    **SITUATION_RECOMMENDERS,
 }
 
 

@@ -98,6 +98,15 @@ RULE_METHODS = (
     "stay_in_straight_lanes",
 )
 
+#: The scripted recommenders of LaneChangeSituations-v0 (keys of ``recommenders.SITUATION_RECOMMENDERS``): they read
+#: the ego's destination and the stopped vehicle, so they are run in that scenario only (not in every preset).
+SITUATION_RULE_METHODS = (
+    "go_to_destination_lanes",
+    "avoid_blocked_lane",
+    "fastest_destination_lane",
+    "destination_lanes_late",
+)
+
 
 METHODS: dict[str, Method] = {
     "baseline": Method("Baseline", None),
@@ -120,7 +129,7 @@ METHODS: dict[str, Method] = {
         "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
     ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
-    **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS},
+    **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
 }
 
 

@@ -26,13 +26,14 @@ from sb3_adherence.envs.lane_change.logic import (
     OBSERVATION_BOUND,
     OBSERVATION_SIZE,
     REWARD_TERMS,
-    STRAIGHT,
+    RIGHT_TURN,
     BaselineDriver,
     TrafficSnapshot,
     mobil_baseline,
+    observation_fields,
     paper_baseline,
 )
-from sb3_adherence.envs.lane_change.traffic import EGO, TrafficBatch
+from sb3_adherence.envs.lane_change.traffic import EGO, NO_BLOCK, TrafficBatch
 from sb3_adherence.human.driver import SimulatedHumans
 
 # Float tolerance on the time limit, so that 120 steps of 1 s end an episode of 120 s.
@@ -91,7 +92,10 @@ class ScenarioBatch:
         n = n_scenes
         self.time, self.lane_changes = np.zeros(n), np.zeros(n, dtype=np.int64)
         self.episode_components = np.zeros((n, len(REWARD_TERMS)))
-        self.observations = np.zeros((n, OBSERVATION_SIZE), dtype=np.float32)
+        # The route term (config key missed_route_penalty), in the reward and its components only where configured.
+        self.route_term = config.missed_route_penalty > 0
+        self.route, self.episode_route = np.zeros(n), np.zeros(n)
+        self.observations = np.zeros((n, len(observation_fields(config.situation_observation))), dtype=np.float32)
         # The baseline distributions at the observations, as the kernels (or the callable baseline) give them.
         self.baseline_probs = np.zeros((n, N_ACTIONS))
         self.ego_lanes = np.zeros(n, dtype=np.int64)
@@ -142,6 +146,7 @@ class ScenarioBatch:
             self.traffic.populate(scene, rng)
             rows[scene] = True
         self.time[rows], self.lane_changes[rows], self.episode_components[rows] = 0.0, 0, 0.0
+        self.episode_route[rows] = 0.0
         self.terminated[rows] = self.truncated[rows] = False
         self._observe(rows, scenes)
         indices = np.flatnonzero(rows)
@@ -182,10 +187,14 @@ class ScenarioBatch:
         self.time[rows] += cfg.decision_period
         indices = np.flatnonzero(rows)
         self._observe(rows, indices.tolist(), score=True)
+        crashed, reached = traffic.crashed[:, EGO], traffic.x[:, EGO] >= cfg.road_length
+        if self.route_term:  # at the stop line in a lane that does not lead to the ego's destination
+            self.route[rows] = np.where(reached & self._missed_route(slice(None)), -cfg.missed_route_penalty, 0.0)[rows]
+            self.components[rows, -1] += self.route[rows]
+            self.episode_route[rows] += self.route[rows]
         self.humans.transition(indices, self.baseline_probs[indices], self.components[indices, -1])
         self.episode_components[rows] += self.components[rows, : len(REWARD_TERMS)]
-        crashed = traffic.crashed[:, EGO]
-        terminated = crashed | (traffic.x[:, EGO] >= cfg.road_length)
+        terminated = crashed | reached
         truncated = ~terminated & (self.time >= cfg.time_limit_s - TIME_LIMIT_TOLERANCE)
         self.terminated[rows], self.truncated[rows] = terminated[rows], truncated[rows]
 
@@ -202,9 +211,35 @@ class ScenarioBatch:
             self.params, score, self.costs, self.components, self.baseline_kind, self.observations,
             self.baseline_probs, self.ego_lanes,
         )  # fmt: skip
+        if self.config.situation_observation:
+            self._observe_situation(rows)
         if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
             for scene in scenes:
                 self.baseline_probs[scene] = self.checked_baseline_probs(traffic.snapshot(scene))
+
+    def _observe_situation(self, rows: np.ndarray) -> None:
+        """The situation's entries of the observations in ``rows`` (``kinematics.SITUATION_OBSERVATION_FIELDS``).
+
+        The destination (0 straight, 1 the right turn); the stopped vehicle's lane / (n_lanes - 1) and its distance
+        ahead / virtual_distance (-1 and the bound where there is none, or once it is behind the ego); whether the
+        on-ramp is flooded (0 or 1).
+        """
+        traffic, cfg = self.traffic, self.config
+        ahead = (traffic.blocked_lane != NO_BLOCK) & (traffic.blocked_x > traffic.x[:, EGO])
+        distance = np.where(ahead, (traffic.blocked_x - traffic.x[:, EGO]) / cfg.virtual_distance, OBSERVATION_BOUND)
+        situation = np.stack([
+            traffic.ego_destination == RIGHT_TURN,
+            np.where(ahead, traffic.blocked_lane / max(cfg.lanes_count - 1, 1), -1.0),
+            np.minimum(distance, OBSERVATION_BOUND),
+            traffic.entrance_flooded,
+        ], axis=1)  # fmt: skip
+        self.observations[rows, OBSERVATION_SIZE:] = situation[rows]
+
+    def _missed_route(self, index: Any) -> np.ndarray:
+        """Whether the egos at ``index`` are in a lane that does not lead to their destination."""
+        first_right = self.layout.n_lanes - self.layout.right_turn_lanes
+        in_right_lanes = self.ego_lanes[index] >= first_right
+        return in_right_lanes != (self.traffic.ego_destination[index] == RIGHT_TURN)
 
     # ----------------------------------------------------------------- infos
     def reset_info(self, scene: int) -> dict[str, Any]:
@@ -252,7 +287,7 @@ class ScenarioBatch:
             "action_masked": outcome[..., 1] != 0,
             "allowed_actions": allowed,
             "safety_refused": outcome[..., 2] != 0,
-            "reward_components": dict(zip(REWARD_TERMS, np.moveaxis(self.components[index, :4], -1, 0), strict=True)),
+            "reward_components": self._components(self.components[index, :4], self.route[index]),
             "speed_kmh": traffic.speed[index, EGO] * MS_TO_KMH,
             "lane": self.ego_lanes[index],
             "position": position,
@@ -266,19 +301,23 @@ class ScenarioBatch:
             with np.errstate(divide="ignore", invalid="ignore"):  # scenes not stepped yet are at time 0
                 average_speed = MS_TO_KMH * position / time
             reached = position >= cfg.road_length
-            straight = self.layout.destination_lanes(STRAIGHT)
             columns.update(
                 # A crashed or timed-out drive has no travel time: a short crash must not count as a fast trip.
                 travel_time=np.where(reached, time, np.nan),
                 average_speed_kmh=average_speed,
                 lane_changes=self.lane_changes[index],
                 reached_stop_line=reached,
-                missed_route=(self.ego_lanes[index] < straight[0]) | (self.ego_lanes[index] > straight[-1]),
-                episode_reward_components=dict(
-                    zip(REWARD_TERMS, np.moveaxis(self.episode_components[index], -1, 0), strict=True)
-                ),
+                missed_route=self._missed_route(index),
+                episode_reward_components=self._components(self.episode_components[index], self.episode_route[index]),
             )
         return columns
+
+    def _components(self, terms: np.ndarray, route: Any) -> dict[str, Any]:
+        """The reward's terms by name (the kernels' four, then ``route`` where configured)."""
+        components = dict(zip(REWARD_TERMS, np.moveaxis(terms, -1, 0), strict=True))
+        if self.route_term:
+            components["route"] = route
+        return components
 
 
 #: The step info keys given only at an episode's end.

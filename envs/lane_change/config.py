@@ -126,6 +126,16 @@ class LaneChangeConfig(Mapping):
     traffic_lane_change_gain: float = _key(0.5, "m/s^2", "non_negative", maximum=MAX_ACCELERATION)
     traffic_give_up_time_s: float = _key(10.0, "s", "positive", maximum=MAX_DURATION_S)
     gap_search_speed_factor: float = _key(0.35, "", "probability")
+    # Situations, drawn per episode from the episode's seed (see the docs, "Situations"); the defaults are the
+    # paper's scenario (no draw at all), LaneChangeSituations-v0 sets its own (SITUATIONS_DEFAULTS).
+    ego_start_lanes: tuple[int, ...] = _key((0,), "lanes", "lanes", factory=True)
+    ego_right_turn_probability: float = _key(0.0, "", "probability")
+    missed_route_penalty: float = _key(0.0, "reward", "non_negative", maximum=MAX_WEIGHT)
+    blocked_lane_probability: float = _key(0.0, "", "probability")
+    blocked_zone: tuple[float, ...] = _key((80.0, 200.0), "m", "positions", factory=True)
+    entrance_flood_probability: float = _key(0.0, "", "probability")
+    entrance_flood_right_turn_probability: float = _key(0.1, "", "probability")
+    situation_observation: bool = _key(False, "", "bool")
     # Ego and human
     theta: float = _key(0.5, "", "probability")
     # How theta depends on the situation or changes over episodes (see compliance.py for the models and why).
@@ -286,11 +296,14 @@ class LaneChangeConfig(Mapping):
                 "solid-line zone."
             )
         placed = len(self.fixed_vehicles) + self.random_vehicles_count + len(self.initial_entrance_positions)
+        placed += self.blocked_lane_probability > 0
         if placed > self.max_vehicles:
             raise ValueError(
                 f"max_vehicles ({self.max_vehicles}, the ego not counted) is below the {placed} vehicles placed at "
-                "reset (fixed_vehicles, random_vehicles_count, initial_entrance_positions): raise it or place fewer."
+                "reset (fixed_vehicles, random_vehicles_count, initial_entrance_positions and the stopped vehicle of "
+                "blocked_lane_probability > 0): raise it or place fewer."
             )
+        self._check_situations(solid_start)
         for position in self.initial_entrance_positions:
             if not -self.entrance_upstream_length <= position < self.merge_zone_end:
                 raise ValueError(
@@ -306,14 +319,61 @@ class LaneChangeConfig(Mapping):
                     f"road_length) = [{-self.entrance_upstream_length}, {self.road_length}) m, lane in "
                     f"0..{self.lanes_count - 1}, destination {STRAIGHT} (straight) or {RIGHT_TURN} (right)]."
                 )
-            if lane == 0 and abs(x) < VEHICLE_LENGTH:
+            if lane in self.ego_start_lanes and abs(x) < VEHICLE_LENGTH:
                 raise ValueError(
-                    f"fixed_vehicles entry {list(entry)} overlaps the ego, which starts at x = 0 m in lane 0: "
-                    f"keep it at least {VEHICLE_LENGTH} m (a vehicle length) away."
+                    f"fixed_vehicles entry {list(entry)} overlaps the ego, which starts at x = 0 m in lane {lane} "
+                    f"(ego_start_lanes {list(self.ego_start_lanes)}): keep it at least {VEHICLE_LENGTH} m (a vehicle "
+                    "length) away."
                 )
+
+    def _check_situations(self, solid_start: float) -> None:
+        for lane in self.ego_start_lanes:
+            if not 0 <= lane < self.lanes_count:
+                raise ValueError(
+                    f"ego_start_lanes entry {lane} must be a freeway lane, 0..{self.lanes_count - 1} (0 the leftmost)."
+                )
+        zone = self.blocked_zone
+        if len(zone) != 2 or not VEHICLE_LENGTH <= zone[0] <= zone[1] < solid_start:
+            raise ValueError(
+                f"blocked_zone {list(zone)} must be [start, end] with {VEHICLE_LENGTH} <= start <= end < "
+                f"road_length - solid_zone_length = {solid_start} m: the stopped vehicle stands ahead of the ego's "
+                "start and before the solid-line zone."
+            )
 
 
 _KEYS = LaneChangeConfig.names()
+
+#: The defaults of LaneChangeSituations-v0 (the same env, these keys changed): per episode, the ego's start lane,
+#: its destination, a stopped vehicle and a flooded on-ramp, all observed. Chosen on validation episodes by
+#: ``benchmarks/scenario_selection.py`` (its candidate "situations"; see benchmarks/results/scenario_selection.md).
+SITUATIONS_DEFAULTS: dict[str, Any] = {
+    "ego_start_lanes": (0, 1, 2, 3),
+    "ego_right_turn_probability": 0.5,
+    "missed_route_penalty": 10.0,
+    "blocked_lane_probability": 0.5,
+    "blocked_zone": (80.0, 200.0),
+    "entrance_flood_probability": 0.3,
+    "entrance_flood_right_turn_probability": 0.1,
+    "situation_observation": True,
+    "max_vehicles": 25,
+}
+#: The base configs of the registered scenarios (constructor argument ``scenario``).
+SCENARIOS = ("paper", "situations")
+
+
+def scenario_config(scenario: str) -> LaneChangeConfig:
+    """The defaults of a registered scenario: ``"paper"`` (LaneChange-v0) or ``"situations"``.
+
+    :param scenario: one of :data:`SCENARIOS`
+    :return: its config
+    :raises ValueError: for another name
+    """
+    if scenario == "paper":
+        return LaneChangeConfig()
+    if scenario == "situations":
+        return LaneChangeConfig(**SITUATIONS_DEFAULTS)
+    raise ValueError(f"scenario must be one of {SCENARIOS} (LaneChange-v0, LaneChangeSituations-v0), got {scenario!r}.")
+
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
@@ -399,6 +459,12 @@ def _converted(key: str, value: Any, check: str, minimum: int | None, maximum: f
                 f"{COMPLIANCE_NAMES}, a str (see the README, section Dynamic compliance)."
             )
         return value
+    if check == "lanes":
+        if isinstance(value, (str, bytes)) or not np.iterable(value) or not len(value):
+            raise ValueError(f"Config key {key!r} must be a non-empty list of lane numbers, got {value!r}.")
+        if not all(_is_int(lane) for lane in value) or len(set(value)) != len(value):
+            raise ValueError(f"Config key {key!r} must be distinct integers (lane numbers), got {value!r}.")
+        return tuple(int(lane) for lane in value)
     if check == "positions":
         if isinstance(value, (str, bytes)) or not np.iterable(value):
             raise ValueError(f"Config key {key!r} must be a list of finite numbers [m], got {value!r}.")

@@ -18,29 +18,36 @@ from gymnasium import spaces
 
 from sb3_adherence.contract import SIMULATED_HUMAN, check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
-from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.config import LaneChangeConfig, scenario_config
 from sb3_adherence.envs.lane_change.logic import (
     N_ACTIONS,
     OBSERVATION_BOUND,
-    OBSERVATION_SIZE,
     BaselineDriver,
     RoadLayout,
     TrafficSnapshot,
+    observation_fields,
 )
 from sb3_adherence.envs.lane_change.traffic import EGO, TrafficModel
 from sb3_adherence.human.driver import SimulatedDriver
 
 
 def env_config(
-    config: dict | LaneChangeConfig | None, theta: float | None, baseline: str | BaselineDriver | None
+    config: dict | LaneChangeConfig | None,
+    theta: float | None,
+    baseline: str | BaselineDriver | None,
+    scenario: str = "paper",
 ) -> LaneChangeConfig:
-    """The checked config of a LaneChange-v0 env from its constructor's arguments (``theta``, ``baseline`` win)."""
+    """The checked config of a LaneChange-v0 env from its constructor's arguments (``theta``, ``baseline`` win).
+
+    ``config`` overrides the defaults of ``scenario`` (:func:`~.config.scenario_config`); a whole
+    :class:`LaneChangeConfig` replaces them.
+    """
     overrides = config.as_dict() if isinstance(config, LaneChangeConfig) else dict(config or {})
     if theta is not None:
         overrides["theta"] = theta
     if baseline is not None:
         overrides["baseline"] = baseline
-    return LaneChangeConfig.from_dict(overrides)
+    return LaneChangeConfig.from_dict(overrides, base=scenario_config(scenario))
 
 
 def checked_seed(seed: Any, what: str = "seed") -> int | None:
@@ -72,6 +79,20 @@ def config_option(options: Any) -> dict | None:
     return options.get("config")
 
 
+def updated_config(config: LaneChangeConfig, overrides: Mapping[str, Any]) -> LaneChangeConfig:
+    """``config`` with ``overrides`` (checked), keeping the observation's size, which fixes the observation space.
+
+    :raises ValueError: on a bad key or value, or a change of ``situation_observation``
+    """
+    updated = LaneChangeConfig.from_dict(overrides, base=config)
+    if updated.situation_observation != config.situation_observation:
+        raise ValueError(
+            "Config key 'situation_observation' changes the observation space: set it when the env is made "
+            "(gym.make(..., config={'situation_observation': ...})), not at reset or with configure()."
+        )
+    return updated
+
+
 class _RenderModes(list):
     """The render modes, listing any non-str value too, so that ``gym.make`` hands it to the constructor.
 
@@ -83,9 +104,10 @@ class _RenderModes(list):
         return not isinstance(mode, str) or super().__contains__(mode)
 
 
-def observation_space() -> spaces.Box:
-    """The observation space of LaneChange-v0 (see :func:`~.logic.observation`)."""
-    return spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, shape=(OBSERVATION_SIZE,), dtype=np.float32)
+def observation_space(config: LaneChangeConfig) -> spaces.Box:
+    """The observation space of an env with ``config`` (:func:`~.logic.observation_fields`)."""
+    size = len(observation_fields(config.situation_observation))
+    return spaces.Box(-OBSERVATION_BOUND, OBSERVATION_BOUND, shape=(size,), dtype=np.float32)
 
 
 class LaneChangeEnv(gym.Env):
@@ -107,6 +129,8 @@ class LaneChangeEnv(gym.Env):
     :param baseline: the human's own policy: "paper", "mobil", or a callable
         ``(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)``
         (overrides ``config["baseline"]``)
+    :param scenario: whose defaults ``config`` overrides: ``"paper"`` (LaneChange-v0) or ``"situations"``
+        (LaneChangeSituations-v0: :data:`~.config.SITUATIONS_DEFAULTS`)
     """
 
     metadata = {
@@ -122,15 +146,16 @@ class LaneChangeEnv(gym.Env):
         render_mode: str | None = None,
         theta: float | None = None,
         baseline: str | BaselineDriver | None = None,
+        scenario: str = "paper",
     ) -> None:
         super().__init__()
-        self.config = env_config(config, theta, baseline)
+        self.config = env_config(config, theta, baseline, scenario)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}.")
         self.render_mode = render_mode
         # One rgb_array frame per decision (what a video recorder gets); "human" mode shows every simulation frame.
         self.metadata = {**self.metadata, "render_fps": self.config.policy_frequency}
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.config)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self._batch = ScenarioBatch(self.config, 1)
         self._row = np.ones(1, dtype=bool)
@@ -151,7 +176,7 @@ class LaneChangeEnv(gym.Env):
         :param config: overrides of the current config
         :raises ValueError: on an unknown key or a bad value, saying what to change
         """
-        self.config = LaneChangeConfig.from_dict(config, base=self.config)
+        self.config = updated_config(self.config, config)
 
     @property
     def layout(self) -> RoadLayout:
@@ -281,4 +306,3 @@ class LaneChangeEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-

@@ -201,11 +201,15 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, active,
         for i in range(n):
             if not active[i]:
                 continue
-            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane.
+            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane. A vehicle
+            # moving out of the lane of a stopped one (cruise speed 0: a breakdown of LaneChangeSituations-v0) no
+            # longer follows it, or standing behind it, it could never move over (lateral motion needs speed).
             gap, leader_speed = np.inf, 0.0
             for j in range(n):
                 dx = x[j] - x[i]
                 if active[j] and dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
+                    if cruise[j] == 0.0 and lanes[j] == lanes[i] and target[i] != lanes[i]:
+                        continue
                     if dx - VEHICLE_LENGTH < gap:
                         gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
             # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
@@ -254,6 +258,10 @@ OBSERVATION_FIELDS = ("ego_position", "ego_speed", "ego_lane", *(
 ), "lateral_offset", "solid_zone_distance")  # fmt: skip
 OBS_EGO_POSITION, OBS_EGO_SPEED, OBS_EGO_LANE, OBS_FIRST_KEY_VEHICLE = range(4)  # then 3 entries per key vehicle
 OBS_LATERAL_OFFSET, OBS_SOLID_ZONE_DISTANCE = len(OBSERVATION_FIELDS) - 2, len(OBSERVATION_FIELDS) - 1
+N_OBSERVATION_FIELDS = len(OBSERVATION_FIELDS)
+#: Appended to the observation with config key ``situation_observation`` (LaneChangeSituations-v0): what the driver
+#: knows of the episode's situation (its destination, the stopped vehicle's lane and distance, a flooded on-ramp).
+SITUATION_OBSERVATION_FIELDS = ("ego_destination", "blocked_lane", "blocked_distance", "entrance_flooded")
 
 
 @numba.njit(cache=True)
@@ -285,12 +293,12 @@ def key_vehicle_states(positions, speeds, lanes, ego, n_lanes, virtual_distance)
 
 @numba.njit(cache=True)
 def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out):
-    """The paper's normalized state into ``out`` (float32)."""
+    """The paper's normalized state into the first ``N_OBSERVATION_FIELDS`` entries of ``out`` (float32)."""
     # road = (n_lanes, road_length, solid_start, speed_limit, virtual_distance)
     n_lanes, road_length, solid_start, speed_limit, virtual_distance = road
     lane_scale = max(int(n_lanes) - 1, 1)
     keys = key_vehicle_states(positions, speeds, lanes, ego, int(n_lanes), virtual_distance)
-    vector = np.empty(out.size)
+    vector = np.empty(N_OBSERVATION_FIELDS)
     vector[OBS_EGO_POSITION], vector[OBS_EGO_SPEED] = positions[ego] / road_length, speeds[ego] / speed_limit
     vector[OBS_EGO_LANE] = lanes[ego] / lane_scale
     for row in range(5):
@@ -300,7 +308,7 @@ def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out)
         vector[first + 2] = keys[row, 2] / lane_scale
     vector[OBS_LATERAL_OFFSET] = lateral_offset
     vector[OBS_SOLID_ZONE_DISTANCE] = max(solid_start - positions[ego], 0.0) / road_length
-    for k in range(out.size):
+    for k in range(N_OBSERVATION_FIELDS):
         out[k] = min(max(vector[k], -bound), bound)
 
 

@@ -13,6 +13,7 @@ rightmost, and :data:`ENTRANCE_LANE` (-1) the entrance lane merging from the lef
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the numbe
     OBSERVATION_FIELDS,
     RIGHT,
     RIGHT_TURN,
+    SITUATION_OBSERVATION_FIELDS,
     STRAIGHT,
     VEHICLE_LENGTH,
 )
@@ -87,6 +89,9 @@ class TrafficSnapshot:
     :param ego_index: index of the ego in the arrays
     :param target_lanes: lanes the vehicles are moving into (None: their current lanes); a vehicle changing
         lanes occupies both for the safety check of a gap
+    :param blocked_lane: the lane of the episode's stopped vehicle (None: no lane is blocked)
+    :param blocked_position: its longitudinal position [m]
+    :param entrance_flooded: whether the episode's on-ramp is flooded (config key ``entrance_flood_probability``)
     """
 
     positions: np.ndarray
@@ -97,6 +102,14 @@ class TrafficSnapshot:
     ego_changing_lane: bool = False
     ego_index: int = 0
     target_lanes: np.ndarray | None = None
+    blocked_lane: int | None = None
+    blocked_position: float = math.inf
+    entrance_flooded: bool = False
+
+    @property
+    def ego_destination(self) -> int:
+        """The ego's destination, :data:`STRAIGHT` or :data:`RIGHT_TURN`."""
+        return int(self.destinations[self.ego_index])
 
     @property
     def ego_position(self) -> float:
@@ -167,6 +180,15 @@ def key_vehicle_states(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_di
 OBSERVATION_SIZE = len(OBSERVATION_FIELDS)
 #: The observation is clipped to [-OBSERVATION_BOUND, OBSERVATION_BOUND].
 OBSERVATION_BOUND = 2.0
+
+
+def observation_fields(situation_observation: bool) -> tuple[str, ...]:
+    """The observation's entries: :data:`OBSERVATION_FIELDS`, then the situation's if ``situation_observation``.
+
+    :param situation_observation: the config key of that name
+    :return: the field names, in order
+    """
+    return OBSERVATION_FIELDS + (SITUATION_OBSERVATION_FIELDS if situation_observation else ())
 
 
 def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance: float) -> np.ndarray:

@@ -30,6 +30,7 @@ from sb3_adherence.envs.lane_change.logic import (
 )
 
 EGO = 0  # the ego's slot
+NO_BLOCK = INACTIVE_LANE  # blocked_lane of a scene with no stopped vehicle
 EGO_START_SPEED_FACTOR = 0.8  # ego's speed at reset, times the limit
 TRAFFIC_START_SPEED_FACTOR = 0.7  # traffic's speed at reset, times its cruise speed
 CRUISE_SPEED_RANGE = (0.9, 1.0)  # traffic cruise speeds, times the limit, uniform
@@ -66,6 +67,11 @@ class TrafficBatch:
         self.target_lane = np.full(shape, INACTIVE_LANE, dtype=np.int64)
         self.destination = np.zeros(shape, dtype=np.int64)
         self.next_entrance_time = np.zeros(n_scenes)
+        # The episode's situation (config keys ego_start_lanes ... entrance_flood_*), drawn by populate.
+        self.ego_destination = np.full(n_scenes, STRAIGHT, dtype=np.int64)
+        self.blocked_lane = np.full(n_scenes, NO_BLOCK, dtype=np.int64)
+        self.blocked_x = np.full(n_scenes, np.inf)
+        self.entrance_flooded = np.zeros(n_scenes, dtype=bool)
         self.rngs: list[np.random.Generator | None] = [None] * n_scenes
         self._all = np.ones(n_scenes, dtype=bool)
         lane_width, n_lanes, first_right = self.layout.lane_width, self.layout.n_lanes, self._first_right
@@ -94,13 +100,14 @@ class TrafficBatch:
         """
         cfg, limit = self.config, self.config.speed_limit
         self.rngs[scene] = rng
-        vehicles = [(0.0, 0, STRAIGHT, EGO_START_SPEED_FACTOR * limit, limit)]  # the ego
+        ego_lane, block = self._draw_situation(scene, rng)
+        vehicles = [(0.0, ego_lane, self.ego_destination[scene], EGO_START_SPEED_FACTOR * limit, limit)]  # the ego
         placed = list(cfg.fixed_vehicles)
         for _ in range(cfg.random_vehicles_count):
             for _try in range(RANDOM_PLACEMENT_TRIES):
                 x = float(rng.uniform(RANDOM_START_MIN, cfg.road_length - RANDOM_START_MARGIN))
                 lane = int(rng.integers(cfg.lanes_count))
-                others = placed + [(0.0, 0, STRAIGHT)]  # the ego
+                others = placed + [(0.0, ego_lane, STRAIGHT)] + block  # the ego and the stopped vehicle
                 if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in others if pl == lane):
                     destination = RIGHT_TURN if rng.random() < cfg.freeway_right_turn_probability else STRAIGHT
                     placed.append((x, lane, destination))
@@ -109,6 +116,7 @@ class TrafficBatch:
             cruise = limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
             vehicles.append((x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise))
         vehicles += [self._entrance_vehicle(scene, float(x)) for x in cfg.initial_entrance_positions]
+        vehicles += [(x, lane, destination, 0.0, 0.0) for x, lane, destination in block]
         self.next_entrance_time[scene] = float(cfg.entrance_headway_s * rng.uniform(*ENTRANCE_HEADWAY_JITTER))
         # The config leaves room for all of them (max_vehicles): they fill the first slots, in order.
         x, lane, destination, speed, cruise = (np.array(column) for column in zip(*vehicles, strict=True))
@@ -119,6 +127,30 @@ class TrafficBatch:
         self.speed[scene, :count], self.heading[scene, :count], self.target_lane[scene, :count] = speed, 0.0, lane
         self.destination[scene, :count], self.cruise_speed[scene, :count] = destination, cruise
         self.crashed[scene, :count], self.waiting_time[scene, :count] = False, 0.0
+        # The stopped vehicle, last, counts as crashed: it neither moves nor changes lanes (a breakdown).
+        self.crashed[scene, count - len(block) : count] = True
+
+    def _draw_situation(self, scene: int, rng: np.random.Generator) -> tuple[int, list[tuple[float, int, int]]]:
+        """Draw the episode's situation of ``scene`` (only the keys that vary, so the paper's scenario draws nothing).
+
+        :return: the ego's start lane, and the stopped vehicle as a [(position, lane, destination)] (or [])
+        """
+        cfg, layout = self.config, self.layout
+        lanes = cfg.ego_start_lanes
+        ego_lane = lanes[int(rng.integers(len(lanes)))] if len(lanes) > 1 else lanes[0]
+        turns = cfg.ego_right_turn_probability > 0 and rng.random() < cfg.ego_right_turn_probability
+        self.ego_destination[scene] = RIGHT_TURN if turns else STRAIGHT
+        flood = cfg.entrance_flood_probability
+        self.entrance_flooded[scene] = flood > 0 and rng.random() < flood
+        block: list[tuple[float, int, int]] = []
+        if cfg.blocked_lane_probability > 0 and rng.random() < cfg.blocked_lane_probability:
+            for _try in range(RANDOM_PLACEMENT_TRIES):
+                x, lane = float(rng.uniform(*cfg.blocked_zone)), int(rng.integers(cfg.lanes_count))
+                if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in cfg.fixed_vehicles if pl == lane):
+                    block = [(x, lane, RIGHT_TURN if lane in layout.destination_lanes(RIGHT_TURN) else STRAIGHT)]
+                    break
+        self.blocked_lane[scene], self.blocked_x[scene] = (block[0][1], block[0][0]) if block else (NO_BLOCK, np.inf)
+        return ego_lane, block
 
     def spawn(self, scene: int, x: float, lane: int, destination: int, speed: float, cruise: float) -> bool:
         """Add a vehicle to ``scene`` in its first free slot, on its lane's centre, heading along the road.
@@ -147,7 +179,9 @@ class TrafficBatch:
     def _entrance_vehicle(self, scene: int, x: float) -> tuple[float, int, int, float, float]:
         """(x, lane, destination, speed, cruise speed) of a new entrance vehicle, its destination and cruise drawn."""
         cfg, rng = self.config, self.rngs[scene]
-        destination = RIGHT_TURN if rng.random() < cfg.entrance_right_turn_probability else STRAIGHT
+        flooded = self.entrance_flooded[scene]
+        right_turn = cfg.entrance_flood_right_turn_probability if flooded else cfg.entrance_right_turn_probability
+        destination = RIGHT_TURN if rng.random() < right_turn else STRAIGHT
         cruise = cfg.speed_limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
         return x, ENTRANCE_LANE, destination, cfg.entrance_speed_kmh * KMH, cruise
 
@@ -211,6 +245,9 @@ class TrafficBatch:
             ego_lateral_offset=float(offset),
             ego_changing_lane=bool(changing),
             target_lanes=self.target_lane[scene, slots],
+            blocked_lane=None if self.blocked_lane[scene] == NO_BLOCK else int(self.blocked_lane[scene]),
+            blocked_position=float(self.blocked_x[scene]),
+            entrance_flooded=bool(self.entrance_flooded[scene]),
         )
 
 

@@ -29,7 +29,13 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from sb3_adherence.contract import check_action
 from sb3_adherence.envs.lane_change.batch import ScenarioBatch
-from sb3_adherence.envs.lane_change.env import checked_seed, config_option, env_config, observation_space
+from sb3_adherence.envs.lane_change.env import (
+    checked_seed,
+    config_option,
+    env_config,
+    observation_space,
+    updated_config,
+)
 from sb3_adherence.envs.lane_change.logic import N_ACTIONS
 
 
@@ -41,6 +47,7 @@ class LaneChangeVectorEnv(VectorEnv):
     :param theta: the human's compliance
     :param baseline: the human's own policy
     :param autoreset_mode: gymnasium's "NextStep" (default) or "SameStep"
+    :param scenario: whose defaults ``config`` overrides, as for :class:`LaneChangeEnv`
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -52,6 +59,7 @@ class LaneChangeVectorEnv(VectorEnv):
         theta: float | None = None,
         baseline: Any = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        scenario: str = "paper",
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}.")
@@ -60,8 +68,8 @@ class LaneChangeVectorEnv(VectorEnv):
             raise ValueError("LaneChangeVectorEnv resets its sub-envs itself: use 'NextStep' or 'SameStep'.")
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.num_envs = int(num_envs)
-        self.batch = ScenarioBatch(env_config(config, theta, baseline), self.num_envs)
-        self.single_observation_space = observation_space()
+        self.batch = ScenarioBatch(env_config(config, theta, baseline, scenario), self.num_envs)
+        self.single_observation_space = observation_space(self.batch.config)
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -87,7 +95,7 @@ class LaneChangeVectorEnv(VectorEnv):
         seeds = self._seeds(seed)
         overrides = config_option(options)
         if overrides is not None:
-            self.batch = self.batch.reconfigured(type(self.config).from_dict(overrides, base=self.config))
+            self.batch = self.batch.reconfigured(updated_config(self.config, overrides))
         scenes = list(range(self.num_envs))
         self._reset_scenes(scenes, seeds)
         self._needs_reset[:] = False
@@ -262,7 +270,7 @@ def make_sb3_vec_env(num_envs: int, seed: int | None = None, **env_kwargs: Any) 
 
     :param num_envs: number of scenarios
     :param seed: seed of the first reset (sub-env ``i`` gets ``seed + i``)
-    :param env_kwargs: ``config``, ``theta``, ``baseline``, as for :class:`LaneChangeEnv`
+    :param env_kwargs: ``config``, ``theta``, ``baseline``, ``scenario``, as for :class:`LaneChangeEnv`
     :return: the VecEnv
     """
     venv = LaneChangeSB3VecEnv(LaneChangeVectorEnv(num_envs, **env_kwargs))
