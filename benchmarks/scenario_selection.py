@@ -1,0 +1,210 @@
+"""Choosing LaneChangeSituations-v0's situation parameters on validation episodes only (issue 21, item 3).
+
+For each candidate of :data:`CANDIDATES` (a complete setting of the situation keys, so that a later change of the
+registered defaults changes no run of this script), at theta 0.5: the driver alone, every constant and scripted
+rule (:data:`~benchmarks.runner.specs.RULE_METHODS` and :data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`),
+AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` at the tuned budget of 40k steps.
+Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
+2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
+
+The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
+
+    python -m benchmarks.scenario_selection                 # run what is missing (cached, resumable), report
+    python -m benchmarks.scenario_selection --output        # the report committed: results/scenario_selection.md
+    python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
+
+Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from benchmarks.runner import stats
+from benchmarks.runner.cli import add_run_arguments, count, run_and_report
+from benchmarks.runner.estimates import estimate_text
+from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown, write_report
+from benchmarks.runner.rule_comparison import minus_rule
+from benchmarks.runner.specs import (
+    METHODS,
+    PAPER_THETA,
+    RULE_METHODS,
+    SITUATION_RULE_METHODS,
+    TINY_OVERRIDES,
+    Budget,
+    RunSpec,
+)
+from benchmarks.runner.tables import tidy_rows
+
+SITUATIONS_ENV_ID = "LaneChangeSituations-v0"
+#: Training seeds no earlier result used (the map's are 0..9, the structural edge's 100+).
+SEEDS = (700, 701)
+LEARNED_METHODS = ("adherence_dqn", "regular_dqn")
+ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS
+#: Selection episodes: validation seeds (2,000,000+) that the learning curves (2,000,000..) do not use.
+SELECTION_SEED_START = 2_100_000
+BUDGETS = {
+    "full": Budget("situations", 40_000, 100, 20, curve_timesteps=(10_000, 20_000, 40_000),
+                   test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
+                   test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+}  # fmt: skip
+
+_COMMON = {"situation_observation": True, "max_vehicles": 25, "blocked_zone": (80.0, 200.0),
+           "entrance_flood_right_turn_probability": 0.1, "ego_start_lanes": (0, 1, 2, 3),
+           "ego_right_turn_probability": 0.5, "missed_route_penalty": 10.0}  # fmt: skip
+#: The candidates: every situation key set, so each run's env is its own whatever the registered defaults.
+CANDIDATES: dict[str, dict[str, Any]] = {
+    "destination": {**_COMMON, "blocked_lane_probability": 0.0, "entrance_flood_probability": 0.0},
+    "destination_block": {**_COMMON, "blocked_lane_probability": 0.5, "entrance_flood_probability": 0.0},
+    "situations": {**_COMMON, "blocked_lane_probability": 0.5, "entrance_flood_probability": 0.3},
+}
+CHOICE_RULE = (
+    "Keep the candidate with the largest lower bound of the 95% CI (across training seeds) of AdherenceDQN's return "
+    "minus the best rule's (the highest mean return among the driver alone and every constant and scripted rule, "
+    "on the same selection episodes), at theta 0.5 and the final budget; if no lower bound is above 0, say so: no "
+    "candidate then shows that the learner beats every rule."
+)
+
+
+@dataclass(frozen=True)
+class CandidateRun(RunSpec):
+    """A run in one candidate's env, its file named by the candidate (the env config, in the cache key, is long).
+
+    :param candidate: the key of :data:`CANDIDATES`
+    """
+
+    candidate: str = ""
+
+    @property
+    def name(self) -> str:
+        """File name of the cached result."""
+        return f"{self.method}_theta{self.theta:g}_{self.candidate}_seed{self.seed}"
+
+
+def candidate_specs(preset: str, budget: Budget, candidate: str, seeds: tuple[int, ...]) -> list[RunSpec]:
+    """The runs of one candidate: the driver alone and the rules (one run each), the two learners per seed."""
+    config = tuple(CANDIDATES[candidate].items())
+    untrained = [(method, [0]) for method in ("baseline", *ALL_RULES)]
+    return [
+        CandidateRun(preset, method, PAPER_THETA, seed, budget, METHODS[method], config, candidate)
+        for method, method_seeds in (*untrained, *((method, seeds) for method in LEARNED_METHODS))
+        for seed in method_seeds
+    ]
+
+
+def all_specs(preset: str, budget: Budget, seeds: tuple[int, ...]) -> list[RunSpec]:
+    """Every run, ordered so that a partial call covers every candidate: the untrained first, then seed by seed."""
+    specs = [spec for candidate in CANDIDATES for spec in candidate_specs(preset, budget, candidate, seeds)]
+    untrained = [spec for spec in specs if spec.definition.algo is None]
+    return untrained + sorted((spec for spec in specs if spec.definition.algo), key=lambda spec: spec.seed)
+
+
+def candidate_of(result: dict[str, Any]) -> str:
+    """The candidate whose env config a run used."""
+    config = result["spec"].get("env_config", {})
+    for name, candidate in CANDIDATES.items():
+        if all(_same(config.get(key), value) for key, value in candidate.items()):
+            return name
+    raise ValueError(f"A run with env config {config} is of no candidate of {sorted(CANDIDATES)}.")
+
+
+def _same(stored: Any, value: Any) -> bool:
+    """Whether a JSON-stored config value (tuples come back as lists) is ``value``."""
+    return list(stored) == list(value) if isinstance(value, tuple) else stored == value
+
+
+def candidate_rows(runs: pd.DataFrame, candidate: str) -> dict[str, Any]:
+    """A candidate's row: the best rule, each learner's IQM and its difference from the best rule."""
+    frame = runs[runs["scenario"] == candidate]
+    rules = {name: stats.run_scores(frame, "return", method=name, split="test") for name in ("baseline", *ALL_RULES)}
+    rules = {name: float(values[0]) for name, values in rules.items() if len(values)}
+    row: dict[str, Any] = {"candidate": candidate}
+    if not rules:
+        return row
+    best = max(rules, key=rules.get)
+    row["best rule"] = f"{best} ({rules[best]:.2f})"
+    for method in LEARNED_METHODS:
+        scores = stats.run_scores(frame, "return", method=method, split="test")
+        if len(scores):
+            difference = minus_rule(scores, rules[best])
+            row[f"{METHODS[method].label} IQM"] = f"{stats.aggregate(scores).format()} (n = {len(scores)})"
+            row[f"{METHODS[method].label} - best rule"] = difference.format()
+            row[f"{method} lower bound"] = difference.low if difference.n > 1 else np.nan
+    return row
+
+
+def rules_table(runs: pd.DataFrame) -> str:
+    """Markdown: every untrained method's selection return (rows) in each candidate (columns)."""
+    rows = []
+    for name in ("baseline", *ALL_RULES):
+        row = {"method": METHODS[name].label}
+        for candidate in CANDIDATES:
+            scores = stats.run_scores(runs[runs["scenario"] == candidate], "return", method=name, split="test")
+            row[candidate] = f"{scores[0]:.2f}" if len(scores) else ""
+        rows.append(row)
+    return stats.markdown_table(pd.DataFrame(rows))
+
+
+def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], preset: str,
+           timing: str) -> str:  # fmt: skip
+    """Write the tidy table and the markdown report of ``preset`` (a key of :data:`BUDGETS`); return the markdown."""
+    suffix = "" if preset == "full" else f"_{preset}"
+    runs = pd.DataFrame([{"scenario": candidate_of(result), **row} for result in results for row in tidy_rows(result)])
+    runs.to_csv(os.path.join(output_dir, f"scenario_selection{suffix}_runs.csv"), index=False)
+    rows = [candidate_rows(runs, candidate) for candidate in CANDIDATES]
+    table = pd.DataFrame(rows)
+    chosen = "No learned run yet."
+    if "adherence_dqn lower bound" in table and table["adherence_dqn lower bound"].notna().any():
+        best = table.loc[table["adherence_dqn lower bound"].idxmax()]
+        positive = best["adherence_dqn lower bound"] > 0
+        chosen = (f"By the rule: **{best['candidate']}** (lower bound {best['adherence_dqn lower bound']:.2f}). "
+                  + ("" if positive else "No lower bound is above 0: on these validation episodes no candidate "
+                     "shows AdherenceDQN above every rule."))  # fmt: skip
+    shown = table.drop(columns=[column for column in table if column.endswith("lower bound")])
+    text = "\n\n".join([
+        "# Scenario selection: LaneChangeSituations-v0 on validation episodes",
+        f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with zoo_configs/situations/; "
+        f"final evaluation on validation seeds {SELECTION_SEED_START}+ (no test episode of the scenario is run).",
+        f"Rule of choice (fixed before the runs): {CHOICE_RULE}",
+        "## Candidates\n\n" + "\n".join(f"- **{name}**: {config}" for name, config in CANDIDATES.items()),
+        "## Learners against the best rule (selection episodes)\n\n" + stats.markdown_table(shown),
+        "## Every rule (selection return, one run each)\n\n" + rules_table(runs),
+        "## Choice\n\n" + chosen,
+        timing,
+        provenance_markdown(run_provenance),
+        run_commits_markdown(runs["commit"]),
+    ])  # fmt: skip
+    write_report(os.path.join(output_dir, f"scenario_selection{suffix}.md"), text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the missing runs of the selection and report on every cached one."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", choices=sorted(BUDGETS), default="full")
+    parser.add_argument("--seeds", type=count, default=len(SEEDS), help="training seeds per learner and candidate")
+    parser.add_argument("--estimate", action="store_true", help="run nothing: report and estimate the missing time")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    seeds = tuple(SEEDS[0] + i for i in range(args.seeds))
+    preset = "scenario_selection" if args.preset == "full" else f"scenario_selection_{args.preset}"
+    specs = all_specs(preset, BUDGETS[args.preset], seeds)
+
+    def timing(results: list[dict[str, Any]], missing: list[RunSpec]) -> str:
+        return estimate_text(results, specs, missing, args.workers, "selection")
+
+    def write(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], text: str) -> str:
+        return report(output_dir, results, run_provenance, args.preset, text)
+
+    run_and_report(args, specs, specs, timing, write, estimate_only=args.estimate)
+
+
+if __name__ == "__main__":
+    main()
