@@ -1,0 +1,161 @@
+"""LaneChangeSituations-v0: the situations drawn per episode, observed, in the single, vector and SB3 envs."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sb3_adherence  # noqa: F401  (registers the envs)
+from benchmarks.runner import recommenders
+from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS
+from sb3_adherence.envs.lane_change import LaneChangeEnv
+from sb3_adherence.envs.lane_change.config import SITUATIONS_DEFAULTS, LaneChangeConfig, scenario_config
+from sb3_adherence.envs.lane_change.kinematics import SITUATION_OBSERVATION_FIELDS
+from sb3_adherence.envs.lane_change.logic import (
+    KEEP,
+    LEFT,
+    OBSERVATION_FIELDS,
+    OBSERVATION_SIZE,
+    RIGHT,
+    RIGHT_TURN,
+    STRAIGHT,
+    TrafficSnapshot,
+)
+from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv, make_sb3_vec_env
+
+SHORT = {"time_limit_s": 15.0}
+FIELDS = OBSERVATION_FIELDS + SITUATION_OBSERVATION_FIELDS
+DESTINATION, BLOCKED_LANE, BLOCKED_DISTANCE, FLOODED = (FIELDS.index(name) for name in SITUATION_OBSERVATION_FIELDS)
+
+
+def situation(env):
+    """(start lane, destination, blocked lane, flooded) of the env's current episode."""
+    snapshot = env.unwrapped.snapshot()
+    return snapshot.ego_lane, snapshot.ego_destination, snapshot.blocked_lane, snapshot.entrance_flooded
+
+
+def test_registered_id_is_the_same_class_with_the_situations_defaults():
+    env = gym.make("LaneChangeSituations-v0", config=SHORT)
+    assert type(env.unwrapped) is LaneChangeEnv
+    config = env.unwrapped.config
+    assert all(config[key] == value for key, value in SITUATIONS_DEFAULTS.items()) and config.time_limit_s == 15.0
+    assert env.observation_space.shape == (len(FIELDS),)
+    # The paper's scenario: no situation, the observation of old.
+    paper = gym.make("LaneChange-v0")
+    assert paper.observation_space.shape == (OBSERVATION_SIZE,)
+    assert scenario_config("paper") == LaneChangeConfig()
+
+
+def test_situations_are_drawn_per_episode_from_the_seed_and_observed():
+    env = gym.make("LaneChangeSituations-v0", config=SHORT)
+    seen = {}
+    for seed in range(30):
+        observation, _ = env.reset(seed=seed)
+        lane, destination, blocked, flooded = seen[seed] = situation(env)
+        assert observation[DESTINATION] == (destination == RIGHT_TURN)
+        assert observation[FLOODED] == flooded
+        if blocked is None:
+            assert (observation[BLOCKED_LANE], observation[BLOCKED_DISTANCE]) == (-1.0, 2.0)
+        else:
+            position = env.unwrapped.snapshot().blocked_position
+            assert observation[BLOCKED_LANE] == pytest.approx(blocked / 3)
+            assert observation[BLOCKED_DISTANCE] == pytest.approx(position / 100.0, abs=1e-6)
+            assert 80.0 <= position <= 200.0
+    # Every situation varies over 30 episodes; the same seed gives the same one.
+    assert len({s[0] for s in seen.values()}) == 4 and {s[1] for s in seen.values()} == {STRAIGHT, RIGHT_TURN}
+    assert {s[2] is None for s in seen.values()} == {True, False} and {s[3] for s in seen.values()} == {True, False}
+    for seed in (3, 17):
+        env.reset(seed=seed)
+        assert situation(env) == seen[seed]
+
+
+def drive(config, action=KEEP):
+    """A LaneChangeSituations-v0 drive (seed 1, theta 1) with constant advice; the env and the last info."""
+    env = gym.make("LaneChangeSituations-v0", theta=1.0, config=config)
+    env.reset(seed=1)
+    done = False
+    while not done:
+        _, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        assert reward == pytest.approx(sum(info["reward_components"].values()))
+    return env, info
+
+
+def test_the_stopped_vehicle_holds_its_lane_and_the_route_penalty_is_paid_at_the_stop_line():
+    # Straight on from the right-most lane (a right-turn lane), no other traffic on the freeway.
+    config = {"ego_start_lanes": (3,), "ego_right_turn_probability": 0.0, "random_vehicles_count": 0,
+              "fixed_vehicles": (), "missed_route_penalty": 7.0, "time_limit_s": 60.0}  # fmt: skip
+    blocked = {**config, "blocked_lane_probability": 1.0, "blocked_zone": (60.0, 60.0), "time_limit_s": 30.0}
+    env, info = drive(blocked)
+    traffic = env.unwrapped.traffic
+    (stopped,) = np.flatnonzero(traffic.active & (traffic.cruise_speed == 0.0))
+    assert (traffic.x[stopped], traffic.speed[stopped], traffic.y[stopped]) == (60.0, 0.0, 3 * 3.5)
+    assert not info["reached_stop_line"] and traffic.x[0] < 60.0 - 5.0
+    assert info["episode_reward_components"]["route"] == 0.0
+    # Without the block, keep reaches the stop line in the wrong lanes: the penalty, once, at the last step.
+    _, info = drive(config)
+    assert info["reached_stop_line"] and info["missed_route"] and info["lane"] == 3
+    assert info["reward_components"]["route"] == info["episode_reward_components"]["route"] == -7.0
+    # Advice to go left reaches the straight lanes: no penalty.
+    _, info = drive(config, LEFT)
+    assert info["reached_stop_line"] and not info["missed_route"] and info["episode_reward_components"]["route"] == 0.0
+
+
+def test_vector_env_replays_single_envs_of_the_situations():
+    venv = gym.make_vec("LaneChangeSituations-v0", num_envs=3, vectorization_mode="vector_entry_point", config=SHORT)
+    assert isinstance(venv, LaneChangeVectorEnv) and venv.single_observation_space.shape == (len(FIELDS),)
+    actions = np.random.default_rng(1).integers(0, 3, size=(20, 3))
+    observations, _ = venv.reset(seed=11)
+    batched = [observations] + [venv.step(step)[0] for step in actions]
+    for i in range(3):
+        env = gym.make("LaneChangeSituations-v0", config=SHORT)
+        expected = [env.reset(seed=11 + i)[0]]
+        for action in actions[:, i]:
+            observation, _, terminated, truncated, _ = env.step(int(action))
+            expected.append(observation)
+            if terminated or truncated:
+                break
+        for got, want in zip(batched, expected, strict=False):
+            np.testing.assert_array_equal(got[i], want)
+    sb3 = make_sb3_vec_env(2, seed=0, scenario="situations", config=SHORT)
+    assert sb3.reset().shape == (2, len(FIELDS))
+
+
+def test_bad_situation_keys_are_named():
+    for config, message in (
+        ({"ego_start_lanes": (0, 7)}, "ego_start_lanes entry 7"),
+        ({"ego_start_lanes": ()}, "non-empty list"),
+        ({"blocked_zone": (250.0, 260.0)}, "blocked_zone"),
+        ({"blocked_lane_probability": 0.5}, "max_vehicles"),
+        ({"missed_route_penalty": -1.0}, "missed_route_penalty"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            LaneChangeConfig.from_dict(config)
+    with pytest.raises(ValueError, match="scenario must be one of"):
+        LaneChangeEnv(scenario="harder")
+    env = gym.make("LaneChangeSituations-v0")
+    with pytest.raises(ValueError, match="situation_observation"):
+        env.reset(seed=0, options={"config": {"situation_observation": False}})
+
+
+def snapshot(lane, destination=STRAIGHT, blocked=None, position=0.0):
+    """An ego alone in ``lane`` at ``position``, a stopped vehicle in ``blocked`` at 100 m if given."""
+    return TrafficSnapshot(positions=np.array([position]), speeds=np.array([12.0]), lanes=np.array([lane]),
+                           destinations=np.array([destination]), blocked_lane=blocked,
+                           blocked_position=100.0 if blocked is not None else np.inf)  # fmt: skip
+
+
+def test_situation_rules_go_to_the_destination_and_around_the_block():
+    layout = LaneChangeConfig().layout()
+    go, avoid = recommenders.go_to_destination_lanes, recommenders.avoid_blocked_lane
+    late = recommenders.destination_lanes_late
+    assert go(snapshot(0, RIGHT_TURN), layout) == RIGHT and go(snapshot(3, STRAIGHT), layout) == LEFT
+    assert go(snapshot(1, STRAIGHT), layout) == KEEP and go(snapshot(2, RIGHT_TURN), layout) == KEEP
+    # The block ahead in a destination lane: move to the other one; once past it, the lane is open again.
+    assert avoid(snapshot(2, RIGHT_TURN, blocked=2), layout) == RIGHT
+    assert avoid(snapshot(2, RIGHT_TURN, blocked=2, position=120.0), layout) == KEEP
+    # Late: keep far from the solid-line zone, go when the changes to go need the remaining road.
+    assert late(snapshot(0, RIGHT_TURN), layout) == KEEP
+    assert late(snapshot(0, RIGHT_TURN, position=160.0), layout) == RIGHT
+    assert set(SITUATION_RULE_METHODS) <= set(recommenders.RULES)
+    assert not set(SITUATION_RULE_METHODS) & set(RULE_METHODS)
+    assert all(METHODS[name].recommender == name for name in SITUATION_RULE_METHODS)
