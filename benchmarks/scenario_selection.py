@@ -50,20 +50,23 @@ ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS
 #: Selection episodes: validation seeds (2,000,000+) that the learning curves (2,000,000..) do not use.
 SELECTION_SEED_START = 2_100_000
 BUDGETS = {
-    "full": Budget("situations", 40_000, 100, 20, curve_timesteps=(10_000, 20_000, 40_000),
+    "full": Budget("situations", 40_000, 100, 20, curve_timesteps=(20_000, 40_000),
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip
 
+# A missed turn costs a detour: 90 is about one minute standing at the speed weight (0.1 x 15.3 m/s x 60 s), 45 half.
 _COMMON = {"situation_observation": True, "max_vehicles": 25, "blocked_zone": (80.0, 200.0),
            "entrance_flood_right_turn_probability": 0.1, "ego_start_lanes": (0, 1, 2, 3),
-           "ego_right_turn_probability": 0.5, "missed_route_penalty": 10.0}  # fmt: skip
-#: The candidates: every situation key set, so each run's env is its own whatever the registered defaults.
+           "ego_right_turn_probability": 0.5, "blocked_lane_probability": 0.5}  # fmt: skip
+#: The candidates: every situation key set, so each run's env is its own whatever the registered defaults. A first
+#: set with a 10-reward detour was dropped before any learner ran: "always left" beat every destination-aware rule
+#: there (the detour cost less than the right-turn queue), so the destination did not matter.
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "destination": {**_COMMON, "blocked_lane_probability": 0.0, "entrance_flood_probability": 0.0},
-    "destination_block": {**_COMMON, "blocked_lane_probability": 0.5, "entrance_flood_probability": 0.0},
-    "situations": {**_COMMON, "blocked_lane_probability": 0.5, "entrance_flood_probability": 0.3},
+    "situations": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.3},
+    "situations_short_detour": {**_COMMON, "missed_route_penalty": 45.0, "entrance_flood_probability": 0.3},
+    "destination_block": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.0},
 }
 CHOICE_RULE = (
     "Keep the candidate with the largest lower bound of the 95% CI (across training seeds) of AdherenceDQN's return "

@@ -349,7 +349,7 @@ _KEYS = LaneChangeConfig.names()
 SITUATIONS_DEFAULTS: dict[str, Any] = {
     "ego_start_lanes": (0, 1, 2, 3),
     "ego_right_turn_probability": 0.5,
-    "missed_route_penalty": 10.0,
+    "missed_route_penalty": 90.0,
     "blocked_lane_probability": 0.5,
     "blocked_zone": (80.0, 200.0),
     "entrance_flood_probability": 0.3,
