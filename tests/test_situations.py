@@ -159,3 +159,23 @@ def test_situation_rules_go_to_the_destination_and_around_the_block():
     assert set(SITUATION_RULE_METHODS) <= set(recommenders.RULES)
     assert not set(SITUATION_RULE_METHODS) & set(RULE_METHODS)
     assert all(METHODS[name].recommender == name for name in SITUATION_RULE_METHODS)
+
+
+def test_scenario_selection_runs_only_validation_episodes_and_every_run_has_its_own_file():
+    from benchmarks import scenario_selection as selection
+    from benchmarks.runner.cache import cache_path, inputs_fingerprint
+    from benchmarks.runner.specs import TEST_SEED_START, VALIDATION_SEED_START
+
+    for preset, budget in selection.BUDGETS.items():
+        specs = selection.all_specs(f"scenario_selection_{preset}", budget, selection.SEEDS)
+        assert budget.env_id == "LaneChangeSituations-v0"
+        for seeds in (budget.test_seeds, budget.validation_seeds):
+            assert VALIDATION_SEED_START <= min(seeds) and max(seeds) < TEST_SEED_START
+        assert len({cache_path(spec, "cache") for spec in specs}) == len(specs)
+        # The cache key (which leaves the seed to the file name) tells the candidates apart.
+        assert len({(inputs_fingerprint(spec), spec.seed) for spec in specs}) == len(specs)
+        # Every candidate sets every situation key, so the registered defaults decide no run.
+        for spec in specs:
+            config = dict(spec.env_config)
+            assert set(SITUATIONS_DEFAULTS) - {"max_vehicles", "situation_observation"} <= set(config)
+            assert selection.candidate_of({"spec": {"env_config": config}}) == spec.candidate
