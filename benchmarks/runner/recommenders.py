@@ -39,11 +39,16 @@ def fastest_straight_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
     straight_lanes = layout.destination_lanes(0)
     if snapshot.ego_lane not in straight_lanes:
         return LEFT
+    return faster_adjacent_lane(snapshot, layout, straight_lanes)
+
+
+def faster_adjacent_lane(snapshot: TrafficSnapshot, layout: RoadLayout, lanes: tuple[int, ...]) -> int:
+    """The allowed change to the fastest adjacent lane among ``lanes`` if 0.5 m/s faster than the own, else KEEP."""
     speeds = lane_speeds(snapshot, layout)
     allowed = lane_change_allowed(snapshot, layout)
     best, best_speed = KEEP, speeds[0] + 0.5
     for action, direction, ok in ((LEFT, -1, allowed[0]), (RIGHT, 1, allowed[1])):
-        if ok and snapshot.ego_lane + direction in straight_lanes and speeds.get(direction, -1.0) > best_speed:
+        if ok and snapshot.ego_lane + direction in lanes and speeds.get(direction, -1.0) > best_speed:
             best, best_speed = action, speeds[direction]
     return best
 
@@ -98,13 +103,7 @@ def fastest_destination_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> i
     lanes = open_destination_lanes(snapshot, layout)
     if snapshot.ego_lane not in lanes:
         return toward(snapshot.ego_lane, lanes)
-    speeds = lane_speeds(snapshot, layout)
-    allowed = lane_change_allowed(snapshot, layout)
-    best, best_speed = KEEP, speeds[0] + 0.5
-    for action, direction, ok in ((LEFT, -1, allowed[0]), (RIGHT, 1, allowed[1])):
-        if ok and snapshot.ego_lane + direction in lanes and speeds.get(direction, -1.0) > best_speed:
-            best, best_speed = action, speeds[direction]
-    return best
+    return faster_adjacent_lane(snapshot, layout, lanes)
 
 
 def destination_lanes_late(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
