@@ -13,14 +13,14 @@ from benchmarks.runner.cache import inputs_fingerprint
 from benchmarks.runner.models import zoo_hyperparameters
 from benchmarks.runner.recommenders import RULES, fastest_straight_lane
 from benchmarks.runner.rule_comparison import best_rule, minus_rule
-from benchmarks.runner.specs import METHODS, RULE_METHODS, TINY_BUDGET, rule_specs
+from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS, TINY_BUDGET, rule_specs
 from benchmarks.structural_edge import presets as structural_edge
 from sb3_adherence.envs.lane_change.logic import LEFT
 from sb3_adherence.evaluation import run_driver_alone, run_episodes
 
 
 def test_the_rule_methods_are_the_runners_recommenders_and_the_scenario_check_uses_them():
-    assert set(RULE_METHODS) == set(RULES)
+    assert set(RULE_METHODS + SITUATION_RULE_METHODS) == set(RULES)
     assert all(METHODS[name].recommender == name and METHODS[name].algo is None for name in RULE_METHODS)
     assert scenario_check.RECOMMENDERS is recommenders.RECOMMENDERS
 
