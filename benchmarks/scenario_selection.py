@@ -68,6 +68,17 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "situations_short_detour": {**_COMMON, "missed_route_penalty": 45.0, "entrance_flood_probability": 0.3},
     "destination_block": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.0},
 }
+#: What was tried before these candidates, and how they were found (all on validation episodes).
+HISTORY = (
+    "Before these candidates: a first set with a 10-reward detour (the same three settings otherwise) ran its rules "
+    "on these selection episodes and was stopped before any learner trained: 'always left' beat every "
+    "destination-aware rule (-34.7 against -56.1 for go_to_destination_lanes without a stopped vehicle), because "
+    "the right-turn queue costs more than such a detour, so the destination did not matter. The rules were then run "
+    "on 40 other validation episodes (seeds 2,500,000+) with detours of 45 and 90 (fastest_destination_lane -65.2 "
+    "and -75.4, constant_left -61.1 and -81.3), which gave the candidates' detours. A stopped vehicle stood in the "
+    "way for good at first (a vehicle behind it could not move over at speed 0), found on those episodes and fixed "
+    "in the traffic model before any candidate ran."
+)
 CHOICE_RULE = (
     "Keep the candidate with the largest lower bound of the 95% CI (across training seeds) of AdherenceDQN's return "
     "minus the best rule's (the highest mean return among the driver alone and every constant and scripted rule, "
@@ -176,6 +187,7 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with zoo_configs/situations/; "
         f"final evaluation on validation seeds {SELECTION_SEED_START}+ (no test episode of the scenario is run).",
         f"Rule of choice (fixed before the runs): {CHOICE_RULE}",
+        "## What was tried\n\n" + HISTORY,
         "## Candidates\n\n" + "\n".join(f"- **{name}**: {config}" for name, config in CANDIDATES.items()),
         "## Learners against the best rule (selection episodes)\n\n" + stats.markdown_table(shown),
         "## Every rule (selection return, one run each)\n\n" + rules_table(runs),
