@@ -10,6 +10,7 @@ Every episode is a validation episode: the learning curves on seeds 2,000,000+, 
 The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
 
     python -m benchmarks.scenario_selection                 # run what is missing (cached, resumable), report
+    python -m benchmarks.scenario_selection --candidates situations   # one candidate's runs first
     python -m benchmarks.scenario_selection --output        # the report committed: results/scenario_selection.md
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
@@ -113,9 +114,9 @@ def candidate_specs(preset: str, budget: Budget, candidate: str, seeds: tuple[in
     ]
 
 
-def all_specs(preset: str, budget: Budget, seeds: tuple[int, ...]) -> list[RunSpec]:
-    """Every run, ordered so that a partial call covers every candidate: the untrained first, then seed by seed."""
-    specs = [spec for candidate in CANDIDATES for spec in candidate_specs(preset, budget, candidate, seeds)]
+def all_specs(preset: str, budget: Budget, seeds: tuple[int, ...], candidates: Any = CANDIDATES) -> list[RunSpec]:
+    """The runs of ``candidates``, ordered so that a partial call covers each: the untrained first, then by seed."""
+    specs = [spec for candidate in candidates for spec in candidate_specs(preset, budget, candidate, seeds)]
     untrained = [spec for spec in specs if spec.definition.algo is None]
     return untrained + sorted((spec for spec in specs if spec.definition.algo), key=lambda spec: spec.seed)
 
@@ -205,12 +206,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(BUDGETS), default="full")
     parser.add_argument("--seeds", type=count, default=len(SEEDS), help="training seeds per learner and candidate")
+    parser.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), default=list(CANDIDATES),
+                        help="run only these (the report covers every cached run)")  # fmt: skip
     parser.add_argument("--estimate", action="store_true", help="run nothing: report and estimate the missing time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     seeds = tuple(SEEDS[0] + i for i in range(args.seeds))
     preset = "scenario_selection" if args.preset == "full" else f"scenario_selection_{args.preset}"
     specs = all_specs(preset, BUDGETS[args.preset], seeds)
+    to_run = all_specs(preset, BUDGETS[args.preset], seeds, args.candidates)
 
     def timing(results: list[dict[str, Any]], missing: list[RunSpec]) -> str:
         return estimate_text(results, specs, missing, args.workers, "selection")
@@ -218,7 +222,7 @@ def main(argv: list[str] | None = None) -> None:
     def write(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], text: str) -> str:
         return report(output_dir, results, run_provenance, args.preset, text)
 
-    run_and_report(args, specs, specs, timing, write, estimate_only=args.estimate)
+    run_and_report(args, to_run, specs, timing, write, estimate_only=args.estimate)
 
 
 if __name__ == "__main__":
