@@ -152,6 +152,7 @@ def candidate_rows(runs: pd.DataFrame, candidate: str) -> dict[str, Any]:
             row[f"{METHODS[method].label} IQM"] = f"{stats.aggregate(scores).format()} (n = {len(scores)})"
             row[f"{METHODS[method].label} - best rule"] = difference.format()
             row[f"{method} lower bound"] = difference.low if difference.n > 1 else np.nan
+            row[f"{method} difference"] = difference.point
     return row
 
 
@@ -182,7 +183,13 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         chosen = (f"By the rule: **{best['candidate']}** (lower bound {best['adherence_dqn lower bound']:.2f}). "
                   + ("" if positive else "No lower bound is above 0: on these validation episodes no candidate "
                      "shows AdherenceDQN above every rule."))  # fmt: skip
-    shown = table.drop(columns=[column for column in table if column.endswith("lower bound")])
+    elif "adherence_dqn difference" in table and table["adherence_dqn difference"].notna().any():
+        best = table.loc[table["adherence_dqn difference"].idxmax()]
+        chosen = (f"One training seed per candidate so far: no CI, so the rule cannot be applied yet. The largest "
+                  f"point difference is **{best['candidate']}**'s ({best['adherence_dqn difference']:.2f})"
+                  + ("." if best["adherence_dqn difference"] > 0 else ": below 0, in no candidate is AdherenceDQN "
+                     "above the best rule."))  # fmt: skip
+    shown = table.drop(columns=[column for column in table if column.endswith(("lower bound", " difference"))])
     text = "\n\n".join([
         "# Scenario selection: LaneChangeSituations-v0 on validation episodes",
         f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with zoo_configs/situations/; "
