@@ -9,7 +9,6 @@ from benchmarks.runner import recommenders
 from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS
 from sb3_adherence.envs.lane_change import LaneChangeEnv
 from sb3_adherence.envs.lane_change.config import SITUATIONS_DEFAULTS, LaneChangeConfig, scenario_config
-from sb3_adherence.envs.lane_change.kinematics import SITUATION_OBSERVATION_FIELDS
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,
@@ -17,6 +16,7 @@ from sb3_adherence.envs.lane_change.logic import (
     OBSERVATION_SIZE,
     RIGHT,
     RIGHT_TURN,
+    SITUATION_OBSERVATION_FIELDS,
     STRAIGHT,
     TrafficSnapshot,
 )

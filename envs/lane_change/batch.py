@@ -218,7 +218,7 @@ class ScenarioBatch:
                 self.baseline_probs[scene] = self.checked_baseline_probs(traffic.snapshot(scene))
 
     def _observe_situation(self, rows: np.ndarray) -> None:
-        """The situation's entries of the observations in ``rows`` (``kinematics.SITUATION_OBSERVATION_FIELDS``).
+        """The situation's entries of the observations in ``rows`` (``logic.SITUATION_OBSERVATION_FIELDS``).
 
         The destination (0 straight, 1 the right turn); the stopped vehicle's lane / (n_lanes - 1) and its distance
         ahead / virtual_distance (-1 and the bound where there is none, or once it is behind the ego); whether the

@@ -201,16 +201,13 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, active,
         for i in range(n):
             if not active[i]:
                 continue
-            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane. A vehicle
-            # moving out of the lane of a stopped one (cruise speed 0: a breakdown of LaneChangeSituations-v0) no
-            # longer follows it, or standing behind it, it could never move over (lateral motion needs speed).
+            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane; not a stopped
+            # one (cruise 0: the situations' breakdown) a vehicle moves out from (at rest it could never move over).
             gap, leader_speed = np.inf, 0.0
             for j in range(n):
                 dx = x[j] - x[i]
                 if active[j] and dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
-                    if cruise[j] == 0.0 and lanes[j] == lanes[i] and target[i] != lanes[i]:
-                        continue
-                    if dx - VEHICLE_LENGTH < gap:
+                    if dx - VEHICLE_LENGTH < gap and not (cruise[j] == 0.0 and lanes[j] == lanes[i] != target[i]):
                         gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
             # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
             searching = (target[i] < first_right) if destination[i] == RIGHT_TURN else (target[i] >= first_right)
@@ -259,9 +256,6 @@ OBSERVATION_FIELDS = ("ego_position", "ego_speed", "ego_lane", *(
 OBS_EGO_POSITION, OBS_EGO_SPEED, OBS_EGO_LANE, OBS_FIRST_KEY_VEHICLE = range(4)  # then 3 entries per key vehicle
 OBS_LATERAL_OFFSET, OBS_SOLID_ZONE_DISTANCE = len(OBSERVATION_FIELDS) - 2, len(OBSERVATION_FIELDS) - 1
 N_OBSERVATION_FIELDS = len(OBSERVATION_FIELDS)
-#: Appended to the observation with config key ``situation_observation`` (LaneChangeSituations-v0): what the driver
-#: knows of the episode's situation (its destination, the stopped vehicle's lane and distance, a flooded on-ramp).
-SITUATION_OBSERVATION_FIELDS = ("ego_destination", "blocked_lane", "blocked_distance", "entrance_flooded")
 
 
 @numba.njit(cache=True)

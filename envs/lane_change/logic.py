@@ -30,7 +30,6 @@ from sb3_adherence.envs.lane_change.kinematics import (  # noqa: F401 (the numbe
     OBSERVATION_FIELDS,
     RIGHT,
     RIGHT_TURN,
-    SITUATION_OBSERVATION_FIELDS,
     STRAIGHT,
     VEHICLE_LENGTH,
 )
@@ -180,6 +179,9 @@ def key_vehicle_states(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_di
 OBSERVATION_SIZE = len(OBSERVATION_FIELDS)
 #: The observation is clipped to [-OBSERVATION_BOUND, OBSERVATION_BOUND].
 OBSERVATION_BOUND = 2.0
+#: Appended to the observation with config key ``situation_observation`` (LaneChangeSituations-v0): what the driver
+#: knows of the episode's situation (its destination, the stopped vehicle's lane and distance, a flooded on-ramp).
+SITUATION_OBSERVATION_FIELDS = ("ego_destination", "blocked_lane", "blocked_distance", "entrance_flooded")
 
 
 def observation_fields(situation_observation: bool) -> tuple[str, ...]:
