@@ -201,12 +201,13 @@ def simulate(x, y, speed, heading, target, destination, cruise, crashed, active,
         for i in range(n):
             if not active[i]:
                 continue
-            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane.
+            # Leader: the closest vehicle ahead in the own or target lane, or coming into the own lane; not a stopped
+            # one (cruise 0: the situations' breakdown) a vehicle moves out from (at rest it could never move over).
             gap, leader_speed = np.inf, 0.0
             for j in range(n):
                 dx = x[j] - x[i]
                 if active[j] and dx > 0.0 and (lanes[j] == lanes[i] or lanes[j] == target[i] or target[j] == lanes[i]):
-                    if dx - VEHICLE_LENGTH < gap:
+                    if dx - VEHICLE_LENGTH < gap and not (cruise[j] == 0.0 and lanes[j] == lanes[i] != target[i]):
                         gap, leader_speed = dx - VEHICLE_LENGTH, speed[j]
             # Drivers who still have to reach their destination lanes slow down and stop before the solid zone.
             searching = (target[i] < first_right) if destination[i] == RIGHT_TURN else (target[i] >= first_right)
@@ -254,6 +255,7 @@ OBSERVATION_FIELDS = ("ego_position", "ego_speed", "ego_lane", *(
 ), "lateral_offset", "solid_zone_distance")  # fmt: skip
 OBS_EGO_POSITION, OBS_EGO_SPEED, OBS_EGO_LANE, OBS_FIRST_KEY_VEHICLE = range(4)  # then 3 entries per key vehicle
 OBS_LATERAL_OFFSET, OBS_SOLID_ZONE_DISTANCE = len(OBSERVATION_FIELDS) - 2, len(OBSERVATION_FIELDS) - 1
+N_OBSERVATION_FIELDS = len(OBSERVATION_FIELDS)
 
 
 @numba.njit(cache=True)
@@ -285,12 +287,12 @@ def key_vehicle_states(positions, speeds, lanes, ego, n_lanes, virtual_distance)
 
 @numba.njit(cache=True)
 def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out):
-    """The paper's normalized state into ``out`` (float32)."""
+    """The paper's normalized state into the first ``N_OBSERVATION_FIELDS`` entries of ``out`` (float32)."""
     # road = (n_lanes, road_length, solid_start, speed_limit, virtual_distance)
     n_lanes, road_length, solid_start, speed_limit, virtual_distance = road
     lane_scale = max(int(n_lanes) - 1, 1)
     keys = key_vehicle_states(positions, speeds, lanes, ego, int(n_lanes), virtual_distance)
-    vector = np.empty(out.size)
+    vector = np.empty(N_OBSERVATION_FIELDS)
     vector[OBS_EGO_POSITION], vector[OBS_EGO_SPEED] = positions[ego] / road_length, speeds[ego] / speed_limit
     vector[OBS_EGO_LANE] = lanes[ego] / lane_scale
     for row in range(5):
@@ -300,7 +302,7 @@ def observation(positions, speeds, lanes, ego, lateral_offset, road, bound, out)
         vector[first + 2] = keys[row, 2] / lane_scale
     vector[OBS_LATERAL_OFFSET] = lateral_offset
     vector[OBS_SOLID_ZONE_DISTANCE] = max(solid_start - positions[ego], 0.0) / road_length
-    for k in range(out.size):
+    for k in range(N_OBSERVATION_FIELDS):
         out[k] = min(max(vector[k], -bound), bound)
 
 
