@@ -11,9 +11,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m pip install --quiet --upgrade pip
 	# The CPU build of torch first: an open torch requirement would pull a multi-GB CUDA build.
 	$(PYTHON) -c "import torch" 2>/dev/null || $(PYTHON) -m pip install --quiet torch==2.13.0
-	# The cluster extra (Ray) too: the test suite runs the benchmark as Ray tasks. Ray pinned to the tested
+	# The cluster extra (Ray) too: the test suite runs the benchmark as Ray tasks; the sumo extra for LaneChangeSumo-v0. Ray pinned to the tested
 	# release (a wheel on disk here); an open range would download the newest.
-	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench,cluster]" "ray==2.58.0"
+	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench,cluster,sumo]" "ray==2.58.0"
 	touch $(STAMP)
 
 demo: $(STAMP)

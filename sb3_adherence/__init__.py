@@ -1,7 +1,7 @@
 """sb3-adherence: adherence-aware reinforcement learning for Stable-Baselines3.
 
-``import sb3_adherence`` registers the gymnasium environment ``LaneChange-v0`` (its package is imported only when
-the environment is made).
+``import sb3_adherence`` registers the gymnasium environments ``LaneChange-v0`` and ``LaneChangeSumo-v0`` (the
+latter needs the extra ``sumo``); their packages are imported only when an environment is made.
 """
 
 import gymnasium as gym
@@ -37,6 +37,8 @@ if "LaneChange-v0" not in gym.registry:
         entry_point="sb3_adherence.envs.lane_change:LaneChangeEnv",
         vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
     )
+if "LaneChangeSumo-v0" not in gym.registry:
+    gym.register(id="LaneChangeSumo-v0", entry_point="sb3_adherence.envs.sumo:LaneChangeSumoEnv")
 
 __all__ = [
     "AdherenceDQN",
