@@ -54,6 +54,7 @@ RANDOM_PLACEMENT_TRIES = 10
 ENTRANCE_HEADWAY_JITTER = (0.5, 1.5)  # entrance headways are entrance_headway_s times this uniform factor
 # The ego has reached the stop line this close to it (SUMO stops a vehicle at a red light just before it) [m].
 STOP_LINE_TOLERANCE = 1.0
+SIGNAL_PROGRAM = "0"  # the program netconvert gave the signal at the stop line
 # SUMO's default speed factor distribution (normal, clipped), drawn from the env's generator.
 SPEED_FACTOR_MEAN, SPEED_FACTOR_DEVIATION, SPEED_FACTOR_RANGE = 1.0, 0.1, (0.2, 2.0)
 SEED_BOUND = 2**31 - 1  # SUMO's --seed is an int
@@ -123,6 +124,12 @@ class LaneChangeSumoEnv(gym.Env):
         """The simulated human (its compliance and random generator)."""
         return SimulatedDriver.of(self.humans, 0)
 
+    def snapshot(self) -> TrafficSnapshot:
+        """The vehicles on the stretch at the current decision, the ego first (what the observation shows)."""
+        if self._snapshot is None:
+            raise RuntimeError("LaneChangeSumoEnv has no state yet: call reset() first.")
+        return self._snapshot
+
     # ----------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Reload SUMO with a seed drawn from the env's generator and place the traffic and the ego.
@@ -141,11 +148,8 @@ class LaneChangeSumoEnv(gym.Env):
         sumo_seed = int(rng.integers(SEED_BOUND)) if dawdling > 0 else 0
         options = sumo_options(1.0 / cfg.simulation_frequency, self.sumo.lane_change_model, sumo_seed)
         api = self._simulation.restart(options, reload=dawdling > 0)
-        api.vehicletype.setImperfection(self.sumo.lane_change_model, dawdling)
         self._destinations, self._routes = {}, set(api.route.getIDList())
-        self._set_speeds(api)
-        if not self.sumo.traffic_light:
-            api.trafficlight.setProgram(town06.TRAFFIC_LIGHT, "off")
+        self._apply_network_settings(api)
         self._schedule_entrance(api, rng)
         api.simulationStep(float(self.sumo.entrance_warmup_s))
         self._place_traffic(api, rng)
@@ -164,8 +168,7 @@ class LaneChangeSumoEnv(gym.Env):
 
         :param action: the recommendation, 0 = left, 1 = keep, 2 = right
         :return: observation, reward, terminated, truncated, info (LaneChange-v0's keys)
-        :raises RuntimeError: before the first reset, after the episode ended, or when another env of this process
-            has taken the libsumo simulation
+        :raises RuntimeError: before the first reset or after the episode ended
         """
         if self._episode_over:
             raise RuntimeError(
@@ -173,7 +176,10 @@ class LaneChangeSumoEnv(gym.Env):
                 + ("before reset()" if self._snapshot is None else "after the episode ended (terminated or truncated)")
                 + ": call reset() to start an episode."
             )
-        self._simulation.check_owned()
+        if self._simulation.resume():  # another env of this process used libsumo since
+            self._apply_network_settings(self._simulation.api)
+            # TraCI's lane-change mode is not in the state file either.
+            self._simulation.api.vehicle.setLaneChangeMode(EGO_ID, EGO_LANE_CHANGE_MODE)
         recommended = check_action(action, N_ACTIONS, "The recommended lane change (0 left, 1 keep, 2 right)")
         api, cfg, decision = self._simulation.api, self.config, self._snapshot
         executed = int(self.humans.respond(self._row, np.array([recommended]), self._observation[None])[0])
@@ -225,8 +231,15 @@ class LaneChangeSumoEnv(gym.Env):
         if not same_human(old, self.config):
             self.humans = lane_change_humans(self.config, 1)
 
-    def _set_speeds(self, api: Any) -> None:
-        """The stretch at the speed limit, the entrance at the entrance speed (Town06's lanes are all 50 km/h)."""
+    def _apply_network_settings(self, api: Any) -> None:
+        """Apply what a state file does not hold: the signal's program, the dawdling and the lanes' speeds.
+
+        The stretch runs at the speed limit, the entrance at the entrance speed (Town06's lanes are all 50 km/h).
+        """
+        program = SIGNAL_PROGRAM if self.sumo.traffic_light else "off"
+        if api.trafficlight.getProgram(town06.TRAFFIC_LIGHT) != program:  # setting it again restarts its cycle
+            api.trafficlight.setProgram(town06.TRAFFIC_LIGHT, program)
+        api.vehicletype.setImperfection(self.sumo.lane_change_model, self.sumo.dawdling)
         limit, entrance = self.config.speed_limit, self.config.entrance_speed_kmh * KMH
         for edge in (town06.UPSTREAM_EDGE, *(edge for edge, _, _ in town06.STRAIGHT_EDGES)):
             api.edge.setMaxSpeed(edge, limit)

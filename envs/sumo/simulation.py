@@ -1,14 +1,19 @@
 """One SUMO simulation of Town06 behind libsumo (in-process) or TraCI (a SUMO server, optionally ``sumo-gui``).
 
-libsumo runs one simulation per process: the env that resets last owns it, and an env whose simulation another
-env has taken over refuses to step (:class:`SimulationTakenError`). Several envs in one program run in
-subprocesses (SB3's ``SubprocVecEnv``, gymnasium's ``AsyncVectorEnv``), one libsumo each, or on the traci backend.
 The simulation starts once (``start`` or ``load``) and saves its empty state after one step; a reset removes the
 vehicles and loads that state (``loadState``, ~2 ms where a reload of the network takes ~80 ms). A loaded state
 does not restore SUMO's random generator (measured with 1.28), so by default nothing in SUMO draws from it: the
 env's generator gives the placements, departures, destinations and speed factors, and the drivers do not dawdle
 (Krauss' sigma 0). With dawdling (config ``dawdling`` > 0), a reset reloads SUMO with a ``--seed`` drawn from the
 env's generator instead. Either way a seed gives the same episode.
+
+libsumo runs one simulation per process. Envs of one process (a training env and its evaluation env) take turns
+in it: an env that resets or steps while another holds the simulation saves the other's state to that env's file
+and loads its own (a few ms per turn). A state file holds the vehicles, the signal and the time, but not SUMO's
+generator nor every internal of the lane-change models, so an episode interrupted by another env's turn may go on
+a little differently than it would alone (still the same for the same sequence of calls). Several envs that step
+together belong in subprocesses (SB3's ``SubprocVecEnv``, gymnasium's ``AsyncVectorEnv``), one libsumo each, or on
+the traci backend (a SUMO server per env).
 """
 
 from __future__ import annotations
@@ -21,12 +26,9 @@ from typing import Any
 
 from sb3_adherence.envs.sumo.town06 import network_path
 
-_libsumo_owner: SumoSimulation | None = None
+_libsumo_owner: SumoSimulation | None = None  # the simulation whose vehicles libsumo holds
+_libsumo_options: list[str] | None = None  # what libsumo was last started or loaded with (None: not running)
 _labels = itertools.count()
-
-
-class SimulationTakenError(RuntimeError):
-    """Another LaneChangeSumo-v0 env of this process has reset the one libsumo simulation since this one did."""
 
 
 def vehicle_types_path() -> str:
@@ -62,44 +64,77 @@ class SumoSimulation:
         self.backend, self.gui = backend, gui
         self.api: Any = None
         self._label: str | None = None
-        self._options: list[str] | None = None
-        handle, self._state_file = tempfile.mkstemp(prefix="lane_change_sumo_", suffix=".xml")
-        os.close(handle)
+        self._options: list[str] | None = None  # the options the empty state was saved with
+        self._empty_state, self._own_state = _temporary_file(), _temporary_file()
+        self._suspended = False
 
     def restart(self, options: list[str], reload: bool) -> Any:
         """The simulation at its first state (no vehicles); :attr:`api`.
 
-        :param options: SUMO's options (:func:`sumo_options`); new options (or a libsumo simulation another env
-            has used since) start the simulation anew
+        :param options: SUMO's options (:func:`sumo_options`); new options start SUMO anew
         :param reload: reload SUMO with ``options`` even if they are unchanged (to reseed its generator)
         :return: the API
         """
-        owned = self.backend == "traci" or _libsumo_owner is self
-        if not reload and owned and options == self._options:
-            # Vehicles still in the network when a state is loaded stop every vehicle inserted afterwards (1.28).
-            for vehicle in self.api.vehicle.getIDList():
-                self.api.vehicle.remove(vehicle)
-            self.api.simulationStep()
-            self.api.simulation.loadState(self._state_file)
-        else:
+        self._take_turn()
+        if reload or options != self._options or not self._running(options):
             self._load(options)
             # Saved after a first step: vehicles inserted after loading a state saved before any step stand still.
             self.api.simulationStep()
-            self.api.simulation.saveState(self._state_file)
+            self.api.simulation.saveState(self._empty_state)
             self._options = options
+        else:
+            self._load_state(self._empty_state)
+        self._suspended = False
         return self.api
 
-    def _load(self, options: list[str]) -> Any:
-        global _libsumo_owner
-        if self.backend == "libsumo":
-            import libsumo
+    def resume(self) -> bool:
+        """Take this process's libsumo simulation back if another env has used it since; return whether it did.
 
-            if _libsumo_owner is None:
-                libsumo.start(["sumo", *options])
+        :return: True when this env's state was loaded again (the caller re-applies what the state file lacks)
+        """
+        if self.backend != "libsumo" or _libsumo_owner is self:
+            return False
+        self._take_turn()
+        if not self._running(self._options):
+            self._load(self._options)
+        self._load_state(self._own_state)
+        self._suspended = False
+        return True
+
+    def _take_turn(self) -> None:
+        """Make this simulation libsumo's, saving the state of the one that had it."""
+        global _libsumo_owner
+        if self.backend != "libsumo" or _libsumo_owner is self:
+            return
+        if _libsumo_owner is not None:
+            _libsumo_owner.api.simulation.saveState(_libsumo_owner._own_state)
+            _libsumo_owner._suspended = True
+        import libsumo
+
+        _libsumo_owner, self.api = self, libsumo
+
+    def _running(self, options: list[str] | None) -> bool:
+        """Whether SUMO runs with ``options`` (libsumo: loaded last; traci: this env's server)."""
+        if self.backend == "libsumo":
+            return options is not None and _libsumo_options == options
+        return self._label is not None
+
+    def _load_state(self, path: str) -> None:
+        # Vehicles still in the network when a state is loaded stop every vehicle inserted afterwards (1.28).
+        for vehicle in self.api.vehicle.getIDList():
+            self.api.vehicle.remove(vehicle)
+        self.api.simulationStep()
+        self.api.simulation.loadState(path)
+
+    def _load(self, options: list[str]) -> None:
+        global _libsumo_options
+        if self.backend == "libsumo":
+            if _libsumo_options is None:
+                self.api.start(["sumo", *options])
             else:
-                libsumo.load(options)
-            _libsumo_owner, self.api = self, libsumo
-            return self.api
+                self.api.load(options)
+            _libsumo_options = options
+            return
         import sumo
         import traci
 
@@ -110,27 +145,24 @@ class SumoSimulation:
             self.api = traci.getConnection(self._label)
         else:
             self.api.load(options)
-        return self.api
-
-    def check_owned(self) -> None:
-        """Raise if another env's reset has taken this process's libsumo simulation."""
-        if self.backend == "libsumo" and _libsumo_owner is not self:
-            raise SimulationTakenError(
-                "Another LaneChangeSumo-v0 env in this process has reset since this one did: libsumo runs one "
-                "simulation per process. Run several envs in subprocesses (SubprocVecEnv / AsyncVectorEnv) or "
-                "pass config={'backend': 'traci'}; or reset this env to take the simulation back."
-            )
 
     def close(self) -> None:
-        """End the simulation (libsumo's only if this one owns it)."""
-        global _libsumo_owner
+        """End the simulation (libsumo's only while this one holds it) and remove its state files."""
+        global _libsumo_owner, _libsumo_options
         if self.backend == "libsumo":
             if _libsumo_owner is self:
                 self.api.close()
-                _libsumo_owner = None
+                _libsumo_owner, _libsumo_options = None, None
         elif self._label is not None:
             self.api.close()
             self._label = None
         self.api, self._options = None, None
-        if os.path.exists(self._state_file):
-            os.remove(self._state_file)
+        for path in (self._empty_state, self._own_state):
+            if os.path.exists(path):
+                os.remove(path)
+
+
+def _temporary_file() -> str:
+    handle, path = tempfile.mkstemp(prefix="lane_change_sumo_", suffix=".xml")
+    os.close(handle)
+    return path
