@@ -192,7 +192,10 @@ class LaneChangeSumoEnv(gym.Env):
                 decision, 0, target, cfg.speed_limit, cfg.safety_min_gap, cfg.safety_max_follower_deceleration
             )
             if not refused:
-                api.vehicle.changeLane(EGO_ID, town06.sumo_lane(target), cfg.decision_period)
+                # Held for this decision's steps only: a request still pending at the next decision would change
+                # lanes without the human's say.
+                step = 1.0 / cfg.simulation_frequency
+                api.vehicle.changeLane(EGO_ID, town06.sumo_lane(target), cfg.decision_period - step / 2)
         crashed = self._advance(api)
         result = self._observe(crashed)
         lane_shift = result.ego_lane - decision.ego_lane
@@ -325,10 +328,13 @@ class LaneChangeSumoEnv(gym.Env):
                 continue
             lane, speed = vehicles.getLaneIndex(vehicle), vehicles.getSpeed(vehicle)
             if vehicle == EGO_ID:
-                # SUMO's lateral offset grows to the left
-                ego_offset = -vehicles.getLateralLanePosition(vehicle) / self.config.lane_width
-                ego = (position if position is not None else self.config.road_length, speed,
-                       town06.stretch_lane(road, lane), STRAIGHT)  # fmt: skip
+                if position is None:  # past the stop line: it crossed it in the lane it had
+                    position, ego_lane = self.config.road_length, self._snapshot.ego_lane
+                else:
+                    ego_lane = town06.stretch_lane(road, lane)
+                    # SUMO's lateral offset grows to the left
+                    ego_offset = -vehicles.getLateralLanePosition(vehicle) / self.config.lane_width
+                ego = (position, speed, ego_lane, STRAIGHT)
             else:
                 rows.append((position, speed, town06.stretch_lane(road, lane), self._destinations.get(vehicle, 0)))
         positions, speeds, lanes, destinations = (np.array(column) for column in zip(ego, *rows, strict=True))
