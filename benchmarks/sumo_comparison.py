@@ -31,7 +31,7 @@ from benchmarks.runner.cli import add_run_arguments, count, run_and_report
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.models import build_model, curve_point, greedy_episodes, learn_with_curve, make_env, spec_record
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
-from benchmarks.runner.rule_comparison import best_rule
+from benchmarks.runner.rule_comparison import against_best_rule, best_rule
 from benchmarks.runner.specs import (
     ENV_ID,
     METHODS,
@@ -218,7 +218,13 @@ def simulator_section(runs: Any, simulator: str) -> list[str]:
     if len(untrained):
         best = best_rule(untrained.assign(theta=PAPER_THETA), PAPER_THETA)
         if best is not None:
-            lines.append(f"Best rule that needs no learning on these episodes: `{best[0]}`, return {best[1]:.2f}.")
+            lines += [f"Best rule that needs no learning on these episodes: `{best[0]}`, return {best[1]:.2f}.", ""]
+            learned = final[final["trained_in"] != "untrained"]
+            for (method, trained_in), group in learned.groupby(["method", "trained_in"], sort=False):
+                label = METHODS[method].label if method in METHODS else method
+                scores = stats.run_scores(group, "return")
+                if stats.n_runs(scores) >= 2:
+                    lines.append("- " + against_best_rule(f"{label} (trained in {trained_in})", scores, best))
     return [*lines, ""]
 
 
