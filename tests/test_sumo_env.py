@@ -186,3 +186,12 @@ def test_short_adherence_dqn_training():
     model.learn(300)
     assert model.num_timesteps == 300 and 0.0 <= model.theta_hat <= 1.0
     env.close()
+
+
+def test_with_dawdling_a_seed_still_gives_one_episode():
+    env = gym.make(ENV_ID, config={"dawdling": 0.5})  # each reset reloads SUMO with a seed from the env's generator
+    first, _ = episode(env, 5, max_steps=15)
+    episode(env, 3, max_steps=5)
+    again, _ = episode(env, 5, max_steps=15)
+    env.close()
+    assert all(same(a, b) for a, b in zip(first, again, strict=True))
