@@ -13,8 +13,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -c "import torch" 2>/dev/null || $(PYTHON) -m pip install --quiet torch==2.13.0
 	# Every extra the test suite uses: cluster (the benchmark as Ray tasks; Ray pinned to the tested release, a wheel
 	# on disk here: an open range would download the newest), study (the browser test serves a study to headless
-	# chromium), offline (Minari datasets and d3rlpy's learners).
-	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench,cluster,study,offline]" "ray==2.58.0"
+	# chromium), offline (Minari datasets and d3rlpy's learners), sumo (LaneChangeSumo-v0).
+	$(PYTHON) -m pip install --quiet -e ".[dev,zoo,bench,cluster,study,offline,sumo]" "ray==2.58.0"
 	# d3rlpy (the offline benchmark's peers) pins gymnasium==1.0.0, which would replace the project's gymnasium:
 	# installed without its requirements, which the offline extra lists (tests/test_offline_peers.py checks the
 	# parts used with gymnasium 1.4).

@@ -1,8 +1,9 @@
 """sb3-adherence: adherence-aware reinforcement learning for Stable-Baselines3.
 
-``import sb3_adherence`` registers the gymnasium environments ``LaneChange-v0`` (the paper's scenario) and
-``LaneChangeSituations-v0`` (the same env with situations drawn per episode); their package is imported only when
-an environment is made.
+``import sb3_adherence`` registers the gymnasium environments ``LaneChange-v0`` (the paper's scenario),
+``LaneChangeSituations-v0`` (the same env with situations drawn per episode) and ``LaneChangeSumo-v0`` (the
+paper's scenario in SUMO on CARLA's Town06; needs the extra ``sumo``); their packages are imported only when an
+environment is made.
 """
 
 import gymnasium as gym
@@ -42,6 +43,8 @@ for _env_id, _scenario in (("LaneChange-v0", "paper"), ("LaneChangeSituations-v0
             vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
             kwargs={} if _scenario == "paper" else {"scenario": _scenario},
         )
+if "LaneChangeSumo-v0" not in gym.registry:
+    gym.register(id="LaneChangeSumo-v0", entry_point="sb3_adherence.envs.sumo:LaneChangeSumoEnv")
 
 __all__ = [
     "AdherenceDQN",
