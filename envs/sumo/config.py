@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from sb3_adherence.envs.lane_change.config import LaneChangeConfig
+from sb3_adherence.envs.lane_change.config import SITUATIONS_DEFAULTS, LaneChangeConfig
 
 #: The paper's stretch on Town06 (see docs/sumo.md): 300 m to the stop line, 4 lanes of 3.5 m, the right two
 #: turning right; the entrance joins at 114 m as a fifth lane on the left that ends (for the freeway) at 199 m.
@@ -47,6 +47,11 @@ INAPPLICABLE = {
             "initial_entrance_positions",
         ),
         "SUMO's car-following and lane-change models drive the traffic",
+    ),
+    # LaneChangeSituations-v0's per-episode situations are not built on Town06 (docs/sumo.md).
+    **dict.fromkeys(
+        sorted(set(SITUATIONS_DEFAULTS) - {"max_vehicles"}),
+        "the situations of LaneChangeSituations-v0 are not built on Town06 yet",
     ),
 }
 

@@ -104,7 +104,7 @@ class LaneChangeSumoEnv(gym.Env):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}.")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.config.policy_frequency}
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.config)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.layout, self.weights = self.config.layout(), self.config.reward_weights()
         self.humans = lane_change_humans(self.config, 1)
