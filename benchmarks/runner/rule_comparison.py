@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.runner import stats
-from benchmarks.runner.specs import METHODS, RULE_METHODS
+from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS
 
 #: What a report says about the rules' rows and the comparisons with the best of them.
 RULES_NOTE = (
@@ -26,7 +26,8 @@ RULES_NOTE = (
 
 def rule_scores(runs: Any, theta: float, metric: str = "return", split: str = "test") -> dict[str, float]:
     """Each rule's ``metric`` (the episode mean of its one run) at ``theta``, for the rules in ``runs``."""
-    scores = {rule: stats.run_scores(runs, metric, method=rule, theta=theta, split=split) for rule in RULE_METHODS}
+    scores = {rule: stats.run_scores(runs, metric, method=rule, theta=theta, split=split)
+              for rule in (*RULE_METHODS, *SITUATION_RULE_METHODS)}  # fmt: skip
     return {rule: float(values[0]) for rule, values in scores.items() if len(values)}
 
 
@@ -39,9 +40,9 @@ def best_rule(runs: Any, theta: float) -> tuple[str, float] | None:
     return best, scores[best]
 
 
-def minus_rule(scores: np.ndarray, rule_score: float) -> stats.Estimate:
-    """IQM of per-run ``scores`` minus ``rule_score`` (IQM(x - c) = IQM(x) - c), with a CI across the runs."""
-    return stats.aggregate(np.asarray(scores, dtype=float) - rule_score)
+def minus_rule(scores: np.ndarray, rule_score: float, statistic: str = "iqm") -> stats.Estimate:
+    """IQM (or mean) of per-run ``scores`` minus ``rule_score`` (IQM(x - c) = IQM(x) - c), with a CI across the runs."""
+    return stats.aggregate(np.asarray(scores, dtype=float) - rule_score, statistic)
 
 
 def best_rule_text(best: tuple[str, float]) -> str:
@@ -87,6 +88,22 @@ def against_best_rule_columns(label: str, scores: np.ndarray, best: tuple[str, f
     """Table columns: a learned method's return minus the best rule's, and whether its CI excludes 0."""
     difference = minus_rule(scores, best[1])
     return {f"{label} - best rule": difference.format(), f"{label}: CI excludes 0": _excludes_zero(difference)}
+
+
+def minus_each_rule_table(runs: Any, method: str, theta: float, split: str = "test") -> str:
+    """Markdown: ``method``'s per-run returns at ``theta`` minus each rule's, as IQM and as mean, with CIs and n."""
+    import pandas as pd
+
+    scores = stats.run_scores(runs, "return", method=method, theta=theta, split=split)
+    rows = []
+    for rule, rule_return in sorted(rule_scores(runs, theta, split=split).items(), key=lambda item: -item[1]):
+        row = {"rule": rule, "its return": f"{rule_return:.2f}"}
+        for statistic in ("iqm", "mean"):
+            difference = minus_rule(scores, rule_return, statistic) if len(scores) else None
+            row[f"{statistic.upper()} difference"] = difference.format() if difference else "n/a"
+            row[f"{statistic.upper()}: CI excludes 0"] = _excludes_zero(difference) if difference else ""
+        rows.append({**row, "n": stats.n_runs(scores)})
+    return stats.markdown_table(pd.DataFrame(rows)) if rows else "No rule run yet."
 
 
 def _excludes_zero(difference: stats.Estimate) -> str:

@@ -97,6 +97,9 @@ RULE_METHODS = (
     "fastest_straight_lane",
     "stay_in_straight_lanes",
 )
+#: The scripted recommenders of LaneChangeSituations-v0's situations (keys of
+#: :data:`~benchmarks.runner.recommenders.RULES` too); run only where a preset asks for them.
+SITUATION_RULE_METHODS: tuple[str, ...] = ()
 
 
 METHODS: dict[str, Method] = {
@@ -120,7 +123,7 @@ METHODS: dict[str, Method] = {
         "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
     ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
-    **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS},
+    **{name: Method(f"Rule: {name}", None, recommender=name) for name in (*RULE_METHODS, *SITUATION_RULE_METHODS)},
 }
 
 
@@ -187,9 +190,19 @@ def driver_alone_specs(preset: str, budget: Budget) -> list[RunSpec]:
     return make_specs(preset, budget, "baseline", [PAPER_THETA], [0])
 
 
-def rule_specs(preset: str, budget: Budget, thetas: Any) -> list[RunSpec]:
-    """The runs of every recommender that needs no learning at each theta: one run each (no training, seed 0)."""
-    return [spec for rule in RULE_METHODS for spec in make_specs(preset, budget, rule, thetas, [0])]
+def rule_specs(
+    preset: str,
+    budget: Budget,
+    thetas: Any,
+    env_config: tuple[tuple[str, Any], ...] = (),
+    rules: tuple[str, ...] = RULE_METHODS,
+) -> list[RunSpec]:
+    """The runs of the recommenders that need no learning at each theta: one run each (no training, seed 0).
+
+    :param env_config: the env config the runs meet (as in :func:`make_specs`)
+    :param rules: which of them (names of :data:`RULE_METHODS` and :data:`SITUATION_RULE_METHODS`)
+    """
+    return [spec for rule in rules for spec in make_specs(preset, budget, rule, thetas, [0], env_config)]
 
 
 #: The adherence map's budget (``benchmarks.adherence_map``), also that of the algorithm variants, which reuse the
