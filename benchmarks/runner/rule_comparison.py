@@ -98,10 +98,10 @@ def minus_each_rule_table(runs: Any, method: str, theta: float, split: str = "te
     rows = []
     for rule, rule_return in sorted(rule_scores(runs, theta, split=split).items(), key=lambda item: -item[1]):
         row = {"rule": rule, "its return": f"{rule_return:.2f}"}
-        for statistic in ("iqm", "mean"):
+        for statistic, name in (("iqm", "IQM"), ("mean", "mean")):
             difference = minus_rule(scores, rule_return, statistic) if len(scores) else None
-            row[f"{statistic.upper()} difference"] = difference.format() if difference else "n/a"
-            row[f"{statistic.upper()}: CI excludes 0"] = _excludes_zero(difference) if difference else ""
+            row[f"{name} difference"] = difference.format() if difference else "n/a"
+            row[f"{name}: CI excludes 0"] = _excludes_zero(difference) if difference else ""
         rows.append({**row, "n": stats.n_runs(scores)})
     return stats.markdown_table(pd.DataFrame(rows)) if rows else "No rule run yet."
 

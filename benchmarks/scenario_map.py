@@ -1,0 +1,292 @@
+"""The evidence map per scenario: AdherenceDQN, Regular DQN, the driver alone and every rule that needs no learning.
+
+A scenario is an env id and a zoo set (``Budget.env_id`` and ``Budget.zoo_set`` of a
+:class:`~benchmarks.runner.maps.MapPreset`); its map is the adherence map's design (``benchmarks.adherence_map``,
+built from the same pieces, :mod:`benchmarks.runner.maps`) on training seeds and test episodes that no earlier
+result used, with 300 test episodes per final model (the adherence map's 100 did not carry over to another episode
+set):
+
+- ``situations``: ``LaneChangeSituations-v0`` (situations where the best advice changes), zoo set ``situations``,
+  its own scripted rules (:data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`) next to the constant and the
+  scenario check's ones;
+- ``paper_scenario``: the same design on ``LaneChange-v0`` (zoo set ``tuned``): the same table for the existing
+  scenario, as found;
+- ``tiny``: every kind of run, a few hundred steps each, for the test suite.
+
+At theta in {0.1, 0.2, 0.3, 0.5, 1.0}: 10 training seeds of AdherenceDQN (theta estimated online) and Regular DQN,
+40k steps with learning-curve points on validation episodes; the driver alone (one run); every rule, one run at each
+theta on the same episodes. The report says, per scenario: AdherenceDQN at theta 0.5 minus each rule (IQM and mean
+difference, 95% CI across training seeds); every method's IQM return per theta; AdherenceDQN - Regular DQN and
+P(AdherenceDQN > Regular DQN) per theta and budget.
+
+    python -m benchmarks.scenario_map --scenarios situations --thetas 0.5 --seeds 5   # the must-show first
+    python -m benchmarks.scenario_map --output                                       # both scenarios, committed
+    python -m benchmarks.scenario_map --executor ray --address auto                  # as Ray tasks on a cluster
+
+Runs are cached as they finish (resumable); every call reports on all the cached runs of its report's scenarios
+(``scenario_map``: ``situations`` and ``paper_scenario``; ``scenario_map_tiny``: ``tiny``). A scenario whose env
+is not registered or whose zoo files are missing is named as such in the report and cannot be run.
+
+Outputs: ``<report>_runs.csv`` (the tidy per-run rows of ``adherence_map_runs.csv`` with a ``scenario`` column
+first; ``n_episodes`` is each row's episode count), ``<report>.md``, and per scenario
+``scenario_map_<scenario>_heatmap.png`` and ``scenario_map_<scenario>_curves.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+from typing import Any
+
+import gymnasium as gym
+
+from benchmarks.runner import stats
+from benchmarks.runner.cache import inputs_fingerprint
+from benchmarks.runner.cli import add_run_arguments, count, run_and_report
+from benchmarks.runner.maps import (
+    METHOD_A,
+    METHOD_B,
+    MapPreset,
+    compliance_estimate_table,
+    difference_cells,
+    difference_table,
+    method_table,
+    plot_heatmap,
+    plot_learning_curves,
+    preset_specs,
+    rules_section,
+    runs_present_table,
+    timing_report,
+)
+from benchmarks.runner.paths import ROOT
+from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.rule_comparison import RULES_NOTE, minus_each_rule_table
+from benchmarks.runner.specs import (
+    MAP_BUDGET,
+    METHODS,
+    PAPER_THETA,
+    RULE_METHODS,
+    SITUATION_RULE_METHODS,
+    TINY_BUDGET,
+    Budget,
+    RunSpec,
+)
+from benchmarks.runner.tables import tidy_table
+
+SITUATIONS_ENV_ID = "LaneChangeSituations-v0"
+THETAS = (0.1, 0.2, 0.3, 0.5, 1.0)
+
+
+def _budget(zoo_set: str, test_seed_start: int, validation_seed_start: int, env_id: str = MAP_BUDGET.env_id) -> Budget:
+    """The map's budget (40k steps, its curve points, 20 validation episodes each) with 300 test episodes."""
+    return dataclasses.replace(
+        MAP_BUDGET,
+        zoo_set=zoo_set,
+        n_test_episodes=300,
+        test_seed_start=test_seed_start,
+        validation_seed_start=validation_seed_start,
+        env_id=env_id,
+    )
+
+
+#: Training seeds and episodes that no earlier result used (training seeds 0-4, 100-109, 200-204, 300-304 and
+#: 500-509; episode seeds 0+, 1_000_000+ to 9_000_000+ by the million).
+SCENARIOS: dict[str, MapPreset] = {
+    "situations": MapPreset(
+        _budget("situations", 10_000_000, 12_000_000, SITUATIONS_ENV_ID),
+        THETAS,
+        10,
+        (),
+        (),
+        first_seed=600,
+        rules=(*RULE_METHODS, *SITUATION_RULE_METHODS),
+    ),
+    "paper_scenario": MapPreset(_budget("tuned", 11_000_000, 13_000_000), THETAS, 10, (), (), first_seed=700),
+    # Every kind of run, a few hundred steps each (gradient steps from step 50), for the test suite.
+    "tiny": MapPreset(TINY_BUDGET, (PAPER_THETA,), 2, (), ()),
+}
+#: Each report (its file prefix) and the scenarios it shows.
+REPORTS = {"scenario_map": ("situations", "paper_scenario"), "scenario_map_tiny": ("tiny",)}
+
+
+def cache_preset(scenario: str) -> str:
+    """The run-cache folder of a scenario (apart from the other benchmarks' presets)."""
+    return f"scenario_map_{scenario}"
+
+
+def report_of(scenario: str) -> str:
+    """The report that shows ``scenario``."""
+    return next(report for report, scenarios in REPORTS.items() if scenario in scenarios)
+
+
+def unavailable_reason(scenario: str) -> str | None:
+    """Why ``scenario`` cannot run here (its env is not registered, or a zoo file is missing); None if it can."""
+    import sb3_adherence  # noqa: F401  (registers the project's envs)
+
+    budget = SCENARIOS[scenario].budget
+    if budget.env_id not in gym.registry:
+        return f"the env {budget.env_id} is not registered"
+    for algo in ("adherence_dqn", "dqn"):
+        path = os.path.join(ROOT, "zoo_configs", budget.zoo_set, f"{algo}.yml")
+        if not os.path.exists(path):
+            return f"there is no {os.path.relpath(path, ROOT)}"
+    return None
+
+
+def available(scenarios: tuple[str, ...]) -> tuple[str, ...]:
+    """Those of ``scenarios`` that can run here (:func:`unavailable_reason`)."""
+    return tuple(scenario for scenario in scenarios if unavailable_reason(scenario) is None)
+
+
+def scenario_specs(
+    scenario: str, thetas: tuple[float, ...] | None = None, n_seeds: int | None = None, methods: Any = None
+) -> list[RunSpec]:
+    """The runs of a scenario, or of the part of it given by ``thetas``, ``n_seeds`` and ``methods``."""
+    return preset_specs(cache_preset(scenario), SCENARIOS[scenario], thetas, n_seeds, methods)
+
+
+# ---------------------------------------------------------------------------------------------------- reports
+
+
+def runs_table(results: list[dict[str, Any]], scenarios: tuple[str, ...]) -> Any:
+    """The tidy per-run table of ``scenarios`` with a ``scenario`` column; the driver alone filed under every theta.
+
+    A result belongs to the scenario whose specs have its inputs fingerprint (the scenarios' budgets differ); only
+    the scenarios that can run here have results.
+    """
+    import pandas as pd
+
+    owner = {inputs_fingerprint(spec): name for name in available(scenarios) for spec in scenario_specs(name)}
+    frames = []
+    for scenario in scenarios:
+        own = [result for result in results if owner.get(result["inputs"]) == scenario]
+        if own:
+            table = tidy_table(own, baseline_thetas=SCENARIOS[scenario].thetas)
+            frames.append(table.assign(scenario=scenario)[["scenario", *table.columns]])
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def scenario_section(output_dir: str, scenario: str, runs: Any) -> list[str]:
+    """Markdown of one scenario (and its figures): the rules against AdherenceDQN at theta 0.5, the map, A - B."""
+    preset = SCENARIOS[scenario]
+    budget = preset.budget
+    lines = [
+        f"## Scenario `{scenario}`: {budget.env_id}, zoo set `{budget.zoo_set}`",
+        "",
+    ]
+    if (reason := unavailable_reason(scenario)) is not None:
+        return [*lines, f"Not run here: {reason}.", ""]
+    runs = runs[runs["scenario"] == scenario] if len(runs) else runs
+    if not len(runs):
+        return [*lines, "No run yet.", ""]
+    trained = set(runs.loc[runs["method"].isin((METHOD_A, METHOD_B)), "theta"])
+    thetas = tuple(theta for theta in preset.thetas if theta in trained)
+    budgets = budget.curve_timesteps
+    last_seed = preset.first_seed + preset.n_seeds - 1
+    lines += [
+        f"{budget.n_timesteps} training steps, training seeds {preset.first_seed}-{last_seed}; learning curves on "
+        f"{budget.n_validation_episodes} validation episodes per point (seeds {budget.validation_seed_start}+), "
+        f"final models on {budget.n_test_episodes} test episodes (seeds {budget.test_seed_start}+); episodes "
+        "averaged within each run, IQM and 95% stratified-bootstrap CIs across training seeds (rliable).",
+        "",
+        "### Runs present (training seeds per method and theta)",
+        "",
+        runs_present_table(runs),
+        "",
+        f"### AdherenceDQN at theta {PAPER_THETA:g} minus each rule that needs no learning (test episodes)",
+        "",
+        "Each rule's test return (its one run), and AdherenceDQN's per-run test returns minus it: the IQM and the "
+        "mean of the differences, each with a 95% CI across AdherenceDQN's training seeds (n).",
+        "",
+        minus_each_rule_table(runs, METHOD_A, PAPER_THETA),
+        "",
+        "### The map: every method at every theta on the test episodes, IQM [95% CI]",
+        "",
+        method_table(runs),
+        "",
+        "### AdherenceDQN - Regular DQN: IQM return difference [95% CI], and P(AdherenceDQN > Regular DQN)",
+        "",
+    ]
+    cells = difference_cells(runs, thetas, budgets)
+    lines += [difference_table(cells) if cells else "No trained run yet.", ""]
+    pooled = stats.pooled_improvement(runs, METHOD_A, METHOD_B, thetas) if len(thetas) > 1 else None
+    if pooled is not None:
+        lines += [f"P(A > B) on the test episodes over theta in {list(thetas)} at once (rliable's average over tasks "
+                  f"of each theta's P(A > B), each theta's seeds resampled on their own): {pooled.format()} "
+                  f"(n = {pooled.n} seeds per theta).", ""]  # fmt: skip
+    # The adherence map's section, one level down.
+    lines += [line.replace("## ", "### ", 1) for line in rules_section(runs, thetas, budgets[-1])]
+    lines += ["", "### Compliance estimate along training (IQM [95% CI] across seeds)", "",
+              compliance_estimate_table(runs), ""]  # fmt: skip
+    prefix = os.path.join(output_dir, f"scenario_map_{scenario}")
+    if cells:
+        plot_heatmap(f"{prefix}_heatmap.png", cells, thetas, budgets)
+    if thetas:
+        plot_learning_curves(f"{prefix}_curves.png", runs, thetas)
+    return lines
+
+
+def write_report(
+    output_dir: str, report: str, results: list[dict[str, Any]], run_provenance: dict[str, str], timing: str
+) -> str:
+    """The tidy CSV, the markdown and the figures of ``report``'s scenarios; return the markdown."""
+    scenarios = REPORTS[report]
+    runs = runs_table(results, scenarios)
+    runs.to_csv(os.path.join(output_dir, f"{report}_runs.csv"), index=False)
+    lines = [
+        "# Scenario map: AdherenceDQN, Regular DQN, the driver alone and the rules, per scenario",
+        "",
+        provenance_markdown(run_provenance).rstrip(),
+        run_commits_markdown(result["commit"] for result in results),
+        "",
+        f"Scenarios: {', '.join(f'`{scenario}`' for scenario in scenarios)}. Per-run table: "
+        f"[{report}_runs.csv]({report}_runs.csv). {RULES_NOTE}",
+        "",
+    ]
+    for scenario in scenarios:
+        lines += scenario_section(output_dir, scenario, runs)
+    lines += ["## Time", "", timing, ""]
+    markdown = "\n".join(lines)
+    with open(os.path.join(output_dir, f"{report}.md"), "w") as file:
+        file.write(markdown)
+    return markdown
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run (part of) the scenarios' maps and report on every cached run of their report's scenarios."""
+    parser = argparse.ArgumentParser(description="The evidence map per scenario, the rules that need no learning too.")
+    parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS), default=None,
+                        help="run these scenarios, of one report (default: those of scenario_map that can run here)")
+    parser.add_argument("--thetas", type=float, nargs="+", default=None, help="run only these thetas")
+    parser.add_argument("--seeds", type=count, default=None, help="run only the first N training seeds")
+    parser.add_argument("--methods", nargs="+", default=None, choices=sorted(METHODS), help="run only these methods")
+    parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
+    parser.add_argument("--estimate-cores", type=count, default=2, help="cores of the time estimate (default 2)")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    chosen = args.scenarios or [s for s in REPORTS["scenario_map"] if unavailable_reason(s) is None]
+    reports = {report_of(scenario) for scenario in chosen}
+    if len(reports) != 1:
+        parser.error(f"--scenarios must be of one report, got {chosen} (reports: {REPORTS}).")
+    (report,) = reports
+    to_run: list[RunSpec] = []
+    for scenario in chosen:
+        preset = SCENARIOS[scenario]
+        if args.thetas is not None and not set(args.thetas) <= set(preset.thetas):
+            parser.error(f"--thetas must be among scenario {scenario}'s thetas {preset.thetas}, got {args.thetas}.")
+        if (reason := unavailable_reason(scenario)) is not None:
+            parser.error(f"scenario {scenario} cannot run here: {reason}. Leave it out of --scenarios.")
+        to_run += scenario_specs(scenario, tuple(args.thetas) if args.thetas else None, args.seeds, args.methods)
+    whole = [spec for scenario in available(REPORTS[report]) for spec in scenario_specs(scenario)]
+    run_and_report(
+        args, to_run, whole,
+        lambda results, missing: timing_report(results, whole, missing, args.estimate_cores, "whole report"),
+        lambda output_dir, results, run_provenance, timing: write_report(
+            output_dir, report, results, run_provenance, timing
+        ),
+        args.estimate_only,
+    )  # fmt: skip
+
+if __name__ == "__main__":
+    main()
