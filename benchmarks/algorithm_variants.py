@@ -22,7 +22,9 @@ Stages (``--stage``):
   on fresh seeds and three times the test episodes.
 
 Every stage also reports the driver alone on its own episodes (one run, the map's for the selection), which says
-how hard those episodes are without recommendations.
+how hard those episodes are without recommendations, and every method against the best recommender that needs no
+learning (constant and scripted advice, one run each at each theta, the map's for the selection) on the stage's
+episodes: the selection's on the validation episodes, the replication's on the test episodes.
 
     python -m benchmarks.algorithm_variants --stage selection --output
     python -m benchmarks.algorithm_variants --stage replication --output
@@ -45,6 +47,7 @@ from benchmarks.runner.cli import add_run_arguments, run_and_report
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.rule_comparison import RULES_NOTE, best_rule, best_rule_text, minus_rule, rules_table
 from benchmarks.runner.specs import (
     ENV_ID,
     MAP_BUDGET,
@@ -54,6 +57,7 @@ from benchmarks.runner.specs import (
     RunSpec,
     driver_alone_specs,
     make_specs,
+    rule_specs,
 )
 from benchmarks.runner.tables import tidy_table
 
@@ -113,7 +117,10 @@ STAGES = {
 
 
 def stage_specs(stage_name: str) -> list[RunSpec]:
-    """The runs of a stage: the driver alone, then each pair's methods at each theta and seed (shared ones once)."""
+    """The runs of a stage: the driver alone, each pair's methods at each theta and seed (shared ones once), the rules.
+
+    The driver alone and the rules are the plain pair's benchmark's runs where the stage shares its runs.
+    """
     stage = STAGES[stage_name]
     seeds = range(stage.first_seed, stage.first_seed + stage.n_seeds)
     methods = dict.fromkeys(method for pair in stage.pairs for method in PAIRS[pair])
@@ -122,7 +129,7 @@ def stage_specs(stage_name: str) -> list[RunSpec]:
     for method in methods:
         shared = stage.shared_preset is not None and method in PAIRS["plain"]
         specs += make_specs(stage.shared_preset if shared else own, stage.budget, method, stage.thetas, seeds)
-    return specs
+    return specs + rule_specs(stage.shared_preset or own, stage.budget, stage.thetas)
 
 
 # ---------------------------------------------------------------------------------------------------- reports
@@ -228,6 +235,22 @@ def driver_alone_text(runs: Any, stage: Stage) -> str:
             + "; ".join(parts) + ".")  # fmt: skip
 
 
+def rules_rows(runs: Any, stage: Stage) -> list[dict[str, Any]]:
+    """Per theta: the best rule on the stage's episodes, and each method's final score minus it (IQM [95% CI])."""
+    budget = stage.budget.curve_timesteps[-1]
+    measure = "test" if stage.split == "test" else "final validation"
+    rows = []
+    for theta in stage.thetas:
+        if best := best_rule(runs, theta, stage.split):
+            row = {"theta": f"{theta:g}", "best rule": best_rule_text(best)}
+            for method in dict.fromkeys(m for pair in stage.pairs for m in PAIRS[pair]):
+                scores = _scores(runs, measure, method, theta, budget)
+                difference = minus_rule(scores, best[1]).format() if len(scores) else "n/a"
+                row[f"{METHODS[method].label} - best rule"] = difference
+            rows.append(row)
+    return rows
+
+
 def plot_curves(path: str, runs: Any, stage: Stage) -> None:
     """IQM validation curves of every method, per theta (band: 95% CI across seeds)."""
     plt = pyplot()
@@ -304,6 +327,18 @@ def write_report(output_dir: str, stage_name: str, results: list[dict[str, Any]]
         stats.markdown_table(pd.DataFrame(method_rows(runs, stage))),
         "",
         driver_alone_text(runs, stage),
+        "",
+        f"## Against the best recommender that needs no learning ({stage.split} episodes)",
+        "",
+        RULES_NOTE.replace("these test episodes", f"these {stage.split} episodes"),
+        f"Here each method's {'test' if stage.split == 'test' else 'final validation'} return "
+        f"({stage.budget.curve_timesteps[-1] / 1000:g}k steps) minus the best rule's on the same episodes.",
+        "",
+        stats.markdown_table(pd.DataFrame(rules)) if (rules := rules_rows(runs, stage)) else "No rule run yet.",
+        "",
+        f"Every rule's {stage.split} return:",
+        "",
+        rules_table(runs, stage.thetas, stage.split),
         "",
         "## Sample efficiency: steps A's IQM validation curve needs to reach B's final IQM, over the budget",
         "",

@@ -13,6 +13,7 @@ from benchmarks.adherence_map import map_specs
 from benchmarks.runner import stats
 from benchmarks.runner.cache import inputs_fingerprint
 from benchmarks.runner.models import build_model
+from benchmarks.runner.specs import RULE_METHODS
 from benchmarks.variants import AdherenceDQNVariant, DoubleDQN
 
 
@@ -24,7 +25,10 @@ def test_selection_reuses_the_maps_runs_of_the_plain_pair_and_runs_the_variants_
     (driver_alone,) = [s for s in specs if s.method == "baseline"]
     assert driver_alone.preset == "full" and inputs_fingerprint(driver_alone) in map_runs.values()
     assert all(map_runs[(s.method, s.theta, s.seed)] == inputs_fingerprint(s) for s in plain)
-    variants = [s for s in specs if s not in plain and s != driver_alone]
+    rules = [s for s in specs if s.method in RULE_METHODS]
+    assert len(rules) == 2 * len(RULE_METHODS) and all(map_runs[(s.method, s.theta, s.seed)] == inputs_fingerprint(s)
+                                                      and s.preset == "full" for s in rules)  # fmt: skip
+    variants = [s for s in specs if s not in plain and s != driver_alone and s not in rules]
     assert {s.preset for s in variants} == {"algorithm_variants_selection"}
     # 3 variant methods (regular_dqn is shared by two pairs and run once), 2 thetas, 5 seeds.
     assert len(variants) == 3 * 2 * 5 and len(set(variants)) == len(variants)
@@ -73,15 +77,19 @@ def test_tiny_stage_runs_every_variant_end_to_end_and_reports_from_its_cache(tmp
     assert result.returncode == 0, result.stderr[-3000:]
     cache = tmp_path / "runs" / "algorithm_variants_tiny"
     made = {name: os.path.getmtime(cache / name) for name in os.listdir(cache)}
-    assert len(made) == 5 * 2 + 1  # 5 methods (regular_dqn shared by two pairs), 2 seeds; the driver alone once
+    # 5 methods (regular_dqn shared by two pairs), 2 seeds; the driver alone once; each rule at theta 0.3
+    assert len(made) == 5 * 2 + 1 + len(RULE_METHODS)
 
     runs = pd.read_csv(tmp_path / "algorithm_variants_tiny_runs.csv")
-    assert set(runs["method"]) == {"baseline"} | {m for pair in algorithm_variants.PAIRS.values() for m in pair}
+    assert set(runs["method"]) == {"baseline", *RULE_METHODS} | {m for pair in algorithm_variants.PAIRS.values()
+                                                                 for m in pair}  # fmt: skip
     assert set(runs.loc[runs["method"] == "baseline", "theta"]) == set(algorithm_variants.STAGES["tiny"].thetas)
     assert set(runs["split"]) == {"validation", "test"} and {"commit", "command", "machine"} <= set(runs.columns)
     report = (tmp_path / "algorithm_variants_tiny.md").read_text()
     assert all(f"| {pair} | 0.3 | AUC |" in report for pair in algorithm_variants.PAIRS)
     assert "The driver alone (one run" in report and "test episodes." in report
+    assert "## Against the best recommender that needs no learning (test episodes)" in report
+    assert "| AdherenceDQN (estimated theta) - best rule |" in report
     assert (tmp_path / "algorithm_variants_tiny_curves.png").stat().st_size > 0
 
     again = subprocess.run(

@@ -31,9 +31,9 @@ def rule_scores(runs: Any, theta: float, metric: str = "return", split: str = "t
     return {rule: float(values[0]) for rule, values in scores.items() if len(values)}
 
 
-def best_rule(runs: Any, theta: float) -> tuple[str, float] | None:
-    """(method, test return) of the rule with the highest mean test return at ``theta``; None without rule runs."""
-    scores = rule_scores(runs, theta)
+def best_rule(runs: Any, theta: float, split: str = "test") -> tuple[str, float] | None:
+    """(method, return) of the rule with the highest mean return on ``split`` at ``theta``; None without rule runs."""
+    scores = rule_scores(runs, theta, split=split)
     if not scores:
         return None
     best = max(scores, key=scores.get)
@@ -60,13 +60,13 @@ def against_best_rule(label: str, scores: np.ndarray, best: tuple[str, float]) -
     )
 
 
-def rules_table(runs: Any, thetas: Any) -> str:
-    """Markdown: each rule's test return at each theta (rows), and the best of them."""
+def rules_table(runs: Any, thetas: Any, split: str = "test") -> str:
+    """Markdown: each rule's return on ``split`` at each theta (rows), and the best of them."""
     import pandas as pd
 
     rows = []
     for theta in thetas:
-        scores = rule_scores(runs, theta)
+        scores = rule_scores(runs, theta, split=split)
         if scores:
             best = max(scores, key=scores.get)
             rows.append({"theta": f"{theta:g}", **{rule: f"{value:.2f}" for rule, value in scores.items()},
