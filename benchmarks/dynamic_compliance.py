@@ -10,7 +10,9 @@ On LaneChange-v0 with three drivers (config key ``compliance``; see the README's
 - ``adherence_dqn``: AdherenceDQN with one constant theta, estimated online;
 - ``adherence_dqn_contextual``: ContextualAdherenceDQN (a learnt theta(x, u)); its calibration on the test
   episodes (mean |theta_hat(x, u) - theta(x, u)| on the informative steps, theta(x, u) from the env's
-  ``info["compliance_probability"]``) is reported.
+  ``info["compliance_probability"]``) is reported;
+- the recommenders that need no learning (constant and scripted advice, ``benchmarks.runner.recommenders``), one run
+  each under each driver, and every trained method against the best of them.
 
 The runs (``benchmarks.runner.dynamic_runs``) go through the shared runner (its cache and executors).
 
@@ -24,7 +26,8 @@ per driver and the comparisons) and ``<prefix>_runs.csv`` (tidy per-run rows wit
 
 The drifting driver's clock is its history (episodes since the env was made): the test episodes run in the
 training env, so they meet the driver where training left it (at the end of its drift); the learning-curve
-episodes run in a separate env and meet it at the start of its drift.
+episodes run in a separate env and meet it at the start of its drift. A rule has no training, so its test
+episodes meet the drifting driver at the start of its drift too (theta 0.5, not the trained methods' lower theta).
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ from benchmarks.runner.dynamic_runs import (
 )
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
-from benchmarks.runner.specs import ENV_ID, METHODS, PAPER_THETA
+from benchmarks.runner.rule_comparison import RULES_NOTE, against_best_rule, best_rule, rule_scores
+from benchmarks.runner.specs import ENV_ID, METHODS, PAPER_THETA, RULE_METHODS
 from benchmarks.runner.tables import tidy_table
 
 
@@ -75,7 +79,7 @@ def driver_section(runs: Any, driver: str) -> list[str]:
 
     final = stats.select(runs, split="test", driver=driver)
     rows = []
-    for method in ("baseline", *TRAINED_METHODS):
+    for method in ("baseline", *TRAINED_METHODS, *rule_scores(final, PAPER_THETA)):
         group = final[final["method"] == method]
         if group.empty:
             continue
@@ -95,6 +99,12 @@ def driver_section(runs: Any, driver: str) -> list[str]:
                 f"{stats.probability_of_improvement(contextual, scores).format()} "
                 f"(n = {stats.n_runs(contextual)} and {stats.n_runs(scores)} seeds)"
             )
+    if best := best_rule(final, PAPER_THETA):
+        lines += [f"- {against_best_rule(METHODS[method].label, scores, best)}" for method in TRAINED_METHODS
+                  if len(scores := stats.run_scores(final, "return", method=method))]  # fmt: skip
+        if driver == "drift":
+            lines.append("- The rules' test episodes meet the drifting driver at the start of its drift (theta 0.5), "
+                         "the trained methods' after training (lower theta): not the same driver.")  # fmt: skip
     errors = stats.run_scores(final, "compliance_calibration_error", method=CONTEXTUAL)
     if stats.n_runs(errors):
         lines.append(
@@ -125,6 +135,8 @@ def write_report(
         "alone (no training seed, no CI). The test episodes run in the training env: they meet the drifting driver "
         f"where training left it. Per-run table: [{prefix}_runs.csv]({prefix}_runs.csv).",
         "",
+        RULES_NOTE,
+        "",
     ]
     for driver in DRIVERS:
         if len(runs) and driver in set(runs["driver"]):
@@ -141,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Dynamic compliance: contextual vs constant AdherenceDQN.")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="full")
     parser.add_argument("--drivers", nargs="+", choices=list(DRIVERS), default=None, help="run only these drivers")
-    parser.add_argument("--methods", nargs="+", choices=("baseline", *TRAINED_METHODS), default=None,
+    parser.add_argument("--methods", nargs="+", choices=("baseline", *TRAINED_METHODS, *RULE_METHODS), default=None,
                         help="run only these methods")  # fmt: skip
     parser.add_argument("--seeds", type=count, default=None, help="run only the preset's first N training seeds")
     parser.add_argument("--estimate-cores", type=count, default=2, help="cores of the time estimate (default 2)")

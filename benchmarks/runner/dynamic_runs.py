@@ -11,7 +11,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from benchmarks.runner.specs import PAPER_THETA, TINY_OVERRIDES, Budget, RunSpec, driver_alone_specs, make_specs
+from benchmarks.runner.specs import (
+    PAPER_THETA,
+    TINY_OVERRIDES,
+    Budget,
+    RunSpec,
+    driver_alone_specs,
+    make_specs,
+    rule_specs,
+)
 
 #: driver -> the env config that makes it
 DRIVERS: dict[str, tuple[tuple[str, Any], ...]] = {
@@ -56,7 +64,10 @@ def cache_preset(preset_name: str) -> str:
 def dynamic_specs(
     preset_name: str, drivers: Any = None, n_seeds: int | None = None, methods: Any = None
 ) -> list[RunSpec]:
-    """The runs of a preset, or of the part of it given by ``drivers``, ``n_seeds`` and ``methods``."""
+    """The runs of a preset, or of the part of it given by ``drivers``, ``n_seeds`` and ``methods``.
+
+    With them, each rule that needs no learning under each driver (one run each: no training seed).
+    """
     preset = PRESETS[preset_name]
     folder = cache_preset(preset_name)
     seeds = range(preset.first_seed, preset.first_seed + (preset.n_seeds if n_seeds is None else n_seeds))
@@ -64,4 +75,5 @@ def dynamic_specs(
     for driver in DRIVERS if drivers is None else drivers:
         for method in TRAINED_METHODS:
             specs += make_specs(folder, preset.budget, method, [PAPER_THETA], seeds, DRIVERS[driver])
+        specs += rule_specs(folder, preset.budget, [PAPER_THETA], DRIVERS[driver])
     return [spec for spec in specs if methods is None or spec.method in methods]
