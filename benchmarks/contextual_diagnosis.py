@@ -13,7 +13,9 @@ distribution:
 - the one-step value the constant rule gives up there, ``V(u_true) - V(u_constant)`` by the model's own Q, summed
   over an episode: a first-order estimate of the return a perfect theta(x, u) could add per episode;
 - how often a recommended change meets a lowered compliance (a slower target lane, or a change at speed);
-- how often the model's own learnt rule picks the best recommendation given the true theta(x, u).
+- how often the model's own learnt rule picks the best recommendation given the true theta(x, u);
+- its test return against the best recommender that needs no learning on the same test episodes and driver (the
+  benchmark's cached rule runs).
 
     python -m benchmarks.contextual_diagnosis --output     # the benchmark's 5 seeds, ~5 min on 2 cores
 """
@@ -27,13 +29,13 @@ from typing import Any
 import numpy as np
 
 from benchmarks.runner import stats
-from benchmarks.runner.cache import UnusableCacheFile, load_cached
+from benchmarks.runner.cache import UnusableCacheFile, load_all, load_cached
 from benchmarks.runner.cli import count
 from benchmarks.runner.dynamic_runs import CONTEXTUAL, PRESETS, dynamic_specs
 from benchmarks.runner.models import DriverDistribution, build_model, greedy_policy, make_env
 from benchmarks.runner.paths import RESULTS
 from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
-from benchmarks.runner.specs import RunSpec
+from benchmarks.runner.specs import RULE_METHODS, RunSpec
 from sb3_adherence.adherence_dqn.targets import recommendation_values
 from sb3_adherence.envs.lane_change.human import contextual_theta
 from sb3_adherence.evaluation import run_episodes
@@ -85,6 +87,23 @@ def diagnose(spec: RunSpec, n_episodes: int = 50) -> dict[str, Any]:
     }
 
 
+def best_cached_rule() -> tuple[str, float]:
+    """(name, mean test return) of the best rule that needs no learning among the benchmark's contextual-driver runs.
+
+    :raises SystemExit: when the benchmark's rule runs are not all cached (it says how to make them)
+    """
+    try:
+        results, missing = load_all(dynamic_specs("full", ["contextual"], methods=RULE_METHODS), RESULTS)
+    except UnusableCacheFile as error:
+        raise SystemExit(f"error: {error}") from error
+    if missing:
+        raise SystemExit(f"error: {len(missing)} of the dynamic-compliance benchmark's rule runs are not cached: run "
+                         "python -m benchmarks.dynamic_compliance --drivers contextual --output first.")  # fmt: skip
+    returns = {r["spec"]["method"]: float(np.mean([e["return"] for e in r["test"]])) for r in results}
+    best = max(returns, key=returns.get)
+    return best, returns[best]
+
+
 def main(argv: list[str] | None = None) -> None:
     """Diagnose the benchmark's contextual runs on the contextual driver; print (and with --output write) it."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -96,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     from tqdm.contrib.concurrent import process_map
 
     recorded = provenance()
+    rule, rule_return = best_cached_rule()
     specs = dynamic_specs("full", ["contextual"], args.seeds, [CONTEXTUAL])
     rows = process_map(diagnose, specs, max_workers=args.workers, chunksize=1)
     for spec, row in zip(specs, rows, strict=True):
@@ -106,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
         row["benchmark's test return"] = (
             float(np.mean([e["return"] for e in cached["test"]])) if cached is not None else float("nan")
         )
+        row["test return - best rule"] = row["test return"] - rule_return
     frame = pd.DataFrame(rows)
     summary = pd.DataFrame([
         {"measure": column, "mean [95% CI] across seeds": stats.aggregate(frame[column].to_numpy(), "mean").format(3)}
@@ -120,7 +141,10 @@ def main(argv: list[str] | None = None) -> None:
         f"{PRESETS['full'].budget.n_timesteps} steps), retrained; measured along their greedy drives on "
         "50 validation episodes with the env's true theta(x, u) and the "
         "driver's true distribution; 'value given up' is by each model's own Q (see the script's docstring). "
-        "Test returns: this retraining against the cached benchmark run (they match when training is reproduced).",
+        "Test returns: this retraining against the cached benchmark run (they match when training is reproduced). "
+        f"The best recommender that needs no learning on the same {PRESETS['full'].budget.n_test_episodes} test "
+        f"episodes and driver (the benchmark's cached rule runs, one each): {rule} ({rule_return:.2f}); 'test "
+        "return - best rule' is each model's test return minus it.",
         "",
         stats.markdown_table(summary),
         "",

@@ -3,14 +3,17 @@
     python -m sb3_adherence.demo [--timesteps 20000] [--theta 0.5] [--tensorboard-log logs/tb]
 
 Trains with the ``zoo_configs/tuned`` hyperparameters (fewer steps), leaves tensorboard logs
-(``.venv/bin/tensorboard --logdir logs/tb``), then compares on seeded test episodes the driver alone with the driver
-receiving the learnt recommendations, and prints theta_hat against the true compliance level.
+(``.venv/bin/tensorboard --logdir logs/tb``), then compares on seeded test episodes the driver alone, the driver
+receiving the learnt recommendations and the driver receiving the best constant advice (always left, keep or right:
+the recommender that needs no learning, on the same episodes), and prints theta_hat against the true compliance
+level.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -37,6 +40,19 @@ def summarize(episodes: list[dict[str, float]]) -> str:
         f"travel time {travel_time:6.2f} s | average speed {speed:5.2f} km/h | return {episode_return:7.2f} | "
         f"lane changes {changes:4.2f} | crashes {summary_mean(episodes, 'crashed'):.0%}"
     )
+
+
+def best_constant_advice(env_kwargs: dict[str, Any], seeds: range) -> tuple[str, list[dict[str, float]]]:
+    """The constant recommendation (a name of :data:`ACTION_NAMES`) with the best return on ``seeds``, and its episodes.
+
+    The driver follows it with the env's probability theta, as it follows the learnt recommendations.
+    """
+    episodes = {
+        name: run_episodes(lambda observation, action=action: action, gym.make(ENV_ID, **env_kwargs), seeds)
+        for action, name in enumerate(ACTION_NAMES)
+    }
+    best = max(episodes, key=lambda name: summary_mean(episodes[name], "return"))
+    return best, episodes[best]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -77,15 +93,21 @@ def main(argv: list[str] | None = None) -> None:
         recommendations.append(action)
         return action
 
-    print(f"\nEvaluating on {args.test_episodes} seeded test episodes, the driver alone and with recommendations ...")
+    print(f"\nEvaluating on {args.test_episodes} seeded test episodes: the driver alone, with the learnt "
+          "recommendations and with the best constant advice ...")  # fmt: skip
     alone = run_driver_alone(env_kwargs, seeds, ENV_ID)
     assisted = run_episodes(recommend, gym.make(ENV_ID, **env_kwargs), seeds)
+    constant, advised = best_constant_advice(env_kwargs, seeds)
     print(f"  driver alone        : {summarize(alone)}")
     print(f"  with recommendations: {summarize(assisted)}")
+    print(f"  always {constant:<13}: {summarize(advised)}")
     change = summary_mean(assisted, "travel_time") / summary_mean(alone, "travel_time") - 1
     counts = np.bincount(recommendations, minlength=3) / len(recommendations)
     shares = ", ".join(f"{name} {share:.0%}" for name, share in zip(ACTION_NAMES, counts, strict=True))
     print(f"  travel time {change:+.1%} with recommendations; recommended: {shares}")
+    difference = summary_mean(assisted, "return") - summary_mean(advised, "return")
+    print(f"  return {difference:+.2f} with the learnt recommendations against always {constant}, the best constant "
+          "advice on these episodes")
     print(f"\nTensorboard logs: .venv/bin/tensorboard --logdir {args.tensorboard_log}")
 
 
