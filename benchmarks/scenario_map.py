@@ -215,8 +215,9 @@ def scenario_section(output_dir: str, scenario: str, runs: Any) -> list[str]:
         lines += [f"P(A > B) on the test episodes over theta in {list(thetas)} at once (rliable's average over tasks "
                   f"of each theta's P(A > B), each theta's seeds resampled on their own): {pooled.format()} "
                   f"(n = {pooled.n} seeds per theta).", ""]  # fmt: skip
-    # The adherence map's section, one level down.
-    lines += [line.replace("## ", "### ", 1) for line in rules_section(runs, thetas, budgets[-1])]
+    # The adherence map's section, one level down, at every theta with runs (the rules need no trained run).
+    present = tuple(theta for theta in preset.thetas if theta in set(runs["theta"]))
+    lines += [line.replace("## ", "### ", 1) for line in rules_section(runs, present, budgets[-1])]
     lines += ["", "### Compliance estimate along training (IQM [95% CI] across seeds)", "",
               compliance_estimate_table(runs), ""]  # fmt: skip
     prefix = os.path.join(output_dir, f"scenario_map_{scenario}")
