@@ -11,8 +11,9 @@ On LaneChange-v0 with three drivers (config key ``compliance``; see the README's
 - ``adherence_dqn_contextual``: ContextualAdherenceDQN (a learnt theta(x, u)); its calibration on the test
   episodes (mean |theta_hat(x, u) - theta(x, u)| on the informative steps, theta(x, u) from the env's
   ``info["compliance_probability"]``) is reported;
-- the recommenders that need no learning (constant and scripted advice, ``benchmarks.runner.recommenders``), one run
-  each under each driver, and every trained method against the best of them.
+- the recommenders that need no learning (constant and scripted advice,
+  ``sb3_adherence.envs.lane_change.recommenders``), one run each under each driver, and every trained method
+  against the best of them.
 
 The runs (``benchmarks.runner.dynamic_runs``) go through the shared runner (its cache and executors).
 

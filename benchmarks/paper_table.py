@@ -7,8 +7,9 @@ Methods, all with the same training budget and evaluated on the same fixed set o
 - ``full_compliance_dqn``: AdherenceDQN with theta fixed to 1 (Q on executed actions, assumes full compliance);
 - ``adherence_dqn_oracle``: AdherenceDQN with theta fixed to the true value;
 - ``adherence_dqn``: AdherenceDQN with theta estimated online;
-- the recommenders that need no learning (constant and scripted advice, ``benchmarks.runner.recommenders``): one
-  run each at every theta of the table and the sweep, next to which every learned result stands.
+- the recommenders that need no learning (constant and scripted advice,
+  ``sb3_adherence.envs.lane_change.recommenders``): one run each at every theta of the table and the sweep, next
+  to which every learned result stands.
 
 A theta sweep then compares AdherenceDQN, regular DQN and the baseline at several true compliance levels.
 Hyperparameters come from the rl-zoo files in ``zoo_configs/`` (one place for them); learning curves are

@@ -18,7 +18,7 @@ import numpy as np
 
 import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
 from benchmarks.runner.provenance import provenance_markdown, write_report
-from benchmarks.runner.recommenders import RECOMMENDERS, Recommender, rule_policy
+from sb3_adherence.envs.lane_change.recommenders import RECOMMENDERS, Recommender, rule_policy
 from sb3_adherence.evaluation import EPISODE_METRICS, LANE_CHANGE_ENV_ID, run_driver_alone, run_episodes
 
 SLOW_SPEED = 10.0 / 3.6  # a vehicle slower than this counts as queued [m/s]

@@ -8,14 +8,15 @@ import pandas as pd
 import pytest
 
 from benchmarks import adherence_map, algorithm_variants, dynamic_compliance, paper_table, scenario_check
-from benchmarks.runner import recommenders, stats
+from benchmarks.runner import stats
 from benchmarks.runner.cache import inputs_fingerprint
 from benchmarks.runner.models import zoo_hyperparameters
-from benchmarks.runner.recommenders import RULES, fastest_straight_lane
 from benchmarks.runner.rule_comparison import best_rule, minus_rule
 from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS, TINY_BUDGET, rule_specs
 from benchmarks.structural_edge import presets as structural_edge
+from sb3_adherence.envs.lane_change import recommenders
 from sb3_adherence.envs.lane_change.logic import LEFT
+from sb3_adherence.envs.lane_change.recommenders import RULES, fastest_straight_lane
 from sb3_adherence.evaluation import run_driver_alone, run_episodes
 
 

@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 import sb3_adherence  # noqa: F401  (registers the envs)
-from benchmarks.runner import recommenders
 from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS
-from sb3_adherence.envs.lane_change import LaneChangeEnv
+from sb3_adherence.envs.lane_change import LaneChangeEnv, recommenders
 from sb3_adherence.envs.lane_change.config import SITUATIONS_DEFAULTS, LaneChangeConfig, scenario_config
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,

@@ -225,7 +225,7 @@ def untrained_episodes(spec: RunSpec) -> Callable[[Any], list[dict[str, float]]]
     Both in the zoo file's env (with the spec's env config); each call meets a fresh env.
     """
     import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
-    from benchmarks.runner.recommenders import RULES, rule_policy
+    from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
 
     env_id = spec.budget.env_id
     _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", env_id)

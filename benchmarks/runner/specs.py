@@ -74,8 +74,8 @@ class Method:
     :param overrides: (key, value) pairs replacing the zoo file's algorithm kwargs for this method (after the
         budget's); in the cache key only where set (see :func:`~benchmarks.runner.cache.inputs_fingerprint`)
     :param recommender: a recommender that needs no learning (a key of
-        :data:`~benchmarks.runner.recommenders.RULES`, ``algo`` None), followed with probability theta; in the cache
-        key only where set
+        :data:`~sb3_adherence.envs.lane_change.recommenders.RULES`, ``algo`` None), followed with probability
+        theta; in the cache key only where set
     """
 
     label: str
@@ -87,8 +87,9 @@ class Method:
     recommender: str | None = field(default=None, repr=False)
 
 
-#: The recommenders that need no learning (the keys of :data:`~benchmarks.runner.recommenders.RULES`, named here so
-#: that this module imports no env): constant advice, then the scenario check's scripted recommenders.
+#: The recommenders that need no learning (the keys of
+#: :data:`~sb3_adherence.envs.lane_change.recommenders.RULES`, named here so that this module imports no env):
+#: constant advice, then the scenario check's scripted recommenders.
 RULE_METHODS = (
     "constant_left",
     "constant_keep",

@@ -1,7 +1,7 @@
 """The advice of a block: a function of the env (its state) and the observation, or no advice at all.
 
-Rules come from :data:`benchmarks.runner.recommenders.RULES` (the constant and scripted advice the benchmarks
-compare with), so the server is run from the repository root; models are loaded with their class's ``load``.
+Rules come from :data:`sb3_adherence.envs.lane_change.recommenders.RULES` (the constant and scripted advice the
+benchmarks compare with); models are loaded with their class's ``load``.
 """
 
 from __future__ import annotations
@@ -9,26 +9,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from sb3_adherence.envs.lane_change.recommenders import RULES
 from sb3_adherence.study.spec import Advice
 
 #: ``advise(env, observation) -> recommendation`` (0 left, 1 keep, 2 right) or None for no advice.
 Advise = Callable[[Any, Any], "int | None"]
 
 
-def _rules() -> dict[str, Callable]:
-    try:
-        from benchmarks.runner.recommenders import RULES
-    except ImportError as error:
-        raise RuntimeError(
-            "The study's rules are those of benchmarks/runner/recommenders.py: run the server from the repository "
-            f"root (python -m sb3_adherence.study ...), so that the benchmarks package is importable ({error})."
-        ) from error
-    return RULES
-
-
 def rule_names() -> tuple[str, ...]:
     """The names a block's ``advice: {rule: NAME}`` may use."""
-    return tuple(_rules())
+    return tuple(RULES)
 
 
 def make_advise(advice: Advice) -> Advise:
@@ -40,7 +30,7 @@ def make_advise(advice: Advice) -> Advise:
     if advice.kind == "none":
         return lambda env, observation: None
     if advice.kind == "rule":
-        rule = _rules()[advice.name]
+        rule = RULES[advice.name]
         return lambda env, observation: int(rule(env.unwrapped.snapshot(), env.unwrapped.layout))
     import sb3_adherence
 

@@ -1,8 +1,9 @@
 """The study file: a YAML description of a study, checked key by key (:class:`StudySpec`).
 
 A study is a list of blocks; each block is a list of episodes (their seeds) driven with one kind of advice:
-none (the driver alone), a rule that needs no learning (``benchmarks.runner.recommenders.RULES``), or a saved
-model. The block order is drawn per participant from a recorded seed when ``randomize_block_order`` is true.
+none (the driver alone), a rule that needs no learning
+(``sb3_adherence.envs.lane_change.recommenders.RULES``), or a saved model. The block order is drawn per
+participant from a recorded seed when ``randomize_block_order`` is true.
 Every key has a default except ``blocks``; an unknown or bad key is an error that names it and says what to write.
 """
 

@@ -1,7 +1,7 @@
 """Recommenders that need no learning: constant advice, and the scripted rules of the scenario check.
 
 Each reads the env's own state and layout, so it needs no training; the benchmarks evaluate each as a method
-(:data:`~benchmarks.runner.specs.RULE_METHODS`, by the names of :data:`RULES`) at every theta they use, next to the
+(``benchmarks.runner.specs.RULE_METHODS``, by the names of :data:`RULES`) at every theta they use, next to the
 learned recommenders and on the same episodes, so that every learned result stands next to the best rule.
 """
 
