@@ -28,8 +28,9 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 test: lint
-	# A pytest worker per logical CPU (pytest-xdist): the suite's time is mostly training runs, one process each.
-	$(PYTHON) -m pytest -n logical --dist worksteal
+	# A pytest worker per logical CPU (pytest-xdist): the suite's time is mostly training runs, one process each;
+	# the 15 slowest tests are listed, to keep the suite under 10 minutes on 2 cores.
+	$(PYTHON) -m pytest -n logical --dist worksteal --durations=15
 
 $(DOCS_STAMP): $(STAMP)
 	$(PYTHON) -m pip install --quiet -e ".[docs]"

@@ -277,13 +277,16 @@ SHIPPED_CONFIGS = sorted(CONFIGS_DIR.glob("*/*.yml"))
 )
 def test_shipped_config_builds_its_algorithm(config_path: Path) -> None:
     algo_class = ALGO_CLASSES[config_path.stem]
-    hyperparams = yaml.safe_load(config_path.read_text())[LANE_CHANGE_ID]
-    assert hyperparams["callback"] == "sb3_adherence.callbacks.EpisodeMetricsCallback"
-    # Checked as the launcher checks it: every key an argument of its algorithm or a zoo key, of the right type.
-    kwargs, env_kwargs, _ = read_zoo_hyperparameters(str(config_path), LANE_CHANGE_ID, algo_class)
-    assert env_kwargs["theta"] == 0.5
-    model = algo_class(hyperparams["policy"], agreeing_env(0.5), **kwargs)
-    assert model.gamma == 0.95
+    for env_id, hyperparams in yaml.safe_load(config_path.read_text()).items():
+        assert hyperparams["callback"] == "sb3_adherence.callbacks.EpisodeMetricsCallback"
+        # Checked as the launcher checks it: every key an argument of its algorithm or a zoo key, of the right type.
+        kwargs, env_kwargs, _ = read_zoo_hyperparameters(str(config_path), env_id, algo_class)
+        assert env_kwargs["theta"] == 0.5
+        # On the env of its section: a network may read that env's observation (the attention set's does).
+        env = gym.make(env_id, **env_kwargs)
+        model = algo_class(hyperparams["policy"], env, **kwargs)
+        assert model.gamma == 0.95
+        env.close()
 
 
 @pytest.fixture
