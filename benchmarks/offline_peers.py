@@ -142,6 +142,9 @@ def theta_section(runs: Any, theta: float) -> list[str]:
     """At one theta: each learner at its chosen weight against the best rule, then every weight tried."""
     import pandas as pd
 
+    missing = [label for method, label in LEARNERS.items() if stats.select(runs, method=method, theta=theta).empty]
+    if missing:
+        return [f"## theta = {theta:g}", "", f"Not run yet: {', '.join(missing)} (no cached run at this theta).", ""]
     chosen, best = chosen_weights(runs, theta), best_rule(runs, theta)
     main, candidates = [], []
     for method, label in LEARNERS.items():
