@@ -155,6 +155,10 @@ def test_situation_rules_go_to_the_destination_and_around_the_block():
     # Late: keep far from the solid-line zone, go when the changes to go need the remaining road.
     assert late(snapshot(0, RIGHT_TURN), layout) == KEEP
     assert late(snapshot(0, RIGHT_TURN, position=160.0), layout) == RIGHT
+    # Outer: the rightmost open lane to turn (the leftmost straight on), the other destination lane past a block.
+    outer = recommenders.destination_outer_lane
+    assert outer(snapshot(2, RIGHT_TURN), layout) == RIGHT and outer(snapshot(1, STRAIGHT), layout) == LEFT
+    assert outer(snapshot(3, RIGHT_TURN), layout) == KEEP and outer(snapshot(3, RIGHT_TURN, blocked=3), layout) == LEFT
     assert set(SITUATION_RULE_METHODS) <= set(recommenders.RULES)
     assert not set(SITUATION_RULE_METHODS) & set(RULE_METHODS)
     assert all(METHODS[name].recommender == name for name in SITUATION_RULE_METHODS)

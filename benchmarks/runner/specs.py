@@ -105,6 +105,7 @@ SITUATION_RULE_METHODS = (
     "avoid_blocked_lane",
     "fastest_destination_lane",
     "destination_lanes_late",
+    "destination_outer_lane",
 )
 
 

@@ -121,6 +121,16 @@ def destination_lanes_late(snapshot: TrafficSnapshot, layout: RoadLayout) -> int
     return KEEP
 
 
+def destination_outer_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """Go to the destination's outermost open lane (the leftmost straight on, the rightmost to turn) and stay there.
+
+    The paper's driver changes lanes on its own when slow (50/50 left or right), and the right-turn queue is slow:
+    from the outermost lane one such change still leaves the ego in a lane of its destination.
+    """
+    lanes = open_destination_lanes(snapshot, layout)
+    return toward(snapshot.ego_lane, (min(lanes) if snapshot.ego_destination == 0 else max(lanes),))
+
+
 #: The scripted recommenders of the situations (LaneChangeSituations-v0): what an engineer would write knowing the
 #: destination and the stopped vehicle (``benchmarks.runner.specs.SITUATION_RULE_METHODS``).
 SITUATION_RECOMMENDERS: dict[str, Recommender] = {
@@ -128,6 +138,7 @@ SITUATION_RECOMMENDERS: dict[str, Recommender] = {
     "avoid_blocked_lane": avoid_blocked_lane,
     "fastest_destination_lane": fastest_destination_lane,
     "destination_lanes_late": destination_lanes_late,
+    "destination_outer_lane": destination_outer_lane,
 }
 
 
