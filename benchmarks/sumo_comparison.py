@@ -24,12 +24,22 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from benchmarks.runner import stats
 from benchmarks.runner.cli import add_run_arguments, count, run_and_report
 from benchmarks.runner.estimates import estimate_text
-from benchmarks.runner.models import build_model, curve_point, greedy_episodes, learn_with_curve, make_env, spec_record
+from benchmarks.runner.models import (
+    build_model,
+    curve_point,
+    greedy_episodes,
+    learn_with_curve,
+    make_env,
+    spec_record,
+    with_env_config,
+    zoo_hyperparameters,
+)
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
 from benchmarks.runner.rule_comparison import against_best_rule, best_rule
 from benchmarks.runner.specs import (
@@ -44,6 +54,8 @@ from benchmarks.runner.specs import (
     rule_specs,
 )
 from benchmarks.runner.tables import tidy_rows
+from sb3_adherence.envs.lane_change.logic import TrafficSnapshot
+from sb3_adherence.evaluation import EPISODE_METRICS, run_episodes
 
 SUMO_ENV_ID = "LaneChangeSumo-v0"
 ZOO_SET = "sumo"
@@ -55,6 +67,61 @@ SUMO_CONFIG = (("backend", "libsumo"),)
 #: Test episodes no earlier benchmark used (paper table 3_000_000+, map 4_000_000+, dynamic 6_000_000+, drives
 #: 7_000_000+).
 TEST_SEEDS = 8_000_000
+
+
+#: SUMO's halting threshold (its ``getLastStepHaltingNumber``, queue and jam outputs): slower than this is halting
+#: [m/s].
+HALTING_SPEED = 0.1
+#: The queue measures of a drive (:class:`QueueMeasure`), in the episode's final info: the halting vehicles on the
+#: approach (mean and max over the decisions) [vehicles], and the time the ego spent halting [s].
+QUEUE_KEYS = ("queue_mean", "queue_max", "ego_halting_s")
+
+
+def halting_vehicles(snapshot: TrafficSnapshot, road_length: float) -> int:
+    """The vehicles halting on the ego's approach: the four freeway lanes from the ego's start to the stop line.
+
+    The same in both simulators: computed from the positions, lanes and speeds of the snapshot each env exposes
+    (``env.unwrapped.snapshot()``), the ego included; the entrance lane and the road past the stop line do not count.
+
+    :param snapshot: the traffic state at a decision
+    :param road_length: the stop line's position [m]
+    :return: the number of vehicles slower than :data:`HALTING_SPEED` there
+    """
+    positions, lanes = snapshot.positions, snapshot.lanes
+    on_approach = (lanes >= 0) & (positions >= 0.0) & (positions <= road_length)
+    return int(np.count_nonzero(on_approach & (snapshot.speeds < HALTING_SPEED)))
+
+
+class QueueMeasure(gym.Wrapper):
+    """Adds the drive's queue measures (:data:`QUEUE_KEYS`) to the info of its final step.
+
+    Sampled at every decision (1 s), as the observation is: the halting vehicles on the approach
+    (:func:`halting_vehicles`) at the reset and after each step, their mean and max over the drive; the ego's
+    halting time is the decision period times the decisions after which it was halting.
+    """
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        """Reset and count the queue at the start."""
+        observation, info = self.env.reset(**kwargs)
+        self._queues = [self._halting()]
+        self._ego_halting_s = 0.0
+        return observation, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step, count the queue; at the drive's end put the queue measures in the info."""
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self._queues.append(self._halting())
+        env = self.env.unwrapped
+        if env.snapshot().ego_speed < HALTING_SPEED:
+            self._ego_halting_s += env.config.decision_period
+        if terminated or truncated:
+            info = {**info, "queue_mean": float(np.mean(self._queues)), "queue_max": float(max(self._queues)),
+                    "ego_halting_s": self._ego_halting_s}  # fmt: skip
+        return observation, reward, terminated, truncated, info
+
+    def _halting(self) -> int:
+        env = self.env.unwrapped
+        return halting_vehicles(env.snapshot(), env.config.road_length)
 
 
 @dataclass(frozen=True)
@@ -228,28 +295,77 @@ def simulator_section(runs: Any, simulator: str) -> list[str]:
     return [*lines, ""]
 
 
-def driver_section(results: list[dict[str, Any]]) -> list[str]:
-    """Markdown: the driver alone in both simulators, means over the test drives with 95% bootstrap CIs."""
+def queue_drives(preset_name: str) -> dict[str, list[dict[str, float]]]:
+    """The driver alone's test drives in each simulator again, with the queue measures (:class:`QueueMeasure`).
+
+    Outside the run cache (the cached runs of the driver alone predate the queue measures): the same env kwargs and
+    seeds as the cached run, at theta 0 and advice "keep" as :func:`~sb3_adherence.evaluation.run_driver_alone`.
+
+    :param preset_name: the preset
+    :return: {simulator: episodes}
+    """
+    drives = {}
+    for spec in sumo_specs(preset_name, ["untrained"]):
+        if spec.method != "baseline":
+            continue
+        env_id = spec.budget.env_id
+        _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", env_id)
+        env = QueueMeasure(make_env(0.0, with_env_config(env_kwargs, spec.env_config), env_id))
+        keys = (*EPISODE_METRICS, *QUEUE_KEYS)
+        drives[env_id] = run_episodes(lambda observation: 1, env, spec.budget.test_seeds, keys)
+        env.close()
+    return drives
+
+
+#: The driver table's columns: (episode key, column label).
+DRIVER_COLUMNS = (
+    ("average_speed_kmh", "speed km/h"),
+    ("travel_time", "travel time s"),
+    ("lane_changes", "lane changes"),
+    ("queue_mean", "queue: mean halting vehicles"),
+    ("queue_max", "queue: max halting vehicles"),
+    ("ego_halting_s", "ego halting s"),
+    ("return", "return"),
+)
+
+
+def driver_section(results: list[dict[str, Any]], queues: dict[str, list[dict[str, float]]]) -> list[str]:
+    """Markdown: the driver alone in both simulators, means over the test drives with 95% bootstrap CIs.
+
+    :param results: the cached runs (the driver alone's among them)
+    :param queues: :func:`queue_drives`, the same drives with the queue measures
+    """
     import pandas as pd
 
-    rows = []
+    rows, same_drives = [], []
     for result in results:
         if result["spec"]["method"] != "baseline":
             continue
         simulator = SUMO_ENV_ID if result["spec"].get("env_config") else ENV_ID
-        row: dict[str, Any] = {"simulator": simulator, "drives": len(result["test"])}
-        for metric, label in (("average_speed_kmh", "speed km/h"), ("travel_time", "travel time s"),
-                              ("lane_changes", "lane changes"), ("return", "return")):  # fmt: skip
-            values = np.array([episode.get(metric, np.nan) for episode in result["test"]], dtype=float)
+        drives = result["test"]
+        again = queues.get(simulator, [])
+        same_drives.append([episode["return"] for episode in drives] == [episode["return"] for episode in again])
+        drives = [{**episode, **{key: queue.get(key, np.nan) for key in QUEUE_KEYS}}
+                  for episode, queue in zip(drives, again or [{}] * len(drives), strict=True)]  # fmt: skip
+        row: dict[str, Any] = {"simulator": simulator, "drives": len(drives)}
+        for metric, label in DRIVER_COLUMNS:
+            values = np.array([episode.get(metric, np.nan) for episode in drives], dtype=float)
             row[label] = stats.aggregate(values, "mean").format(1)  # drives that did not finish have no travel time
-        finished = np.isfinite([episode.get("travel_time", np.nan) for episode in result["test"]])
+        finished = np.isfinite([episode.get("travel_time", np.nan) for episode in drives])
         row["reached the stop line"] = f"{finished.mean():.2f}"
         rows.append(row)
     if not rows:
         return []
+    check = ("they gave the cached drives' returns exactly" if all(same_drives) else
+             "WARNING: their returns differ from the cached drives' (the code changed since that run)")  # fmt: skip
     return ["## The driver alone (theta 0: every action its own)", "",
             "Means over the test drives, 95% bootstrap CIs over drives (one run, no training seed).", "",
-            stats.markdown_table(pd.DataFrame(rows)), ""]  # fmt: skip
+            stats.markdown_table(pd.DataFrame(rows)), "",
+            f"Queues: the vehicles halting (slower than {HALTING_SPEED} m/s, SUMO's halting threshold) on the ego's "
+            "approach (the four freeway lanes from its start to the stop line, the ego included), counted at every "
+            "decision (1 s) from the positions and speeds each simulator exposes, their mean and max per drive; the "
+            "ego's halting time in s (decisions after which it was halting, times 1 s). Measured by re-running the "
+            f"same drives at this commit (`QueueMeasure`, outside the run cache); {check}.", ""]  # fmt: skip
 
 
 def transfer_section(runs: Any) -> list[str]:
@@ -302,7 +418,7 @@ def write_report(
         f"95% stratified-bootstrap CIs across training seeds (rliable). Per-run rows: [sumo_runs{suffix}.csv]"
         f"(sumo_runs{suffix}.csv).",
         "",
-        *driver_section(results),
+        *driver_section(results, queue_drives(preset_name)),
         *simulator_section(runs, ENV_ID),
         *simulator_section(runs, SUMO_ENV_ID),
         *transfer_section(runs),
