@@ -1,9 +1,9 @@
 """sb3-adherence: adherence-aware reinforcement learning for Stable-Baselines3.
 
 ``import sb3_adherence`` registers the gymnasium environments ``LaneChange-v0`` (the paper's scenario),
-``LaneChangeSituations-v0`` (the same env with situations drawn per episode) and ``LaneChangeSumo-v0`` (the
-paper's scenario in SUMO on CARLA's Town06; needs the extra ``sumo``); their packages are imported only when an
-environment is made.
+``LaneChangeSituations-v0`` (the same env with situations drawn per episode), ``LaneChangeSumo-v0`` (the
+paper's scenario in SUMO on CARLA's Town06; needs the extra ``sumo``) and ``LaneChangeSumoSituations-v0`` (the
+situations in SUMO); their packages are imported only when an environment is made.
 """
 
 import gymnasium as gym
@@ -43,8 +43,14 @@ for _env_id, _scenario in (("LaneChange-v0", "paper"), ("LaneChangeSituations-v0
             vector_entry_point="sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv",
             kwargs={} if _scenario == "paper" else {"scenario": _scenario},
         )
-if "LaneChangeSumo-v0" not in gym.registry:
-    gym.register(id="LaneChangeSumo-v0", entry_point="sb3_adherence.envs.sumo:LaneChangeSumoEnv")
+# LaneChangeSumoSituations-v0 is the SUMO env with LaneChangeSituations-v0's situations (``scenario``).
+for _env_id, _scenario in (("LaneChangeSumo-v0", "paper"), ("LaneChangeSumoSituations-v0", "situations")):
+    if _env_id not in gym.registry:
+        gym.register(
+            id=_env_id,
+            entry_point="sb3_adherence.envs.sumo:LaneChangeSumoEnv",
+            kwargs={} if _scenario == "paper" else {"scenario": _scenario},
+        )
 
 __all__ = [
     "AdherenceDQN",

@@ -64,3 +64,14 @@ def test_queue_measure_in_sumo_agrees_with_sumos_own_halting_count():
     assert max(queued) >= 2  # the signal holds a queue on -19
     assert info["queue_max"] >= max(queued) and 0 < info["queue_mean"] <= info["queue_max"]
     assert info["ego_halting_s"] % 1.0 == 0.0 and info["ego_halting_s"] <= info["travel_time"]
+
+
+def test_the_runner_runs_a_rule_in_the_sumo_situations_env():
+    from benchmarks.runner.models import run
+    from benchmarks.runner.specs import Budget, rule_specs
+
+    budget = Budget("sumo_situations", 0, 2, 1, env_id="LaneChangeSumoSituations-v0", test_seed_start=8_000_000)
+    (spec,) = rule_specs("sumo_situations_test", budget, [0.5], rules=("avoid_blocked_lane",))
+    result = run(spec)
+    assert len(result["test"]) == 2
+    assert all("route" in episode for episode in result["test"])  # the detour term of the situations' reward

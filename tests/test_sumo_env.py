@@ -195,3 +195,129 @@ def test_with_dawdling_a_seed_still_gives_one_episode():
     again, _ = episode(env, 5, max_steps=15)
     env.close()
     assert all(same(a, b) for a, b in zip(first, again, strict=True))
+
+
+# ----------------------------------------------------------------- LaneChangeSumoSituations-v0
+SITUATIONS_ID = "LaneChangeSumoSituations-v0"
+
+
+def test_situations_env_checkers_and_observation_layout():
+    from sb3_adherence.envs.lane_change.env import observation_space
+    from sb3_adherence.envs.lane_change.logic import observation_fields
+
+    env = gym.make(SITUATIONS_ID)
+    gymnasium_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=True)
+    lane_change = gym.make("LaneChangeSituations-v0")
+    assert env.observation_space == observation_space(lane_change.unwrapped.config) == lane_change.observation_space
+    assert env.observation_space.shape == (len(observation_fields(True)),)
+    env.close()
+
+
+def test_situations_same_seed_same_episode():
+    env = gym.make(SITUATIONS_ID, theta=0.5)
+    first, _ = episode(env, 7)
+    episode(env, 8)
+    again, _ = episode(env, 7)
+    env.close()
+    fresh_env = gym.make(SITUATIONS_ID, theta=0.5)
+    fresh, _ = episode(fresh_env, 7)
+    fresh_env.close()
+    assert all(same(a, b) for a, b in zip(first, again, strict=True))
+    assert all(same(a, b) for a, b in zip(first, fresh, strict=True))
+
+
+def test_situation_entries_mean_what_lane_change_situations_entries_mean():
+    from sb3_adherence.envs.sumo.env import situation_entries
+
+    env = gym.make("LaneChangeSituations-v0", config={"blocked_lane_probability": 1.0})
+    observation, _ = env.reset(seed=3)
+    for _ in range(30):
+        snapshot = env.unwrapped.snapshot()
+        assert np.array_equal(situation_entries(snapshot, env.unwrapped.config), observation[OBSERVATION_SIZE:])
+        observation, _, terminated, truncated, _ = env.step(KEEP)
+        if terminated or truncated:
+            break
+    assert observation[OBSERVATION_SIZE + 1] == -1.0  # the stopped vehicle is behind the ego by now
+    env.close()
+
+
+def sumo_route_end(env: gym.Env, vehicle: str) -> str:
+    return env.unwrapped._simulation.api.vehicle.getRoute(vehicle)[-1]
+
+
+@pytest.mark.parametrize("probability, last_edge", [(1.0, town06.RIGHT_EDGE), (0.0, town06.STRAIGHT_EDGE)])
+def test_ego_destination_is_its_sumo_route_and_missing_it_costs_the_detour(probability, last_edge):
+    config = {"ego_right_turn_probability": probability, "ego_start_lanes": (0,), "missed_route_penalty": 50.0}
+    env = gym.make(SITUATIONS_ID, theta=1.0, config=config)
+    observation, _ = env.reset(seed=1)
+    assert sumo_route_end(env, "ego") == last_edge and observation[OBSERVATION_SIZE] == probability
+    terminated = truncated = False
+    while not (terminated or truncated):  # always "keep": the ego stays in the leftmost lane, a straight lane
+        _, reward, terminated, truncated, info = env.step(KEEP)
+    env.close()
+    assert info["missed_route"] == (probability == 1.0) and info["reached_stop_line"]
+    assert info["reward_components"]["route"] == (-50.0 if probability == 1.0 else 0.0)
+    assert np.isclose(sum(info["reward_components"].values()), reward)
+
+
+def test_ego_start_lane_is_drawn_from_ego_start_lanes():
+    env = gym.make(SITUATIONS_ID, config={"ego_start_lanes": (2,)})
+    env.reset(seed=0)
+    assert env.unwrapped.snapshot().ego_lane == 2
+    assert env.unwrapped._simulation.api.vehicle.getLaneIndex("ego") == town06.sumo_lane(2)
+    env.close()
+
+
+def test_a_blocked_lane_has_a_vehicle_stopped_in_the_zone_for_the_whole_episode():
+    from sb3_adherence.envs.sumo.env import BLOCKED_ID
+
+    env = gym.make(SITUATIONS_ID, config={"blocked_lane_probability": 1.0, "blocked_zone": (120.0, 190.0)})
+    other = gym.make(ENV_ID)
+    observation, _ = env.reset(seed=4)
+    snapshot = env.unwrapped.snapshot()
+    lane, position = snapshot.blocked_lane, snapshot.blocked_position
+    assert lane is not None and 120.0 <= position <= 190.0
+    assert observation[OBSERVATION_SIZE + 1] == lane / 3 and observation[OBSERVATION_SIZE + 2] > 0
+    for step in range(12):
+        env.step(KEEP)
+        vehicles = env.unwrapped._simulation.api.vehicle
+        assert vehicles.getSpeed(BLOCKED_ID) == 0.0 and vehicles.getLaneIndex(BLOCKED_ID) == town06.sumo_lane(lane)
+        assert abs(vehicles.getPosition(BLOCKED_ID)[0] - town06.X_START - position) < 0.5
+        if step == 5:
+            episode(other, 2, max_steps=3)  # another env's turn in libsumo: the stop is in the saved state
+    env.close()
+    other.close()
+
+
+def test_a_flooded_entrance_sends_its_vehicles_straight_on():
+    config = {"entrance_right_turn_probability": 1.0, "entrance_flood_right_turn_probability": 0.0}
+    ends = {}
+    for flood in (0.0, 1.0):
+        env = gym.make(SITUATIONS_ID, config={**config, "entrance_flood_probability": flood})
+        observation, _ = env.reset(seed=0)
+        api = env.unwrapped._simulation.api
+        entrance = [v for v in (*api.vehicle.getIDList(), *api.simulation.getPendingVehicles()) if "entrance" in v]
+        ends[flood] = {sumo_route_end(env, vehicle) for vehicle in entrance}
+        assert observation[-1] == flood
+        env.close()
+    assert ends == {0.0: {town06.RIGHT_EDGE}, 1.0: {town06.STRAIGHT_EDGE}}
+
+
+@pytest.mark.parametrize(
+    "config, key",
+    [({"blocked_zone": (80.0, 110.0)}, "blocked_zone"), ({"max_vehicles": 25}, "max_vehicles"),
+     ({"ego_start_lanes": (4,)}, "ego_start_lanes")],
+)  # fmt: skip
+def test_situation_keys_town06_cannot_honour_are_refused(config, key):
+    with pytest.raises(ValueError, match=key):
+        gym.make(SITUATIONS_ID, config=config)
+
+
+def test_situation_observation_is_fixed_when_the_env_is_made():
+    env = gym.make(ENV_ID, config={"blocked_lane_probability": 1.0})
+    observation, _ = env.reset(seed=0)
+    assert observation.shape == (OBSERVATION_SIZE,)  # LaneChangeSumo-v0 does not observe the situation
+    with pytest.raises(ValueError, match="situation_observation"):
+        env.reset(seed=0, options={"config": {"situation_observation": True}})
+    env.close()

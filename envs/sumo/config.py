@@ -3,7 +3,9 @@
 The keys that apply are checked by :class:`~sb3_adherence.envs.lane_change.config.LaneChangeConfig` itself (one
 definition of each key); the road's keys are fixed by Town06's geometry (:data:`TOWN06_ROAD`) and refused with an
 error saying so, as are the keys of LaneChange-v0's own traffic model, which SUMO's driver models replace. The SUMO
-keys (:class:`SumoOptions`) choose the lane-change model, the signal and the backend.
+keys (:class:`SumoOptions`) choose the lane-change model, the signal and the backend. LaneChangeSituations-v0's
+situation keys apply too (LaneChangeSumoSituations-v0 has its defaults, :data:`SUMO_SITUATIONS_DEFAULTS`), except
+a ``blocked_zone`` wholly inside Town06's junctions, where SUMO cannot stop a vehicle.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from sb3_adherence.envs.lane_change.config import SITUATIONS_DEFAULTS, LaneChangeConfig
+from sb3_adherence.envs.lane_change.config import SCENARIOS, SITUATIONS_DEFAULTS, LaneChangeConfig
+from sb3_adherence.envs.sumo.town06 import stop_intervals
 
 #: The paper's stretch on Town06 (see docs/sumo.md): 300 m to the stop line, 4 lanes of 3.5 m, the right two
 #: turning right; the entrance joins at 114 m as a fifth lane on the left that ends (for the freeway) at 199 m.
@@ -48,12 +51,11 @@ INAPPLICABLE = {
         ),
         "SUMO's car-following and lane-change models drive the traffic",
     ),
-    # LaneChangeSituations-v0's per-episode situations are not built on Town06 (docs/sumo.md).
-    **dict.fromkeys(
-        sorted(set(SITUATIONS_DEFAULTS) - {"max_vehicles"}),
-        "the situations of LaneChangeSituations-v0 are not built on Town06 yet",
-    ),
 }
+
+#: The defaults of LaneChangeSumoSituations-v0: LaneChangeSituations-v0's situation keys (its ``max_vehicles``, room
+#: for the stopped vehicle in LaneChange-v0's arrays, does not apply).
+SUMO_SITUATIONS_DEFAULTS = {key: value for key, value in SITUATIONS_DEFAULTS.items() if key not in INAPPLICABLE}
 
 BACKENDS = ("libsumo", "traci")
 LANE_CHANGE_MODELS = ("LC2013", "SL2015")
@@ -114,13 +116,19 @@ class SumoOptions:
 SUMO_KEYS = tuple(spec.name for spec in dataclasses.fields(SumoOptions))
 
 
-def sumo_config(overrides: Mapping[str, Any] | None) -> tuple[LaneChangeConfig, SumoOptions]:
+def sumo_config(overrides: Mapping[str, Any] | None, scenario: str = "paper") -> tuple[LaneChangeConfig, SumoOptions]:
     """The checked config of a LaneChangeSumo-v0 env: LaneChange-v0's keys on Town06's road, and the SUMO keys.
 
     :param overrides: {key: value}, keys of LaneChangeConfig that apply on Town06 and of :class:`SumoOptions`
+    :param scenario: whose defaults ``overrides`` override: ``"paper"`` (LaneChangeSumo-v0) or ``"situations"``
+        (LaneChangeSumoSituations-v0: :data:`SUMO_SITUATIONS_DEFAULTS`)
     :return: (the LaneChange-v0 config the decision logic reads, the SUMO options)
-    :raises ValueError: on an unknown or inapplicable key or a bad value, naming the key
+    :raises ValueError: on an unknown or inapplicable key, a bad value or scenario, naming it
     """
+    if scenario not in SCENARIOS:
+        raise ValueError(
+            f"scenario must be one of {SCENARIOS} (LaneChangeSumo-v0, LaneChangeSumoSituations-v0), got {scenario!r}."
+        )
     overrides = dict(overrides or {})
     inapplicable = sorted(set(overrides) & set(INAPPLICABLE))
     if inapplicable:
@@ -137,5 +145,8 @@ def sumo_config(overrides: Mapping[str, Any] | None) -> tuple[LaneChangeConfig, 
     if options.baseline != SUMO_BASELINE:
         overrides["baseline"] = options.baseline
     # LaneChange-v0's default entrance vehicles lie on its own entrance; on Town06 the warm-up fills the entrance.
-    base = LaneChangeConfig(**TOWN06_ROAD, **TOWN06_DEFAULTS, initial_entrance_positions=())
-    return LaneChangeConfig.from_dict(overrides, base=base), options
+    situations = SUMO_SITUATIONS_DEFAULTS if scenario == "situations" else {}
+    base = LaneChangeConfig(**TOWN06_ROAD, **TOWN06_DEFAULTS, **situations, initial_entrance_positions=())
+    config = LaneChangeConfig.from_dict(overrides, base=base)
+    stop_intervals(config.blocked_zone)  # refuses a zone where SUMO cannot stop the blocked lane's vehicle
+    return config, options

@@ -8,6 +8,11 @@ traffic is SUMO's (its car-following and lane-change models, the signal at the s
 choice at a decision is what SUMO's lane-change model wants and could do there (config ``baseline="sumo"``, one-hot
 ``baseline_probs``). The ego never changes lanes on its own: SUMO executes the human's action through TraCI's
 ``changeLane``, respecting the others' gaps.
+
+LaneChangeSumoSituations-v0 is the same env with LaneChangeSituations-v0's situations (``scenario="situations"``):
+per episode the ego's start lane, its destination (its SUMO route), a stopped vehicle (a SUMO stop for the whole
+episode) in a lane of the blocked zone and a flooded entrance, the situation in the observation and the detour in
+the reward, as in LaneChangeSituations-v0.
 """
 
 from __future__ import annotations
@@ -22,13 +27,20 @@ from gymnasium import spaces
 from sb3_adherence.contract import SIMULATED_HUMAN, check_action, check_baseline_probs, info_values
 from sb3_adherence.envs.lane_change.batch import baseline_driver
 from sb3_adherence.envs.lane_change.config import KMH, MS_TO_KMH
-from sb3_adherence.envs.lane_change.env import _RenderModes, checked_seed, config_option, observation_space
+from sb3_adherence.envs.lane_change.env import (
+    _RenderModes,
+    checked_seed,
+    config_option,
+    observation_space,
+    updated_config,
+)
 from sb3_adherence.envs.lane_change.human import lane_change_humans, same_human
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LANE_CHANGE_DONE_OFFSET,
     LEFT,
     N_ACTIONS,
+    OBSERVATION_BOUND,
     REWARD_TERMS,
     RIGHT,
     RIGHT_TURN,
@@ -46,6 +58,8 @@ from sb3_adherence.envs.sumo.simulation import SumoSimulation, sumo_options
 from sb3_adherence.human.driver import SimulatedDriver
 
 EGO_ID = "ego"
+BLOCKED_ID = "blocked"  # the stopped vehicle of the blocked lane (config key blocked_lane_probability)
+BLOCKED_STOP_S = 1e6  # [s] its stop's duration: the whole episode
 EGO_START_SPEED_FACTOR = 0.8  # ego's speed at reset, times the limit (as LaneChange-v0's)
 TRAFFIC_START_SPEED_FACTOR = 0.65  # placed traffic's speed at reset, times the limit
 RANDOM_START_MIN, RANDOM_START_MARGIN = -60.0, 20.0  # [m] random vehicles start in [min, road_length - margin)
@@ -76,6 +90,8 @@ class LaneChangeSumoEnv(gym.Env):
     :param theta: the human's compliance (overrides ``config["theta"]``)
     :param baseline: the human's own policy (overrides ``config["baseline"]``): "sumo", "paper", "mobil" or a
         callable
+    :param scenario: whose defaults ``config`` overrides: ``"paper"`` (LaneChangeSumo-v0) or ``"situations"``
+        (LaneChangeSumoSituations-v0, :data:`~.sumo.config.SUMO_SITUATIONS_DEFAULTS`)
     """
 
     metadata = {
@@ -91,6 +107,7 @@ class LaneChangeSumoEnv(gym.Env):
         render_mode: str | None = None,
         theta: float | None = None,
         baseline: Any = None,
+        scenario: str = "paper",
     ) -> None:
         super().__init__()
         overrides = dict(config or {})
@@ -98,8 +115,8 @@ class LaneChangeSumoEnv(gym.Env):
             overrides["theta"] = theta
         if baseline is not None:
             overrides["baseline"] = baseline
-        self._overrides = overrides
-        self.config, self.sumo = sumo_config(overrides)
+        self._overrides, self._scenario = overrides, scenario
+        self.config, self.sumo = sumo_config(overrides, scenario)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}.")
         self.render_mode = render_mode
@@ -113,6 +130,9 @@ class LaneChangeSumoEnv(gym.Env):
         self._row = np.zeros(1, dtype=np.int64)
         self._routes: set[str] = set()
         self._destinations: dict[str, int] = {}
+        # The episode's situation (config keys ego_start_lanes ... entrance_flood_*), drawn at reset.
+        self._ego_destination, self._flooded = STRAIGHT, False
+        self._block: tuple[float, int, int] | None = None  # the stopped vehicle: (position, lane, destination)
         self._snapshot: TrafficSnapshot | None = None
         self._observation = np.zeros(self.observation_space.shape, dtype=np.float32)
         self._episode_over = True
@@ -150,12 +170,13 @@ class LaneChangeSumoEnv(gym.Env):
         api = self._simulation.restart(options, reload=dawdling > 0)
         self._destinations, self._routes = {}, set(api.route.getIDList())
         self._apply_network_settings(api)
+        ego_lane = self._draw_situation(rng)
         self._schedule_entrance(api, rng)
         api.simulationStep(float(self.sumo.entrance_warmup_s))
-        self._place_traffic(api, rng)
+        self._place_traffic(api, rng, ego_lane)
         self._start_time = api.simulation.getTime()
         self.time, self.lane_changes = 0.0, 0
-        self.episode_components = np.zeros(len(REWARD_TERMS))
+        self.episode_components, self.episode_route = np.zeros(len(REWARD_TERMS)), 0.0
         self._snapshot = self._observe()
         self.humans.start_episodes(self._row, self._baseline_probs(self._snapshot)[None], [seed])
         self._episode_over, self._last_actions = False, None
@@ -204,14 +225,17 @@ class LaneChangeSumoEnv(gym.Env):
         refused = refused or (requested != KEEP and applied == KEEP)
         self.lane_changes += applied != KEEP
         self.time = api.simulation.getTime() - self._start_time
+        reached = result.ego_position >= cfg.road_length - STOP_LINE_TOLERANCE
         terms = reward_components(decision, applied, result, self.layout, self.weights, crashed)
+        self.episode_components += np.fromiter(terms.values(), float)
+        if cfg.missed_route_penalty > 0:  # the detour, as LaneChangeSituations-v0's term "route"
+            terms["route"] = -cfg.missed_route_penalty if reached and self._missed_route(result) else 0.0
+            self.episode_route += terms["route"]
         reward = float(sum(terms.values()))
         self._terms = terms
-        self.episode_components += np.fromiter(terms.values(), float)
         self.humans.transition(self._row, self._baseline_probs(result)[None], [reward])
         self._snapshot = result
         self._last_actions = (recommended, executed, applied)
-        reached = result.ego_position >= cfg.road_length - STOP_LINE_TOLERANCE
         terminated = crashed or reached
         truncated = not terminated and self.time >= cfg.time_limit_s - 1e-9
         self._episode_over = terminated or truncated
@@ -224,7 +248,8 @@ class LaneChangeSumoEnv(gym.Env):
     def _reconfigure(self, overrides: Mapping[str, Any]) -> None:
         old = self.config
         self._overrides = {**self._overrides, **overrides}
-        self.config, sumo = sumo_config(self._overrides)
+        self.config, sumo = sumo_config(self._overrides, self._scenario)
+        updated_config(old, {"situation_observation": self.config.situation_observation})  # refuses a new space
         if sumo.backend != self.sumo.backend or sumo.gui != self.sumo.gui:
             self._simulation.close()
             self._simulation = SumoSimulation(sumo.backend, sumo.gui)
@@ -268,34 +293,65 @@ class LaneChangeSumoEnv(gym.Env):
         api.vehicle.setSpeedFactor(vehicle, speed_factor)
         self._destinations[vehicle] = destination
 
+    def _draw_situation(self, rng: np.random.Generator) -> int:
+        """Draw the episode's situation (only the keys that vary, so LaneChangeSumo-v0 draws nothing); its start lane.
+
+        As LaneChangeSituations-v0 draws it: the ego's start lane and destination, a flooded entrance, and the
+        stopped vehicle, uniform over the blocked zone's parts on Town06's edges (a SUMO stop cannot lie in a
+        junction) and kept clear of the fixed vehicles.
+        """
+        cfg = self.config
+        lanes = cfg.ego_start_lanes
+        ego_lane = lanes[int(rng.integers(len(lanes)))] if len(lanes) > 1 else lanes[0]
+        turns = cfg.ego_right_turn_probability > 0 and rng.random() < cfg.ego_right_turn_probability
+        self._ego_destination = RIGHT_TURN if turns else STRAIGHT
+        flood = cfg.entrance_flood_probability
+        self._flooded = bool(flood > 0 and rng.random() < flood)
+        self._block = None
+        if cfg.blocked_lane_probability > 0 and rng.random() < cfg.blocked_lane_probability:
+            parts = town06.stop_intervals(cfg.blocked_zone)
+            ends = np.cumsum([end - start for _, start, end in parts])
+            for _try in range(RANDOM_PLACEMENT_TRIES):
+                u, lane = float(rng.uniform(0.0, ends[-1])), int(rng.integers(cfg.lanes_count))
+                part = min(int(np.searchsorted(ends, u, side="right")), len(parts) - 1)
+                x = parts[part][2] - (ends[part] - u)
+                if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in cfg.fixed_vehicles if pl == lane):
+                    right = lane in self.layout.destination_lanes(RIGHT_TURN)
+                    self._block = (x, lane, RIGHT_TURN if right else STRAIGHT)
+                    break
+        return ego_lane
+
     def _schedule_entrance(self, api: Any, rng: np.random.Generator) -> None:
         """The entrance flow of the whole episode, its departure times and destinations from ``rng``."""
         cfg = self.config
         horizon, departure, index = self.sumo.entrance_warmup_s + cfg.time_limit_s, 0.0, 0
+        right_turn = cfg.entrance_flood_right_turn_probability if self._flooded else cfg.entrance_right_turn_probability
         while departure < horizon:
-            destination = RIGHT_TURN if rng.random() < cfg.entrance_right_turn_probability else STRAIGHT
+            destination = RIGHT_TURN if rng.random() < right_turn else STRAIGHT
             self._add(api, f"entrance_{index}", town06.ENTRANCE_EDGE, destination, depart=f"{departure:.3f}",
                       departSpeed="max")  # fmt: skip
             departure += cfg.entrance_headway_s * float(rng.uniform(*ENTRANCE_HEADWAY_JITTER))
             index += 1
 
-    def _place_traffic(self, api: Any, rng: np.random.Generator) -> None:
-        """The ego, the fixed and the random vehicles, placed as LaneChange-v0 places them, then inserted."""
+    def _place_traffic(self, api: Any, rng: np.random.Generator, ego_lane: int) -> None:
+        """The ego, the fixed, the random and the stopped vehicles, placed as LaneChange-v0 places them, inserted."""
         cfg = self.config
         placed = list(cfg.fixed_vehicles)
+        block = [self._block] if self._block else []
         for _ in range(cfg.random_vehicles_count):
             for _try in range(RANDOM_PLACEMENT_TRIES):
                 x = float(rng.uniform(RANDOM_START_MIN, cfg.road_length - RANDOM_START_MARGIN))
                 lane = int(rng.integers(cfg.lanes_count))
-                if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in [*placed, (0.0, 0, 0)] if pl == lane):
+                others = [*placed, (0.0, ego_lane, STRAIGHT), *block]  # the ego and the stopped vehicle
+                if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in others if pl == lane):
                     right = rng.random() < cfg.freeway_right_turn_probability
                     placed.append((x, lane, RIGHT_TURN if right else STRAIGHT))
                     break
         now = "now"
         edge, position = town06.departure_place(0.0)
         # The human's desired speed is the limit (the reward's v_des).
-        self._add(api, EGO_ID, edge, STRAIGHT, EGO_START_SPEED_FACTOR * cfg.speed_limit, 1.0, depart=now,
-                  departLane=str(town06.sumo_lane(0)), departPos=f"{position:.2f}")  # fmt: skip
+        self._add(api, EGO_ID, edge, self._ego_destination, EGO_START_SPEED_FACTOR * cfg.speed_limit, 1.0,
+                  depart=now, departLane=str(town06.sumo_lane(ego_lane)), departPos=f"{position:.2f}")  # fmt: skip
         api.vehicle.setLaneChangeMode(EGO_ID, EGO_LANE_CHANGE_MODE)
         speed = TRAFFIC_START_SPEED_FACTOR * cfg.speed_limit
         for index, (x, lane, destination) in enumerate(placed):
@@ -303,9 +359,22 @@ class LaneChangeSumoEnv(gym.Env):
             destination = town06.reachable_destination(edge, lane, destination)
             self._add(api, f"placed_{index}", edge, destination, speed, depart=now,
                       departLane=str(town06.sumo_lane(lane)), departPos=f"{position:.2f}")  # fmt: skip
+        if self._block:
+            x, lane, destination = self._block
+            edge, position = town06.departure_place(x)  # on an edge (town06.stop_intervals)
+            destination = town06.reachable_destination(edge, lane, destination)
+            self._add(api, BLOCKED_ID, edge, destination, 0.0, depart=now, departLane=str(town06.sumo_lane(lane)),
+                      departPos=f"{position:.2f}")  # fmt: skip
+            # A stop (unlike a TraCI speed command) is part of SUMO's saved state, so it survives another env's turn.
+            api.vehicle.setStop(BLOCKED_ID, edge, pos=round(position, 2), laneIndex=town06.sumo_lane(lane),
+                                duration=BLOCKED_STOP_S)  # fmt: skip
         api.simulationStep()
-        if EGO_ID not in api.vehicle.getIDList():
+        inserted = api.vehicle.getIDList()
+        if EGO_ID not in inserted:
             raise RuntimeError("SUMO could not insert the ego at its start (the lane was occupied): report the seed.")
+        if self._block and BLOCKED_ID not in inserted:  # its place was taken: the episode has no stopped vehicle
+            api.vehicle.remove(BLOCKED_ID)
+            self._block = None
 
     def _advance(self, api: Any) -> bool:
         """Simulate one decision period; return whether the ego collided."""
@@ -334,10 +403,11 @@ class LaneChangeSumoEnv(gym.Env):
                     ego_lane = town06.stretch_lane(road, lane)
                     # SUMO's lateral offset grows to the left
                     ego_offset = -vehicles.getLateralLanePosition(vehicle) / self.config.lane_width
-                ego = (position, speed, ego_lane, STRAIGHT)
+                ego = (position, speed, ego_lane, self._ego_destination)
             else:
                 rows.append((position, speed, town06.stretch_lane(road, lane), self._destinations.get(vehicle, 0)))
         positions, speeds, lanes, destinations = (np.array(column) for column in zip(ego, *rows, strict=True))
+        block = self._block
         snapshot = TrafficSnapshot(
             positions=positions.astype(np.float64),
             speeds=speeds.astype(np.float64),
@@ -345,10 +415,19 @@ class LaneChangeSumoEnv(gym.Env):
             destinations=destinations.astype(np.int64),
             ego_lateral_offset=ego_offset,
             ego_changing_lane=abs(ego_offset) > LANE_CHANGE_DONE_OFFSET,
+            blocked_lane=None if block is None else block[1],
+            blocked_position=np.inf if block is None else block[0],
+            entrance_flooded=self._flooded,
         )
         self._observation = observation(snapshot, self.layout, self.config.virtual_distance)
+        if self.config.situation_observation:
+            self._observation = np.concatenate([self._observation, situation_entries(snapshot, self.config)])
         self._crashed = crashed
         return snapshot
+
+    def _missed_route(self, snapshot: TrafficSnapshot) -> bool:
+        """Whether the ego is in a lane that does not lead to its destination."""
+        return snapshot.ego_lane not in self.layout.destination_lanes(snapshot.ego_destination)
 
     def _baseline_probs(self, snapshot: TrafficSnapshot) -> np.ndarray:
         """The human's own distribution at ``snapshot``: SUMO's wish as a one-hot, or the configured baseline's."""
@@ -386,14 +465,16 @@ class LaneChangeSumoEnv(gym.Env):
             **self.humans.step_columns(0),
         }
         if ended:
-            straight = self.layout.destination_lanes(STRAIGHT)
+            components = dict(zip(REWARD_TERMS, self.episode_components, strict=True))
+            if self.config.missed_route_penalty > 0:
+                components["route"] = self.episode_route
             columns.update(
                 travel_time=self.time if reached else np.nan,
                 average_speed_kmh=MS_TO_KMH * snapshot.ego_position / self.time,
                 lane_changes=self.lane_changes,
                 reached_stop_line=reached,
-                missed_route=not straight[0] <= snapshot.ego_lane <= straight[-1],
-                episode_reward_components=dict(zip(REWARD_TERMS, self.episode_components, strict=True)),
+                missed_route=self._missed_route(snapshot),
+                episode_reward_components=components,
             )
         return info_values(columns)
 
@@ -438,3 +519,24 @@ class LaneChangeSumoEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def situation_entries(snapshot: TrafficSnapshot, config: Any) -> np.ndarray:
+    """The observation's situation entries (``logic.SITUATION_OBSERVATION_FIELDS``), as LaneChangeSituations-v0's.
+
+    The destination (0 straight, 1 the right turn); the stopped vehicle's lane / (n_lanes - 1) and its distance
+    ahead / virtual_distance (-1 and the bound where there is none, or once it is behind the ego); whether the
+    entrance is flooded (0 or 1).
+
+    :param snapshot: the state
+    :param config: the env's config
+    :return: float32 array of 4
+    """
+    ahead = snapshot.blocked_lane is not None and snapshot.blocked_position > snapshot.ego_position
+    distance = (snapshot.blocked_position - snapshot.ego_position) / config.virtual_distance if ahead else np.inf
+    return np.array([
+        snapshot.ego_destination == RIGHT_TURN,
+        snapshot.blocked_lane / max(config.lanes_count - 1, 1) if ahead else -1.0,
+        min(distance, OBSERVATION_BOUND),
+        snapshot.entrance_flooded,
+    ], dtype=np.float32)  # fmt: skip

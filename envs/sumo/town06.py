@@ -72,6 +72,28 @@ def departure_place(position: float) -> tuple[str, float]:
     raise ValueError(f"A vehicle's position {position} m lies past the stop line ({ROAD_LENGTH} m).")
 
 
+def stop_intervals(zone: tuple[float, ...]) -> list[tuple[str, float, float]]:
+    """The parts of ``zone`` on the stretch's edges, where SUMO can stop a vehicle (it cannot inside a junction).
+
+    :param zone: [start, end], LaneChange-v0's longitudinal positions [m]
+    :return: (edge, start, end) of each part, in LaneChange-v0's positions, in order
+    :raises ValueError: when no part of ``zone`` lies on an edge
+    """
+    parts = []
+    for edge, start_x, length in STRAIGHT_EDGES:
+        start, end = max(zone[0], start_x - X_START), min(zone[1], start_x + length - X_START, ROAD_LENGTH)
+        if start < end:
+            parts.append((edge, start, end))
+    if not parts:
+        edges = ", ".join(f"[{x - X_START:.1f}, {min(x + length - X_START, ROAD_LENGTH):.1f}]"
+                          for _, x, length in STRAIGHT_EDGES if x + length > X_START)  # fmt: skip
+        raise ValueError(
+            f"Config key 'blocked_zone' {list(zone)} lies inside Town06's junctions, where SUMO cannot stop a vehicle: "
+            f"use a zone that overlaps an edge of the stretch ({edges} m)."
+        )
+    return parts
+
+
 def reachable_destination(edge: str, lane: int, destination: int) -> int:
     """The destination of a vehicle placed on ``edge`` in ``lane``: its own, unless its lane of -19 cannot reach it.
 
