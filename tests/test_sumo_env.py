@@ -320,4 +320,6 @@ def test_situation_observation_is_fixed_when_the_env_is_made():
     assert observation.shape == (OBSERVATION_SIZE,)  # LaneChangeSumo-v0 does not observe the situation
     with pytest.raises(ValueError, match="situation_observation"):
         env.reset(seed=0, options={"config": {"situation_observation": True}})
+    observation, _ = env.reset(seed=0)  # the refused config left the env as it was
+    assert observation.shape == (OBSERVATION_SIZE,) and not env.unwrapped.config.situation_observation
     env.close()

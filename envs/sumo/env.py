@@ -246,10 +246,11 @@ class LaneChangeSumoEnv(gym.Env):
 
     # ----------------------------------------------------------------- SUMO
     def _reconfigure(self, overrides: Mapping[str, Any]) -> None:
-        old = self.config
-        self._overrides = {**self._overrides, **overrides}
-        self.config, sumo = sumo_config(self._overrides, self._scenario)
-        updated_config(old, {"situation_observation": self.config.situation_observation})  # refuses a new space
+        old, merged = self.config, {**self._overrides, **overrides}
+        config, sumo = sumo_config(merged, self._scenario)
+        updated_config(old, {"situation_observation": config.situation_observation})  # refuses a new space
+        # Only a config that passed replaces the env's (a refused one leaves the env as it was).
+        self._overrides, self.config = merged, config
         if sumo.backend != self.sumo.backend or sumo.gui != self.sumo.gui:
             self._simulation.close()
             self._simulation = SumoSimulation(sumo.backend, sumo.gui)
