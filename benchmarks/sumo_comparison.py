@@ -382,7 +382,8 @@ def transfer_section(runs: Any) -> list[str]:
                 f"{stats.n_runs(scratch)}); trained in {ENV_ID}, zero-shot {stats.aggregate(zero).format()} (n = "
                 f"{stats.n_runs(zero)}), zero-shot - scratch {stats.difference(zero, scratch).format()}")  # fmt: skip
         if stats.n_runs(tuned):
-            line += f"; fine-tuned {stats.aggregate(tuned).format()}"
+            line += (f"; fine-tuned {stats.aggregate(tuned).format()} (n = {stats.n_runs(tuned)}), fine-tuned - "
+                     f"scratch {stats.difference(tuned, scratch).format()}")  # fmt: skip
             steps_scratch, curves_scratch = stats.run_curves(stats.select(sumo, split="validation", method=learner),
                                                              "return")  # fmt: skip
             steps_tuned, curves_tuned = stats.run_curves(
