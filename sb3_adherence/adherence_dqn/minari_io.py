@@ -18,6 +18,7 @@ Drives of the driver alone hold no recommendation, so none is stored. The env sp
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -86,6 +87,28 @@ def _env_spec(env: gym.Env | EnvSpec | str) -> EnvSpec:
     raise TypeError(f"env must be a gymnasium env, an env id or an EnvSpec, got {type(env).__name__}.")
 
 
+@dataclass(frozen=True)
+class MinariEpisode:
+    r"""One episode as Minari stores it: ``n + 1`` observations, ``n`` steps, infos indexed like the observations.
+
+    :param observations: (n + 1, \*obs_shape): the first at reset, the last the final one
+    :param actions: (n,) int: the executed actions
+    :param rewards: (n,)
+    :param terminations: (n,) bool
+    :param truncations: (n,) bool
+    :param infos: {key: (n + 1, ...) array}: entry ``k`` comes with observation ``k``
+    :param metadata: the episode's metadata (JSON values)
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminations: np.ndarray
+    truncations: np.ndarray
+    infos: dict[str, np.ndarray]
+    metadata: dict[str, Any]
+
+
 def to_minari(
     dataset: OfflineDataset,
     dataset_id: str,
@@ -109,29 +132,13 @@ def to_minari(
     :raises OfflineDatasetError: if the drives are not chained within an episode
     :raises ValueError: if the env's spaces do not fit the data
     """
-    minari = _import_minari()
-    from minari.data_collector import EpisodeBuffer
-
     if not isinstance(dataset, OfflineDataset):
         raise TypeError(f"dataset must be an OfflineDataset, got {type(dataset).__name__}.")
     _check_chained(dataset)
-    spec = _env_spec(env)
-    made = env if isinstance(env, gym.Env) else gym.make(spec)
-    observation_space, action_space = made.observation_space, made.action_space
-    if not isinstance(action_space, spaces.Discrete) or int(action_space.n) != dataset.n_actions:
-        raise ValueError(
-            f"env's action space {action_space} does not fit the dataset's {dataset.n_actions} actions: pass the env "
-            "the drives were recorded in."
-        )
-    if observation_space.shape != dataset.observations.shape[1:]:
-        raise ValueError(
-            f"env's observation space {observation_space} does not fit the dataset's observations of shape "
-            f"{dataset.observations.shape[1:]}: pass the env the drives were recorded in."
-        )
-    buffers = []
+    episodes = []
     for rows in _episode_slices(dataset):
         last = slice(rows.stop - 1, rows.stop)
-        buffers.append(EpisodeBuffer(
+        episodes.append(MinariEpisode(
             observations=np.concatenate([dataset.observations[rows], dataset.next_observations[last]]),
             actions=dataset.executed_actions[rows],
             rewards=dataset.rewards[rows],
@@ -141,14 +148,61 @@ def to_minari(
                 BASELINE_ACTION: np.concatenate([dataset.baseline_actions[rows], dataset.next_baseline_actions[last]]),
                 BASELINE_PROBS: np.concatenate([dataset.baseline_probs[rows], dataset.next_baseline_probs[last]]),
             },
+            metadata={EPISODE_ID: int(dataset.episode_ids[rows.start])},
         ))  # fmt: skip
+    return write_episodes(episodes, dataset_id, env, dataset.n_actions, description, algorithm_name, **metadata)
+
+
+def write_episodes(
+    episodes: list[MinariEpisode],
+    dataset_id: str,
+    env: gym.Env | EnvSpec | str,
+    n_actions: int,
+    description: str,
+    algorithm_name: str,
+    **metadata: Any,
+) -> MinariDataset:
+    """Write episodes as a new Minari dataset: the one writer of :func:`to_minari` and the study's export.
+
+    :param episodes: the episodes, in order
+    :param dataset_id: the new dataset's id (Minari refuses an id that exists)
+    :param env: the env they were recorded in, as :func:`to_minari` takes it; its spaces must fit the data
+    :param n_actions: the size of the Discrete action space the actions are in
+    :param description: the dataset's description
+    :param algorithm_name: what produced the actions
+    :param metadata: further keyword arguments of ``minari.create_dataset_from_buffers``
+    :return: the Minari dataset
+    :raises ValueError: if there is no episode, or the env's spaces do not fit the data
+    """
+    minari = _import_minari()
+    from minari.data_collector import EpisodeBuffer
+
+    if not episodes:
+        raise ValueError(f"No episode to write to Minari dataset {dataset_id}.")
+    spec = _env_spec(env)
+    made = env if isinstance(env, gym.Env) else gym.make(spec)
+    observation_space, action_space = made.observation_space, made.action_space
+    if not isinstance(action_space, spaces.Discrete) or int(action_space.n) != n_actions:
+        raise ValueError(
+            f"env's action space {action_space} does not fit the dataset's {n_actions} actions: pass the env "
+            "the drives were recorded in."
+        )
+    if observation_space.shape != episodes[0].observations.shape[1:]:
+        raise ValueError(
+            f"env's observation space {observation_space} does not fit the dataset's observations of shape "
+            f"{episodes[0].observations.shape[1:]}: pass the env the drives were recorded in."
+        )
+    buffers = [
+        EpisodeBuffer(observations=episode.observations, actions=episode.actions, rewards=episode.rewards,
+                      terminations=episode.terminations, truncations=episode.truncations, infos=episode.infos)
+        for episode in episodes
+    ]  # fmt: skip
     metadata.setdefault("eval_env", spec)  # the recording env unless told (Minari warns when none is given)
     minari_dataset = minari.create_dataset_from_buffers(
         dataset_id, buffers, env=spec, observation_space=observation_space, action_space=action_space,
         description=description, algorithm_name=algorithm_name, **metadata,
     )  # fmt: skip
-    first_rows = [rows.start for rows in _episode_slices(dataset)]
-    minari_dataset.storage.update_episode_metadata([{EPISODE_ID: int(dataset.episode_ids[row])} for row in first_rows])
+    minari_dataset.storage.update_episode_metadata([episode.metadata for episode in episodes])
     return minari_dataset
 
 
