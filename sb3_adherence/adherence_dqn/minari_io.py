@@ -96,7 +96,7 @@ class MinariEpisode:
     :param rewards: (n,)
     :param terminations: (n,) bool
     :param truncations: (n,) bool
-    :param infos: {key: (n + 1, ...) array}: entry ``k`` comes with observation ``k``
+    :param infos: {key: (n + 1, ...) array, or a list of n + 1 str}: entry ``k`` comes with observation ``k``
     :param metadata: the episode's metadata (JSON values)
     """
 
@@ -105,7 +105,7 @@ class MinariEpisode:
     rewards: np.ndarray
     terminations: np.ndarray
     truncations: np.ndarray
-    infos: dict[str, np.ndarray]
+    infos: dict[str, Any]
     metadata: dict[str, Any]
 
 
