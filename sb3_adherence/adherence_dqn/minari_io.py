@@ -10,7 +10,9 @@ records infos). The adherence fields of an :class:`~sb3_adherence.adherence_dqn.
 - ``infos["baseline_probs"][k]``: its distribution there;
 - each episode's ``episode_ids`` value as the episode's metadata ``offline_episode_id``.
 
-Drives of the driver alone hold no recommendation, so none is stored. The env spec is recorded, so
+Drives of the driver alone hold no recommendation, so none is stored. :func:`write_episodes` is the one writer:
+:func:`to_minari` and the study's export (:func:`sb3_adherence.study.export.to_minari`, whose infos hold the
+recommendation, the block, the condition and the participant) both write through it. The env spec is recorded, so
 ``minari.load_dataset(dataset_id).recover_environment()`` makes the env the drives were recorded in. Needs the
 ``offline`` extra (``pip install -e ".[offline]"``); Minari writes under ``MINARI_DATASETS_PATH`` (default
 ``~/.minari/datasets``).
