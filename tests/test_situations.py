@@ -18,6 +18,7 @@ from sb3_adherence.envs.lane_change.logic import (
     SITUATION_OBSERVATION_FIELDS,
     STRAIGHT,
     TrafficSnapshot,
+    situation_observation,
 )
 from sb3_adherence.envs.lane_change.vector import LaneChangeVectorEnv, make_sb3_vec_env
 
@@ -182,3 +183,18 @@ def test_scenario_selection_runs_only_validation_episodes_and_every_run_has_its_
             config = dict(spec.env_config)
             assert set(SITUATIONS_DEFAULTS) - {"max_vehicles", "situation_observation"} <= set(config)
             assert selection.candidate_of({"spec": {"env_config": config}}) == spec.candidate
+
+
+def test_a_snapshots_situation_entries_are_the_vector_envs():
+    # The SUMO env observes the situation of a snapshot; LaneChange-v0 of all its scenes at once (batch.py).
+    env = gym.make("LaneChangeSituations-v0", config={"blocked_lane_probability": 1.0})
+    observation, _ = env.reset(seed=3)
+    lane_change = env.unwrapped
+    for _ in range(30):
+        entries = situation_observation(lane_change.snapshot(), lane_change.layout, lane_change.config.virtual_distance)
+        assert np.array_equal(entries, observation[OBSERVATION_SIZE:])
+        observation, _, terminated, truncated, _ = env.step(KEEP)
+        if terminated or truncated:
+            break
+    assert observation[OBSERVATION_SIZE + 1] == -1.0  # the stopped vehicle is behind the ego by now
+    env.close()

@@ -227,21 +227,6 @@ def test_situations_same_seed_same_episode():
     assert all(same(a, b) for a, b in zip(first, fresh, strict=True))
 
 
-def test_situation_entries_mean_what_lane_change_situations_entries_mean():
-    from sb3_adherence.envs.sumo.env import situation_entries
-
-    env = gym.make("LaneChangeSituations-v0", config={"blocked_lane_probability": 1.0})
-    observation, _ = env.reset(seed=3)
-    for _ in range(30):
-        snapshot = env.unwrapped.snapshot()
-        assert np.array_equal(situation_entries(snapshot, env.unwrapped.config), observation[OBSERVATION_SIZE:])
-        observation, _, terminated, truncated, _ = env.step(KEEP)
-        if terminated or truncated:
-            break
-    assert observation[OBSERVATION_SIZE + 1] == -1.0  # the stopped vehicle is behind the ego by now
-    env.close()
-
-
 def sumo_route_end(env: gym.Env, vehicle: str) -> str:
     return env.unwrapped._simulation.api.vehicle.getRoute(vehicle)[-1]
 

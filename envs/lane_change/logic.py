@@ -214,6 +214,29 @@ def observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance:
     return out
 
 
+def situation_observation(snapshot: TrafficSnapshot, layout: RoadLayout, virtual_distance: float) -> np.ndarray:
+    """The situation's entries (:data:`SITUATION_OBSERVATION_FIELDS`) of a snapshot, as LaneChangeSituations-v0's.
+
+    The destination (0 straight, 1 the right turn); the stopped vehicle's lane / (n_lanes - 1) and its distance
+    ahead / virtual_distance (-1 and the bound where there is none, or once it is behind the ego); whether the
+    entrance is flooded (0 or 1). LaneChange-v0's vector env computes the same entries for all scenes at once
+    (``batch``); a test ties the two together.
+
+    :param snapshot: the traffic state
+    :param layout: the road
+    :param virtual_distance: distance of the virtual vehicles [m], also the relative-position scale
+    :return: float32 array of 4
+    """
+    ahead = snapshot.blocked_lane is not None and snapshot.blocked_position > snapshot.ego_position
+    distance = (snapshot.blocked_position - snapshot.ego_position) / virtual_distance if ahead else np.inf
+    return np.array([
+        snapshot.ego_destination == RIGHT_TURN,
+        snapshot.blocked_lane / max(layout.n_lanes - 1, 1) if ahead else -1.0,
+        min(distance, OBSERVATION_BOUND),
+        snapshot.entrance_flooded,
+    ], dtype=np.float32)  # fmt: skip
+
+
 def lane_change_allowed(snapshot: TrafficSnapshot, layout: RoadLayout) -> tuple[bool, bool]:
     """Whether a left and a right change are allowed by the road (before any safety check).
 

@@ -26,7 +26,7 @@ import pygame
 
 from sb3_adherence.envs.lane_change.config import MS_TO_KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.kinematics import VEHICLE_LENGTH, VEHICLE_WIDTH
-from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, RIGHT_TURN
+from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, RIGHT_TURN, TrafficSnapshot
 from sb3_adherence.envs.lane_change.traffic import EXIT_DISTANCE
 
 Color = tuple[int, int, int]
@@ -116,6 +116,31 @@ class FrameState:
     executed_action: int | None
     applied_action: int | None
     theta: float | None
+
+
+def snapshot_frame(snapshot: TrafficSnapshot, lane_width: float, time: float, crashed: bool,
+                   actions: tuple[int | None, int | None, int | None], theta: float | None) -> FrameState:  # fmt: skip
+    """The frame of a snapshot (a simulator that knows positions and lanes only, e.g. SUMO): headings 0.
+
+    :param snapshot: the traffic state (the ego first)
+    :param lane_width: [m]
+    :param time: time since the reset [s]
+    :param crashed: whether the ego has crashed
+    :param actions: last step's (recommended, executed, applied) action, Nones right after a reset
+    :param theta: the compliance that applied at the last step
+    :return: the frame
+    """
+    n = snapshot.positions.size
+    ego = np.arange(n) == snapshot.ego_index
+    recommended, executed, applied = actions
+    return FrameState(
+        x=snapshot.positions.copy(),
+        lateral=(snapshot.lanes + np.where(ego, snapshot.ego_lateral_offset, 0.0)) * lane_width,
+        heading=np.zeros(n), destinations=snapshot.destinations.copy(),
+        crashed=ego if crashed else np.zeros(n, dtype=bool), ego_index=snapshot.ego_index, time=time,
+        ego_speed=snapshot.ego_speed, ego_lane=snapshot.ego_lane, recommended_action=recommended,
+        executed_action=executed, applied_action=applied, theta=theta,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,6 @@ from sb3_adherence.envs.lane_change.logic import (
     LANE_CHANGE_DONE_OFFSET,
     LEFT,
     N_ACTIONS,
-    OBSERVATION_BOUND,
     REWARD_TERMS,
     RIGHT,
     RIGHT_TURN,
@@ -51,6 +50,7 @@ from sb3_adherence.envs.lane_change.logic import (
     mask_action,
     observation,
     reward_components,
+    situation_observation,
 )
 from sb3_adherence.envs.sumo import town06
 from sb3_adherence.envs.sumo.config import SUMO_BASELINE, sumo_config
@@ -297,9 +297,8 @@ class LaneChangeSumoEnv(gym.Env):
     def _draw_situation(self, rng: np.random.Generator) -> int:
         """Draw the episode's situation (only the keys that vary, so LaneChangeSumo-v0 draws nothing); its start lane.
 
-        As LaneChangeSituations-v0 draws it: the ego's start lane and destination, a flooded entrance, and the
-        stopped vehicle, uniform over the blocked zone's parts on Town06's edges (a SUMO stop cannot lie in a
-        junction) and kept clear of the fixed vehicles.
+        As LaneChangeSituations-v0 draws it: start lane, destination, a flooded entrance and the stopped vehicle
+        (uniform over the blocked zone's parts on Town06's edges, clear of the fixed vehicles).
         """
         cfg = self.config
         lanes = cfg.ego_start_lanes
@@ -310,12 +309,8 @@ class LaneChangeSumoEnv(gym.Env):
         self._flooded = bool(flood > 0 and rng.random() < flood)
         self._block = None
         if cfg.blocked_lane_probability > 0 and rng.random() < cfg.blocked_lane_probability:
-            parts = town06.stop_intervals(cfg.blocked_zone)
-            ends = np.cumsum([end - start for _, start, end in parts])
             for _try in range(RANDOM_PLACEMENT_TRIES):
-                u, lane = float(rng.uniform(0.0, ends[-1])), int(rng.integers(cfg.lanes_count))
-                part = min(int(np.searchsorted(ends, u, side="right")), len(parts) - 1)
-                x = parts[part][2] - (ends[part] - u)
+                x, lane = town06.uniform_stop_position(cfg.blocked_zone, rng), int(rng.integers(cfg.lanes_count))
                 if all(abs(x - px) > RANDOM_VEHICLE_SPACING for px, pl, _ in cfg.fixed_vehicles if pl == lane):
                     right = lane in self.layout.destination_lanes(RIGHT_TURN)
                     self._block = (x, lane, RIGHT_TURN if right else STRAIGHT)
@@ -422,7 +417,8 @@ class LaneChangeSumoEnv(gym.Env):
         )
         self._observation = observation(snapshot, self.layout, self.config.virtual_distance)
         if self.config.situation_observation:
-            self._observation = np.concatenate([self._observation, situation_entries(snapshot, self.config)])
+            situation = situation_observation(snapshot, self.layout, self.config.virtual_distance)
+            self._observation = np.concatenate([self._observation, situation])
         self._crashed = crashed
         return snapshot
 
@@ -487,32 +483,14 @@ class LaneChangeSumoEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn('Call LaneChangeSumoEnv(render_mode="rgb_array") or "human" to render.')
             return None
-        from sb3_adherence.envs.lane_change.renderer import FrameState, LaneChangeRenderer
+        from sb3_adherence.envs.lane_change.renderer import LaneChangeRenderer, snapshot_frame
 
         if self._renderer is None:
             self._renderer = LaneChangeRenderer(self.config, self.render_mode)
-        snapshot = self._snapshot
-        recommended, executed, applied = self._last_actions or (None, None, None)
-        n = snapshot.positions.size
-        offsets = np.where(np.arange(n) == 0, snapshot.ego_lateral_offset, 0.0)
-        lateral = (snapshot.lanes + offsets) * self.layout.lane_width
-        return self._renderer.render(
-            FrameState(
-                x=snapshot.positions.copy(),
-                lateral=lateral,
-                heading=np.zeros(n),
-                destinations=snapshot.destinations.copy(),
-                crashed=np.arange(n) == 0 if self._crashed else np.zeros(n, dtype=bool),
-                ego_index=0,
-                time=self.time,
-                ego_speed=snapshot.ego_speed,
-                ego_lane=snapshot.ego_lane,
-                recommended_action=recommended,
-                executed_action=executed,
-                applied_action=applied,
-                theta=float(self.humans.compliance_probabilities[0]) if self._last_actions else None,
-            )
-        )
+        theta = float(self.humans.compliance_probabilities[0]) if self._last_actions else None
+        actions = self._last_actions or (None, None, None)
+        return self._renderer.render(snapshot_frame(self._snapshot, self.layout.lane_width, self.time, self._crashed,
+                                                    actions, theta))  # fmt: skip
 
     def close(self) -> None:
         """End the SUMO simulation and close the renderer's window, if any."""
@@ -520,24 +498,3 @@ class LaneChangeSumoEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def situation_entries(snapshot: TrafficSnapshot, config: Any) -> np.ndarray:
-    """The observation's situation entries (``logic.SITUATION_OBSERVATION_FIELDS``), as LaneChangeSituations-v0's.
-
-    The destination (0 straight, 1 the right turn); the stopped vehicle's lane / (n_lanes - 1) and its distance
-    ahead / virtual_distance (-1 and the bound where there is none, or once it is behind the ego); whether the
-    entrance is flooded (0 or 1).
-
-    :param snapshot: the state
-    :param config: the env's config
-    :return: float32 array of 4
-    """
-    ahead = snapshot.blocked_lane is not None and snapshot.blocked_position > snapshot.ego_position
-    distance = (snapshot.blocked_position - snapshot.ego_position) / config.virtual_distance if ahead else np.inf
-    return np.array([
-        snapshot.ego_destination == RIGHT_TURN,
-        snapshot.blocked_lane / max(config.lanes_count - 1, 1) if ahead else -1.0,
-        min(distance, OBSERVATION_BOUND),
-        snapshot.entrance_flooded,
-    ], dtype=np.float32)  # fmt: skip

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from importlib import resources
 
+import numpy as np
+
 from sb3_adherence.envs.lane_change.logic import ENTRANCE_LANE, RIGHT_TURN, STRAIGHT
 
 NETWORK_FILE = "Town06.net.xml"
@@ -92,6 +94,20 @@ def stop_intervals(zone: tuple[float, ...]) -> list[tuple[str, float, float]]:
             f"use a zone that overlaps an edge of the stretch ({edges} m)."
         )
     return parts
+
+
+def uniform_stop_position(zone: tuple[float, ...], rng: np.random.Generator) -> float:
+    """A position uniform over the parts of ``zone`` where SUMO can stop a vehicle (:func:`stop_intervals`).
+
+    :param zone: [start, end], LaneChange-v0's longitudinal positions [m]
+    :param rng: the episode's generator (one draw)
+    :return: the position [m]
+    """
+    parts = stop_intervals(zone)
+    ends = np.cumsum([end - start for _, start, end in parts])
+    u = float(rng.uniform(0.0, ends[-1]))
+    part = min(int(np.searchsorted(ends, u, side="right")), len(parts) - 1)
+    return parts[part][2] - (ends[part] - u)
 
 
 def reachable_destination(edge: str, lane: int, destination: int) -> int:
