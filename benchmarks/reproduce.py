@@ -32,7 +32,7 @@ from benchmarks.runner.specs import RunSpec
 NOT_COMPARED = frozenset(("seconds", "cpu_seconds", "train_seconds", "train_cpu_seconds", "inputs", *PROVENANCE_KEYS))
 #: Why a run redone on another CPU need not reproduce (measured: docs/performance.md, "Reproducing the run cache").
 MACHINE_NOTE = (
-    "torch's CPU kernels (MKL's and ATen's) are chosen by the CPU's instruction set, and a float rounded otherwise "
+    "torch's CPU kernels are chosen by the CPU's instruction set, and a float rounded otherwise "
     "in one gradient step can flip a greedy action thousands of steps later; equality to the bit is expected on "
     "the same CPU kind only."
 )
