@@ -36,9 +36,16 @@ def provenance() -> dict[str, str]:
         "commit": commit,
         "command": " ".join(["python", *_program(), *sys.argv[1:]]),
         "machine": f"{platform.system()} {platform.machine()}, {processor}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
+        f"Python {platform.python_version()}, {_torch_kernels()}",
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
     }
+
+
+def _torch_kernels() -> str:
+    """torch's version and the CPU kernels it runs (a trained run's bits depend on them: docs/performance.md)."""
+    import torch
+
+    return f"torch {torch.__version__} ({torch.backends.cpu.get_cpu_capability()} kernels)"
 
 
 def _program() -> list[str]:
