@@ -164,6 +164,17 @@ def read_zoo_file(path: str) -> dict[str, Any]:
     return entries
 
 
+def zoo_entry(path: str, env_id: str) -> dict[str, Any]:
+    """The hyperparameters of ``env_id`` in a zoo file, as written (:func:`read_zoo_file`).
+
+    :raises ZooConfigError: the file cannot be read or has no entry for ``env_id``
+    """
+    entries = read_zoo_file(path)
+    if env_id not in entries:
+        raise ZooConfigError(f"{path} has no entry for {env_id!r} (it has {sorted(entries)}): add one.")
+    return entries[env_id]
+
+
 def check_zoo_hyperparameters(
     hyperparameters: Mapping[str, Any], source: str, algo_class: type[BaseAlgorithm]
 ) -> dict[str, Any]:
@@ -185,6 +196,7 @@ def check_zoo_hyperparameters(
     n_timesteps = checked.get("n_timesteps")
     if not _is_number(n_timesteps) or n_timesteps <= 0:
         raise ZooConfigError(f"{source}: n_timesteps is {n_timesteps!r}: write a positive number ({NUMBER_ADVICE}).")
+    _check_n_envs(checked.get("n_envs", 1), source)
     parameters = inspect.signature(algo_class.__init__).parameters
     for key in sorted(checked):
         value = checked[key]
@@ -210,6 +222,11 @@ def check_zoo_hyperparameters(
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_n_envs(n_envs: Any, source: str) -> None:
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ZooConfigError(f"{source}: n_envs is {n_envs!r}: write a whole number >= 1 (training envs).")
 
 
 def _check_schedule(value: Any, where: str) -> None:
@@ -265,10 +282,7 @@ def read_zoo_hyperparameters(
     :return: (algorithm constructor kwargs, ``env_kwargs``, ``n_timesteps``)
     :raises ZooConfigError: naming the file, the key and what to write
     """
-    entries = read_zoo_file(path)
-    if env_id not in entries:
-        raise ZooConfigError(f"{path} has no entry for {env_id!r} (it has {sorted(entries)}): add one.")
-    hyperparameters = check_zoo_hyperparameters(entries[env_id], f"{path} ({env_id})", algo_class)
+    hyperparameters = check_zoo_hyperparameters(zoo_entry(path, env_id), f"{path} ({env_id})", algo_class)
     n_timesteps = int(hyperparameters.pop("n_timesteps"))
     env_kwargs = dict(hyperparameters.pop("env_kwargs", None) or {})
     for zoo_key in ZOO_KEYS:
@@ -276,3 +290,16 @@ def read_zoo_hyperparameters(
     if isinstance(hyperparameters.get("train_freq"), list):
         hyperparameters["train_freq"] = tuple(hyperparameters["train_freq"])
     return hyperparameters, env_kwargs, n_timesteps
+
+
+def read_zoo_n_envs(path: str, env_id: str) -> int:
+    """The number of training envs of ``env_id``'s entry in a zoo file (rl-zoo's ``n_envs``; 1 where it has none).
+
+    :param path: the YAML file
+    :param env_id: the entry to read
+    :return: ``n_envs``
+    :raises ZooConfigError: the file or entry is missing, or ``n_envs`` is not a whole number >= 1
+    """
+    n_envs = zoo_entry(path, env_id).get("n_envs", 1)
+    _check_n_envs(n_envs, f"{path} ({env_id})")
+    return n_envs

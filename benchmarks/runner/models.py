@@ -21,7 +21,18 @@ from sb3_adherence.contract import (
     RECOMMENDED_ACTION,
 )
 from sb3_adherence.evaluation import run_driver_alone, run_episodes
-from sb3_adherence.zoo_config import read_zoo_hyperparameters
+from sb3_adherence.zoo_config import read_zoo_hyperparameters, read_zoo_n_envs
+
+#: The vector entry point of the envs that have a native vector env (LaneChange-v0, LaneChangeSituations-v0).
+NATIVE_VECTOR_ENTRY_POINT = "sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv"
+#: Compliance models whose human changes during training (``config["compliance"]``): one env only, so that the test
+#: episodes meet the human where training left it.
+CHANGING_HUMANS = ("drift", "trust")
+
+
+def zoo_file(zoo_set: str, algo: str) -> str:
+    """The path of ``zoo_configs/<zoo_set>/<algo>.yml``."""
+    return os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml")
 
 
 def zoo_hyperparameters(zoo_set: str, algo: str, env_id: str = ENV_ID) -> tuple[dict[str, Any], dict[str, Any], int]:
@@ -32,7 +43,7 @@ def zoo_hyperparameters(zoo_set: str, algo: str, env_id: str = ENV_ID) -> tuple[
 
     # Each file is checked against the arguments of its own algorithm (a dqn.yml with an AdherenceDQN key fails).
     algo_class = DQN if algo == "dqn" else AdherenceDQN
-    return read_zoo_hyperparameters(os.path.join(ROOT, "zoo_configs", zoo_set, f"{algo}.yml"), env_id, algo_class)
+    return read_zoo_hyperparameters(zoo_file(zoo_set, algo), env_id, algo_class)
 
 
 def make_env(theta: float, env_kwargs: dict[str, Any], env_id: str = ENV_ID) -> gym.Env:
@@ -40,6 +51,44 @@ def make_env(theta: float, env_kwargs: dict[str, Any], env_id: str = ENV_ID) -> 
     import sb3_adherence  # noqa: F401  (registers the project's envs)
 
     return gym.make(env_id, **{**env_kwargs, "theta": theta})
+
+
+def make_training_env(theta: float, env_kwargs: dict[str, Any], env_id: str, n_envs: int, seed: int) -> Any:
+    """The env a run trains on: ``n_envs`` 1: :func:`make_env`; more: the env's native vector env.
+
+    The native vector env (:func:`~sb3_adherence.envs.lane_change.vector.make_sb3_vec_env`) steps its ``n_envs``
+    scenes in one call; sub-env ``i`` is reset with ``seed + i``, as SB3 seeds the envs of a ``DummyVecEnv``.
+
+    :param theta: the true compliance
+    :param env_kwargs: the zoo file's env kwargs (with the spec's env config)
+    :param env_id: the registered env
+    :param n_envs: the zoo file's ``n_envs``
+    :param seed: the run's seed
+    :return: a gymnasium env (one env) or an SB3 ``VecEnv``
+    :raises ValueError: ``n_envs > 1`` where ``env_id`` has no native vector env, or with a human that changes
+        during training (``compliance`` drift or trust)
+    """
+    if n_envs == 1:
+        return make_env(theta, env_kwargs, env_id)
+    import sb3_adherence  # noqa: F401  (registers the project's envs)
+    from sb3_adherence.envs.lane_change.vector import make_sb3_vec_env
+
+    registration = gym.spec(env_id)
+    if registration.vector_entry_point != NATIVE_VECTOR_ENTRY_POINT:
+        raise ValueError(
+            f"n_envs is {n_envs}, but {env_id} has no native vector env (only the envs registered with "
+            f"vector_entry_point={NATIVE_VECTOR_ENTRY_POINT!r} have): write n_envs: 1 (or leave it out) in the "
+            "zoo file of this env's runs."
+        )
+    venv = make_sb3_vec_env(n_envs, seed=seed, **{**registration.kwargs, **env_kwargs, "theta": theta})
+    compliance = venv.get_attr("config", [0])[0].compliance
+    if compliance in CHANGING_HUMANS:
+        venv.close()
+        raise ValueError(
+            f"n_envs is {n_envs} with compliance {compliance!r}: the test episodes meet that human where training "
+            "left it, and N envs train N humans; use a zoo file without n_envs for this env config."
+        )
+    return venv
 
 
 def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
@@ -121,9 +170,22 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
         if method.initial_theta is not None:
             kwargs["initial_theta"] = method.initial_theta
     algorithm = algorithm_class(method.algo, kwargs)
-    env = make_env(spec.theta, env_kwargs, spec.budget.env_id)
+    n_envs = read_zoo_n_envs(zoo_file(spec.zoo_set, method.algo), spec.budget.env_id)
+    env = make_training_env(spec.theta, env_kwargs, spec.budget.env_id, n_envs, spec.seed)
     model = algorithm("MlpPolicy", env, seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
+
+
+def final_evaluation_env(model: Any, spec: RunSpec, env_kwargs: dict[str, Any]) -> gym.Env:
+    """The env of a trained model's test episodes: its training env if it trained on one, else a fresh single env.
+
+    The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
+    drivers a seeded reset makes this the same as a fresh env, which is what a vector env's run gets: see
+    :func:`make_training_env`).
+    """
+    if model.n_envs == 1:
+        return model.get_env().envs[0]
+    return make_env(spec.theta, env_kwargs, spec.budget.env_id)
 
 
 def greedy_policy(model: Any) -> Any:
@@ -159,8 +221,10 @@ def learn_with_curve(
 ) -> tuple[list[dict[str, Any]], float, float]:
     """``model.learn(n_timesteps)``, with a learning-curve point on the validation episodes at each of ``curve_steps``.
 
-    The step counts are counted from the start of this call (also when ``reset_num_timesteps=False`` continues an
-    earlier training).
+    The step counts are transitions counted from the start of this call (also when ``reset_num_timesteps=False``
+    continues an earlier training). On N envs a vector step adds N transitions: a point is taken after the first
+    vector step that reaches its count, filed under that count, with the transitions trained so far in
+    ``trained_timesteps`` where they differ (by at most N - 1).
 
     :param evaluate: ``(model, env, seeds) -> episodes`` of each point (default: :func:`greedy_episodes`)
 
@@ -169,7 +233,7 @@ def learn_with_curve(
     from stable_baselines3.common.callbacks import BaseCallback
 
     curve: list[dict[str, Any]] = []
-    wanted = set(curve_steps)
+    pending = sorted(step for step in set(curve_steps) if step > 0)  # a count of 0 is never reached by a step
     evaluation_seconds = [0.0, 0.0]  # wall, CPU
 
     class LearningCurve(BaseCallback):
@@ -179,11 +243,13 @@ def learn_with_curve(
             self.start = self.num_timesteps
 
         def _on_step(self) -> bool:
-            if self.num_timesteps - self.start in wanted:
+            trained = self.num_timesteps - self.start
+            while pending and pending[0] <= trained:
                 evaluation_started = time.perf_counter(), time.process_time()
-                curve.append(
-                    curve_point(model, validation_env, validation_seeds, self.num_timesteps - self.start, evaluate)
-                )
+                point = curve_point(model, validation_env, validation_seeds, pending.pop(0), evaluate)
+                if point["timesteps"] != trained:
+                    point["trained_timesteps"] = trained
+                curve.append(point)
                 evaluation_seconds[0] += time.perf_counter() - evaluation_started[0]
                 evaluation_seconds[1] += time.process_time() - evaluation_started[1]
             return True
@@ -277,22 +343,22 @@ def run(spec: RunSpec) -> dict[str, Any]:
     )
     train_seconds = time.perf_counter() - started - evaluation_wall
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu
-    # The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
-    # drivers a seeded reset makes this the same as a fresh env).
-    test_env = InformativeSteps(model.get_env().envs[0])
+    test_episodes_env = InformativeSteps(final_evaluation_env(model, spec, env_kwargs))
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,
-        test=greedy_episodes(model, test_env, budget.test_seeds),
+        test=greedy_episodes(model, test_episodes_env, budget.test_seeds),
         n_updates=int(model._n_updates),
         train_seconds=train_seconds,
         train_cpu_seconds=train_cpu_seconds,
     )
+    if model.n_envs > 1:  # in the record only where set, so that the one-env records stay as they were
+        record["n_envs"] = model.n_envs
     if isinstance(model, AdherenceDQN):
         record["theta_hat"] = model.theta_hat
         record["initial_theta"] = model.compliance_estimator.initial_theta
         if isinstance(model, ContextualAdherenceDQN):
-            record["compliance_calibration_error"] = test_env.calibration_error(model)
+            record["compliance_calibration_error"] = test_episodes_env.calibration_error(model)
     return {**record, "seconds": time.perf_counter() - started, "cpu_seconds": time.process_time() - cpu_started}
 
 

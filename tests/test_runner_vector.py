@@ -1,0 +1,93 @@
+"""The benchmarks' runner on the zoo file's ``n_envs``: the native vector env for a fast set, one env for the rest."""
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+
+from benchmarks import paper_table
+from benchmarks import scenario_selection as selection
+from benchmarks.runner.cache import cache_path, inputs_fingerprint
+from benchmarks.runner.models import build_model, make_training_env, run, zoo_file
+from benchmarks.runner.paths import ROOT
+from benchmarks.runner.specs import METHODS, PAPER_THETA, TINY_OVERRIDES, Budget, RunSpec
+from sb3_adherence.envs.lane_change.vector import LaneChangeSB3VecEnv
+from sb3_adherence.zoo_config import ZooConfigError, read_zoo_file, read_zoo_n_envs
+
+CACHE_DIR = os.path.join(ROOT, "benchmarks", "results")
+FAST_SET = "situations_fast"
+ZOO_SETS = sorted(path.name for path in Path(ROOT, "zoo_configs").iterdir() if path.is_dir())
+
+
+def test_the_committed_runs_keep_their_fingerprints() -> None:
+    # Reading n_envs adds nothing to a spec: every committed run of these presets is still found under its key.
+    specs = [
+        *paper_table.paper_table_specs("quick"),
+        *selection.all_specs("scenario_selection", selection.BUDGETS["full"], selection.SEEDS),
+    ]
+    compared = 0
+    for spec in specs:
+        path = cache_path(spec, CACHE_DIR)
+        if os.path.exists(path):
+            with open(path) as file:
+                assert json.load(file)["inputs"] == inputs_fingerprint(spec), path
+            compared += 1
+    assert compared >= 40
+
+
+@pytest.mark.parametrize("zoo_set", ZOO_SETS)
+def test_only_the_fast_set_trains_on_several_envs(zoo_set: str) -> None:
+    for algo in ("adherence_dqn", "dqn"):
+        path = zoo_file(zoo_set, algo)
+        for env_id in read_zoo_file(path):
+            assert read_zoo_n_envs(path, env_id) == (8 if zoo_set == FAST_SET else 1), (path, env_id)
+
+
+@pytest.mark.parametrize("n_envs", [0, -2, 2.5, True, "8"])
+def test_a_bad_n_envs_is_refused_naming_the_key(tmp_path: Path, n_envs: object) -> None:
+    path = tmp_path / "adherence_dqn.yml"
+    path.write_text(json.dumps({"LaneChange-v0": {"n_timesteps": 100, "policy": "MlpPolicy", "n_envs": n_envs}}))
+    with pytest.raises(ZooConfigError, match="n_envs is .*whole number >= 1"):
+        read_zoo_n_envs(str(path), "LaneChange-v0")
+
+
+def test_several_envs_need_a_native_vector_env_and_a_human_that_does_not_change() -> None:
+    with pytest.raises(ValueError, match="CartPole-v1 has no native vector env"):
+        make_training_env(0.5, {}, "CartPole-v1", 8, seed=0)
+    with pytest.raises(ValueError, match="compliance 'drift'"):
+        make_training_env(0.5, {"config": {"compliance": "drift"}}, "LaneChange-v0", 2, seed=0)
+    assert isinstance(make_training_env(0.5, {}, "LaneChange-v0", 1, seed=0), gym.Env)
+
+
+def fast_spec(method: str) -> RunSpec:
+    """A tiny run of the fast set: 200 transitions (25 vector steps of 8), learning from transition 50."""
+    budget = Budget(FAST_SET, 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
+                    env_id="LaneChangeSituations-v0")  # fmt: skip
+    return RunSpec("runner_vector_tiny", method, PAPER_THETA, 3, budget, METHODS[method])
+
+
+def test_the_fast_set_builds_the_vector_env_with_fused_adam_seeded_per_sub_env() -> None:
+    model, env_kwargs, _ = build_model(replace(fast_spec("adherence_dqn"), theta=0.3))
+    venv = model.get_env()
+    assert venv.num_envs == 8 and isinstance(venv.unwrapped, LaneChangeSB3VecEnv)
+    # The situations scenario (its observation has the situation fields) at the spec's theta.
+    assert venv.observation_space == gym.make("LaneChangeSituations-v0", **env_kwargs).observation_space
+    assert venv.observation_space != gym.make("LaneChange-v0").observation_space
+    assert venv.unwrapped.vector_env.config.theta == 0.3
+    assert venv.unwrapped._seeds == [3 + i for i in range(8)]
+    assert model.gradient_steps == -1 and model.policy.optimizer.defaults["fused"] is True
+
+
+@pytest.mark.parametrize("method", ["adherence_dqn", "regular_dqn"])
+def test_a_tiny_run_of_the_fast_set_trains_one_step_per_transition_and_evaluates(method: str) -> None:
+    result = run(fast_spec(method))
+    assert result["n_envs"] == 8
+    # SB3 trains after each vector step that ends past learning_starts (50): steps 7..25, 8 gradient steps each.
+    assert result["n_updates"] == 19 * 8
+    # The first point is taken after the vector step that reaches it (13 x 8 = 104), filed under 100.
+    assert [(point["timesteps"], point.get("trained_timesteps")) for point in result["curve"]] == [(100, 104),
+                                                                                                   (200, None)]
+    assert len(result["test"]) == 2 and all(-1e4 < episode["return"] < 1e4 for episode in result["test"])
