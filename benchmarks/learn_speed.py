@@ -14,6 +14,10 @@ process (one torch thread):
   of the committed runs), and with ``--n-envs N`` the native vector env (``make_sb3_vec_env``) with one gradient
   step per collected transition (``gradient_steps=-1``: N per vector step; this collects in another order, so
   other numbers than one env), and each ``--optimizer-kwargs`` variant (``policy_kwargs["optimizer_kwargs"]``);
+- the benchmarks' runner's own training path (:func:`benchmarks.runner.models.build_model`, then ``learn``) on
+  LaneChangeSituations-v0 with ``zoo_configs/situations_fast/`` (8 envs of the native vector env, one gradient step
+  per transition, fused Adam; also with torch's default Adam) and, for reference, ``zoo_configs/situations/`` (one
+  env, the numerics of the committed runs), against the bare step on that env's observation, with each Adam;
 - on a fast toy (``benchmarks.train_overhead``'s finite MDP behind ``HumanComplianceWrapper``, SB3's default
   ``train_freq=4``, batch 64): ``AdherenceDQN.learn`` against ``DQN.learn`` (target: ratio <= 1.10).
 
@@ -38,15 +42,20 @@ import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
 from torch.nn import functional as F
 
+from benchmarks.runner.models import algorithm_kwargs, build_model, zoo_file
 from benchmarks.runner.paths import ROOT
 from benchmarks.runner.provenance import provenance_markdown, write_report
+from benchmarks.runner.specs import METHODS, PAPER_THETA, Budget, RunSpec
 from benchmarks.train_overhead import time_learn
 from sb3_adherence import AdherenceDQN
 from sb3_adherence.envs.lane_change.vector import make_sb3_vec_env
-from sb3_adherence.zoo_config import read_zoo_hyperparameters
+from sb3_adherence.zoo_config import read_zoo_hyperparameters, read_zoo_n_envs
 
 ENV_ID = "LaneChange-v0"
 TUNED_ZOO_FILE = os.path.join(ROOT, "zoo_configs", "tuned", "adherence_dqn.yml")
+SITUATIONS_ENV_ID = "LaneChangeSituations-v0"
+#: The runner's fast set (native vector env, fused Adam) and the one-env set it derives from.
+FAST_ZOO_SET, ONE_ENV_ZOO_SET = "situations_fast", "situations"
 #: The Adam variants ``--optimizer-kwargs`` can name (torch's own options; "default" is its for-loop Adam on CPU).
 OPTIMIZER_VARIANTS: dict[str, dict[str, Any]] = {"default": {}, "foreach": {"foreach": True}, "fused": {"fused": True}}
 
@@ -57,15 +66,19 @@ def tuned_kwargs() -> tuple[dict[str, Any], dict[str, Any]]:
     return kwargs, env_kwargs
 
 
-def bare_step(kwargs: dict[str, Any], optimizer_kwargs: dict[str, Any], seed: int = 0) -> Callable[[int], None]:
+def bare_step(
+    kwargs: dict[str, Any], optimizer_kwargs: dict[str, Any], obs_dim: int, seed: int = 0
+) -> Callable[[int], int]:
     """``run(n)``: n bare DQN gradient steps (+ one single-observation forward each) with the zoo file's settings.
 
-    :param kwargs: the zoo file's algorithm kwargs (network, batch size, learning rate, gamma, clipping)
+    :param kwargs: the zoo file's algorithm kwargs (network, batch size, learning rate, gamma, clipping; its own
+        ``optimizer_kwargs`` are not used)
     :param optimizer_kwargs: extra kwargs of Adam
+    :param obs_dim: the size of the env's observation
     :param seed: of the network and the data
+    :return: ``run``, which returns the number of steps done
     """
     th.manual_seed(seed)
-    obs_dim = gym.make(ENV_ID).observation_space.shape[0]
     n_actions, batch_size = 3, kwargs["batch_size"]
     policy_kwargs = kwargs.get("policy_kwargs", {})
     layers = create_mlp(obs_dim, n_actions, policy_kwargs.get("net_arch", [64, 64]),
@@ -79,7 +92,7 @@ def bare_step(kwargs: dict[str, Any], optimizer_kwargs: dict[str, Any], seed: in
     observation = th.rand(1, obs_dim)
     gamma, max_grad_norm = kwargs.get("gamma", 0.99), kwargs.get("max_grad_norm", 10.0)
 
-    def run(n_steps: int) -> None:
+    def run(n_steps: int) -> int:
         for _ in range(n_steps):
             with th.no_grad():
                 next_q_values = q_net_target(next_observations).max(dim=1, keepdim=True)[0]
@@ -93,6 +106,21 @@ def bare_step(kwargs: dict[str, Any], optimizer_kwargs: dict[str, Any], seed: in
             loss.item()
             with th.no_grad():
                 q_net(observation).argmax(dim=1)
+        return n_steps
+
+    return run
+
+
+def timed_learn(model: Any) -> Callable[[int], int]:
+    """``run(n)``: ``model.learn(n)`` continuing its training; it returns the transitions collected.
+
+    On N envs ``learn`` stops at the first vector step that reaches n.
+    """
+
+    def run(n_steps: int) -> int:
+        before = model.num_timesteps
+        model.learn(n_steps, reset_num_timesteps=False)
+        return model.num_timesteps - before
 
     return run
 
@@ -121,7 +149,48 @@ def learner(kwargs: dict[str, Any], env_kwargs: dict[str, Any], n_envs: int, opt
     return model
 
 
-def main() -> None:
+def runner_spec(zoo_set: str) -> RunSpec:
+    """A runner spec of AdherenceDQN (estimated theta) on LaneChangeSituations-v0 with ``zoo_configs/<zoo_set>/``."""
+    budget = Budget(zoo_set, None, 1, 1, env_id=SITUATIONS_ENV_ID)
+    return RunSpec("learn_speed", "adherence_dqn", PAPER_THETA, 0, budget, METHODS["adherence_dqn"])
+
+
+def runner_learner(zoo_set: str, optimizer_kwargs: dict[str, Any], warm_up: int) -> AdherenceDQN:
+    """The runner's model of :func:`runner_spec`, warmed up past ``learning_starts``.
+
+    Built by :func:`~benchmarks.runner.models.build_model`, with Adam's ``optimizer_kwargs`` in place of the zoo
+    file's.
+
+    :param zoo_set: the zoo set
+    :param optimizer_kwargs: extra kwargs of Adam (``policy_kwargs["optimizer_kwargs"]``)
+    :param warm_up: transitions of the warm-up beyond ``learning_starts``
+    """
+    spec = runner_spec(zoo_set)
+    kwargs, _, _ = algorithm_kwargs(spec)
+    policy_kwargs = {**kwargs.get("policy_kwargs", {}), "optimizer_kwargs": optimizer_kwargs}
+    model, _, _ = build_model(spec, policy_kwargs=policy_kwargs)
+    model.learn(kwargs.get("learning_starts", 100) + warm_up)
+    return model
+
+
+def table_lines(rates: dict[str, float], limit_label: str) -> list[str]:
+    """Markdown rows of ``rates``: steps/s, the ratio to ``limit_label``'s rate and to the bare step of the same Adam.
+
+    The Adam variant of a row is the last word but one of its label; the bare steps of the table are labelled
+    ``limit_label`` with that word replaced.
+    """
+    limit_words = limit_label.split()
+    lines = [
+        "| measured | steps/s | ratio to the bare step (default Adam) | ratio to the bare step (same Adam) |",
+        "|---|---|---|---|",
+    ]
+    for label, rate in rates.items():
+        same_adam = rates[" ".join([*limit_words[:-2], label.split()[-2], limit_words[-1]])]
+        lines.append(f"| {label} | {rate:.0f} | {rate / rates[limit_label]:.3f} | {rate / same_adam:.3f} |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=9, help="alternating rounds")
     parser.add_argument("--block", type=int, default=1000, help="steps (transitions) per timed block")
@@ -133,20 +202,37 @@ def main() -> None:
     parser.add_argument("--toy-block", type=int, default=2000, help="env steps per timed toy learn() block")
     parser.add_argument("--toy-learning-starts", type=int, default=1000)
     parser.add_argument("--output", help="write the report there (e.g. benchmarks/results/learn_speed.md)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     th.set_num_threads(1)
     load_at_start = os.getloadavg()[0]
     kwargs, env_kwargs = tuned_kwargs()
 
     variants = ["default", *[name for name in args.optimizer_kwargs if name != "default"]]
-    timed: dict[str, Callable[[int], None]] = {}
+    # Two tables, each with its own bare steps: LaneChange-v0 with the tuned zoo file, and the runner's path on
+    # LaneChangeSituations-v0 (another observation size); timed together in the same alternating rounds.
+    tuned: dict[str, Callable[[int], int]] = {}
+    obs_dim = gym.make(ENV_ID).observation_space.shape[0]
     for name in variants:
-        timed[f"bare step, {name} Adam"] = bare_step(kwargs, OPTIMIZER_VARIANTS[name])
+        tuned[f"bare step, {name} Adam"] = bare_step(kwargs, OPTIMIZER_VARIANTS[name], obs_dim)
     for n_envs in [1, *args.n_envs]:
         for name in variants:
             model = learner(kwargs, env_kwargs, n_envs, OPTIMIZER_VARIANTS[name], args.warm_up)
-            label = f"AdherenceDQN.learn, {'one env' if n_envs == 1 else f'{n_envs} envs'}, {name} Adam"
-            timed[label] = lambda n_steps, model=model: model.learn(n_steps, reset_num_timesteps=False)
+            tuned[f"AdherenceDQN.learn, {'one env' if n_envs == 1 else f'{n_envs} envs'}, {name} Adam"] = (
+                timed_learn(model)
+            )
+    runner: dict[str, Callable[[int], int]] = {}
+    fast_kwargs, _, _ = algorithm_kwargs(runner_spec(FAST_ZOO_SET))
+    fast_n_envs = read_zoo_n_envs(zoo_file(FAST_ZOO_SET, "adherence_dqn"), SITUATIONS_ENV_ID)
+    one_env = runner_learner(ONE_ENV_ZOO_SET, {}, args.warm_up)
+    for name in variants:
+        runner[f"bare step (situations observation), {name} Adam"] = bare_step(
+            fast_kwargs, OPTIMIZER_VARIANTS[name], one_env.observation_space.shape[0]
+        )
+    runner[f"runner, {ONE_ENV_ZOO_SET} (one env), default Adam"] = timed_learn(one_env)
+    for name in variants:
+        model = runner_learner(FAST_ZOO_SET, OPTIMIZER_VARIANTS[name], args.warm_up)
+        runner[f"runner, {FAST_ZOO_SET} ({fast_n_envs} envs), {name} Adam"] = timed_learn(model)
+    timed = {**tuned, **runner}
     for run in timed.values():  # warm-up (first-call costs)
         run(args.block // 10)
     seconds: dict[str, list[float]] = {label: [] for label in timed}
@@ -155,12 +241,9 @@ def main() -> None:
         shift = round_index % len(labels)
         for label in labels[shift:] + labels[:shift]:
             start = time.process_time()
-            timed[label](args.block)
-            seconds[label].append((time.process_time() - start) / args.block)
+            n_steps = timed[label](args.block)
+            seconds[label].append((time.process_time() - start) / n_steps)
     rates = {label: 1.0 / float(np.median(values)) for label, values in seconds.items()}
-    limit = rates["bare step, default Adam"]
-    # The Adam variant of each row (the last word but one of its label), for the ratio to the same variant's step.
-    same_adam_limits = {label: rates[f"bare step, {label.split()[-2]} Adam"] for label in rates}
 
     toy_medians, toy_ratio, toy_quartiles = time_learn(
         args.toy_rounds, args.toy_block, [64, 64], args.toy_learning_starts, batch_size=64
@@ -180,17 +263,22 @@ def main() -> None:
         "step is one transition and one gradient step (on N envs: a vector step of N transitions and N gradient "
         "steps, `gradient_steps=-1`); a bare step is one gradient step and one forward.",
         "",
-        "| measured | steps/s | ratio to the bare step (default Adam) | ratio to the bare step (same Adam) |",
-        "|---|---|---|---|",
-    ]
-    lines += [
-        f"| {label} | {rate:.0f} | {rate / limit:.3f} | {rate / same_adam_limits[label]:.3f} |"
-        for label, rate in rates.items()
-    ]
-    lines += [
+        *table_lines({label: rates[label] for label in tuned}, "bare step, default Adam"),
         "",
         "Only `one env, default Adam` has the numerics of the committed runs; the vector env collects in another "
         "order and foreach/fused Adam rounds differently (opt-in options, see docs/performance.md).",
+        "",
+        f"## LaneChangeSituations-v0 through the benchmarks' runner (`zoo_configs/{FAST_ZOO_SET}/`)",
+        "",
+        "The runner's own training path (`build_model` of a spec, then `learn`) of AdherenceDQN (estimated theta): "
+        f"`zoo_configs/{FAST_ZOO_SET}/adherence_dqn.yml` (n_envs {fast_n_envs}: the native vector env, "
+        f"gradient_steps {fast_kwargs['gradient_steps']}, one gradient step per transition; the file's Adam is "
+        "fused, the default-Adam row replaces it), and for reference "
+        f"`zoo_configs/{ONE_ENV_ZOO_SET}/adherence_dqn.yml` (one env, default Adam: the numerics of the committed "
+        "runs). The bare steps have these files' settings on this env's observation "
+        f"({one_env.observation_space.shape[0]} values). Timed in the same rounds as the table above.",
+        "",
+        *table_lines({label: rates[label] for label in runner}, "bare step (situations observation), default Adam"),
         "",
         "## A fast toy: AdherenceDQN.learn against DQN.learn",
         "",
