@@ -57,7 +57,12 @@ def make_training_env(theta: float, env_kwargs: dict[str, Any], env_id: str, n_e
     """The env a run trains on: ``n_envs`` 1: :func:`make_env`; more: the env's native vector env.
 
     The native vector env (:func:`~sb3_adherence.envs.lane_change.vector.make_sb3_vec_env`) steps its ``n_envs``
-    scenes in one call; sub-env ``i`` is reset with ``seed + i``, as SB3 seeds the envs of a ``DummyVecEnv``.
+    scenes in one call; sub-env ``i`` is reset with ``seed + i``, as SB3 seeds the envs of a ``DummyVecEnv``. The zoo
+    file's hyperparameters are used as written; on N envs SB3 reads them so: ``train_freq`` counts vector steps (N
+    transitions each), ``gradient_steps: -1`` is as many gradient steps as transitions collected (one per
+    transition, as with one env); ``n_timesteps``, ``learning_starts``, ``buffer_size`` and the exploration schedule
+    count transitions, and ``target_update_interval`` transitions rounded down to a multiple of N (the target
+    network is updated every ``target_update_interval // N`` vector steps). Evaluation stays on single envs.
 
     :param theta: the true compliance
     :param env_kwargs: the zoo file's env kwargs (with the spec's env config)
@@ -147,6 +152,8 @@ def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int
 
 def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any], int]:
     """The method's untrained model at the spec's theta and seed, with the zoo file's hyperparameters.
+
+    It trains on the zoo file's ``n_envs`` envs (:func:`make_training_env`; one where the file has no ``n_envs``).
 
     :param extra_kwargs: algorithm kwargs applied after the zoo file's, the budget's and the method's overrides
     :return: (model, env kwargs, training steps of the budget)
