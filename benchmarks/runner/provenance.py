@@ -42,7 +42,7 @@ def provenance() -> dict[str, str]:
 
 
 def _torch_kernels() -> str:
-    """torch's version and the CPU kernels it runs (a trained run's bits depend on them: docs/performance.md)."""
+    """The torch version and the CPU kernels it runs (a trained run's bits depend on them: docs/performance.md)."""
     import torch
 
     return f"torch {torch.__version__} ({torch.backends.cpu.get_cpu_capability()} kernels)"
