@@ -3,7 +3,8 @@
 For each candidate of :data:`CANDIDATES` (a complete setting of the situation keys, so that a later change of the
 registered defaults changes no run of this script), at theta 0.5: the driver alone, every constant and scripted
 rule (:data:`~benchmarks.runner.specs.RULE_METHODS` and :data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`),
-AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` at the tuned budget of 40k steps.
+AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` at the tuned budget of 40k steps (preset
+``long``: ``zoo_configs/situations_fast/``, 500k steps).
 Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
 2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
 
@@ -12,6 +13,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection                 # run what is missing (cached, resumable), report
     python -m benchmarks.scenario_selection --candidates situations   # one candidate's runs first
     python -m benchmarks.scenario_selection --output        # the report committed: results/scenario_selection.md
+    python -m benchmarks.scenario_selection --preset long --seeds 5 --candidates situations   # 500k steps, fast path
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -52,6 +54,10 @@ ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS
 SELECTION_SEED_START = 2_100_000
 BUDGETS = {
     "full": Budget("situations", 40_000, 100, 20, curve_timesteps=(20_000, 40_000),
+                   test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    # Whether the budget is what keeps the learners from reading the destination (at 40k steps they do not): the
+    # benchmarks' fast path (8 envs, fused Adam), 500k transitions, a learning-curve point every 100k.
+    "long": Budget("situations_fast", 500_000, 100, 20, curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
