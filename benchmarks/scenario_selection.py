@@ -198,7 +198,8 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
     shown = table.drop(columns=[column for column in table if column.endswith(("lower bound", " difference"))])
     text = "\n\n".join([
         "# Scenario selection: LaneChangeSituations-v0 on validation episodes",
-        f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with zoo_configs/situations/; "
+        f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with "
+        f"zoo_configs/{BUDGETS[preset].zoo_set}/; "
         f"final evaluation on validation seeds {SELECTION_SEED_START}+ (no test episode of the scenario is run).",
         f"Rule of choice (fixed before the runs): {CHOICE_RULE}",
         "## What was tried\n\n" + HISTORY,
@@ -208,7 +209,7 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         "## Choice\n\n" + chosen,
         timing,
         provenance_markdown(run_provenance),
-        run_commits_markdown(runs["commit"]),
+        run_commits_markdown(result.get("commit") for result in results),
     ])  # fmt: skip
     write_report(os.path.join(output_dir, f"scenario_selection{suffix}.md"), text)
     return text
