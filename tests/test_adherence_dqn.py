@@ -295,3 +295,48 @@ def test_warning_when_no_gradient_step_will_be_taken():
         warnings.simplefilter("error", UserWarning)
         model.learn(60, reset_num_timesteps=False)  # continues to 160 > learning_starts: no warning
     assert model._n_updates > 0
+
+
+def assert_same_samples(actual, expected):
+    for name, value in expected._asdict().items():
+        if isinstance(value, dict):
+            for key in value:
+                assert th.equal(actual._asdict()[name][key], value[key]), f"{name}.{key}"
+        elif value is None:
+            assert actual._asdict()[name] is None, name
+        else:
+            assert th.equal(actual._asdict()[name], value), name
+
+
+@pytest.mark.parametrize("dict_observations", [False, True])
+def test_sample_batches_are_the_minibatches_of_as_many_sample_calls(dict_observations):
+    """The minibatches train() gathers at once: the same data, drawn by the same numpy draws in the same order."""
+    from stable_baselines3.common.envs import SimpleMultiObsEnv
+
+    if dict_observations:
+        env = make_vec_env(lambda: HumanComplianceWrapper(SimpleMultiObsEnv(), lambda obs: [0.25] * 4, 0.5), 3)
+        model = AdherenceDQN("MultiInputPolicy", env, **SMALL).learn(120)
+    else:
+        model = AdherenceDQN("MlpPolicy", make_vec_env(lambda: shortcut_env(0.5), n_envs=3, seed=0), **SMALL)
+        model.learn(300)
+    buffer = model.replay_buffer
+    np.random.seed(4)
+    one_by_one = [buffer.sample(16) for _ in range(5)]
+    next_draw = np.random.randint(1 << 30)
+    np.random.seed(4)
+    gathered = buffer.sample_batches(5, 16)
+    assert np.random.randint(1 << 30) == next_draw  # the same draws consumed
+    assert len(gathered) == 5
+    for actual, expected in zip(gathered, one_by_one, strict=True):
+        assert_same_samples(actual, expected)
+
+
+def test_train_computes_the_target_network_once_for_its_minibatches_with_the_same_targets():
+    model = AdherenceDQN("MlpPolicy", make_vec_env(lambda: shortcut_env(0.5), n_envs=2, seed=0), **SMALL).learn(300)
+    np.random.seed(5)
+    batches = list(model._minibatches(4, 32))
+    np.random.seed(5)
+    plain = [model.replay_buffer.sample(32) for _ in range(4)]
+    for batch, sample in zip(batches, plain, strict=True):
+        assert batch.next_target_q_values is not None and sample.next_target_q_values is None
+        assert th.equal(model.target_q_values(batch), model.target_q_values(sample))

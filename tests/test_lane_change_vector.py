@@ -165,3 +165,32 @@ def test_sample_actions_draws_as_numpy_choice():
     choices = [np.random.default_rng(seed).choice(3, p=p) for seed, p in enumerate(probs)]
     uniforms = [np.random.default_rng(seed).random() for seed in range(len(probs))]
     np.testing.assert_array_equal(sample_actions(probs, np.array(uniforms)), choices)
+
+
+def assert_same_info(actual, expected, path="info"):
+    """Equal keys in the same order, values of the same type, arrays and numbers equal (NaN equal to NaN)."""
+    assert list(actual) == list(expected), path
+    for key, value in expected.items():
+        assert type(actual[key]) is type(value), f"{path}.{key}"
+        if isinstance(value, dict):
+            assert_same_info(actual[key], value, f"{path}.{key}")
+        else:
+            np.testing.assert_array_equal(actual[key], value, err_msg=f"{path}.{key}")
+
+
+@pytest.mark.parametrize("scenario", ["paper", "situations"])
+def test_the_per_env_infos_read_at_once_are_each_scenes_own_step_info(scenario):
+    """What the SB3 VecEnv hands on (``step_info_list``) is each scene's ``step_info``, ends of episodes included."""
+    venv = LaneChangeVectorEnv(4, config={"time_limit_s": 5.0}, scenario=scenario, autoreset_mode="SameStep")
+    venv.reset(seed=SEED)
+    actions = np.random.default_rng(2).integers(0, 3, size=(30, 4))
+    n_ended = 0
+    for step_actions in actions:
+        venv._step(step_actions)
+        batch = venv.batch
+        for i, info in enumerate(batch.step_info_list()):
+            assert_same_info(info, batch.step_info(i))
+        ended = np.flatnonzero(batch.terminated | batch.truncated).tolist()
+        n_ended += len(ended)
+        venv._reset_scenes(ended, [None] * len(ended))
+    assert n_ended >= 4  # the end keys were compared too

@@ -7,7 +7,8 @@ made by the code before the speed work (main at 9492ff0), on this machine kind (
 
     git checkout 9492ff0 -- sb3_adherence envs && .venv/bin/python tests/test_speed_equivalence.py
 
-(run from the repository root; it prints the ``REFERENCE`` dict). A change that alters numerics must be an
+(run from the repository root; it prints the ``REFERENCE`` dict); ``situations_fast``, the benchmarks' fast path, by
+main at e8a210c, which made its committed runs, in the same way. A change that alters numerics must be an
 opt-in option, not the default: this test fails if the default path does anything else than the old code did.
 """
 
@@ -26,12 +27,14 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN, HumanComplianceWrapper
 from sb3_adherence.adherence_dqn.offline import learn_offline, record_driver_drives
+from sb3_adherence.envs.lane_change.vector import make_sb3_vec_env
 from sb3_adherence.human.driver import sample_action, sample_actions
 from sb3_adherence.tabular import FiniteMDPEnv
 from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
 ROOT = Path(__file__).resolve().parent.parent
 TUNED_ZOO_FILE = ROOT / "zoo_configs" / "tuned" / "adherence_dqn.yml"
+SITUATIONS_FAST_ZOO_FILE = ROOT / "zoo_configs" / "situations_fast" / "adherence_dqn.yml"
 N_STATES, N_ACTIONS = 20, 3
 
 
@@ -110,6 +113,17 @@ def toy_two_envs_sampled() -> str:
     return model_digest(model)
 
 
+def situations_fast() -> str:
+    """The benchmarks' fast path: 8 envs of LaneChangeSituations-v0's native vector env, one gradient step per
+    transition (several per ``train`` call), fused Adam (``zoo_configs/situations_fast/``, shorter warm-up)."""
+    kwargs, env_kwargs, _ = read_zoo_hyperparameters(str(SITUATIONS_FAST_ZOO_FILE), "LaneChangeSituations-v0")
+    kwargs.update(learning_starts=200, target_update_interval=160)
+    env = make_sb3_vec_env(8, seed=5, scenario="situations", **env_kwargs)
+    model = AdherenceDQN("MlpPolicy", env, seed=5, device="cpu", **kwargs)
+    model.learn(1200)
+    return model_digest(model)
+
+
 def toy_contextual() -> str:
     """ContextualAdherenceDQN on the toy with a human whose compliance depends on the recommendation."""
     def theta(observation: np.ndarray, recommended_action: int) -> float:
@@ -150,6 +164,7 @@ CASES: dict[str, Callable[[], str]] = {
     "lane_change_tuned": lane_change_tuned,
     "toy_defaults": toy_defaults,
     "toy_two_envs_sampled": toy_two_envs_sampled,
+    "situations_fast": situations_fast,
     "toy_contextual": toy_contextual,
     "toy_offline": toy_offline,
     "wrapper_trajectory": wrapper_trajectory,
@@ -159,6 +174,8 @@ REFERENCE: dict[str, str] = {
     "lane_change_tuned": "9c804e640159c4781326384d0b7b80341f5e9584f80c7e4f743c0e7879fe9305",
     "toy_defaults": "c387487b3bc5ff8988124c20721343e1cd0232ad9d5e6847425d73dcc05057ed",
     "toy_two_envs_sampled": "cda8de0f9df3c56551d51423fa79ce44b01d41706088acef9cf2e7867fc9b675",
+    # Made by main at e8a210c (the code of the committed situations_fast runs), before train() gathered minibatches.
+    "situations_fast": "fe4b6d928569749931e6ce5bd79f846b15b89669f200807e81bf8d725da718cc",
     "toy_contextual": "9d11bde51f31eb4ebb94b188f144c23548efbaf1079508957786c97735c96bf0",
     "toy_offline": "e8e41d9585728ad1901f92ab7ca431f36c4f7517d4789437817447a5c903f98b",
     "wrapper_trajectory": "864cb32901259d8b6424219e61dedecda98464ab71882eb179a48ef4fe6f132d",

@@ -257,6 +257,14 @@ class ScenarioBatch:
         """The step info of ``scene`` (see the README, LaneChange-v0, for the keys)."""
         return info_values(self._step_columns(scene))
 
+    def step_info_list(self) -> list[dict[str, Any]]:
+        """:meth:`step_info` of every scene, read from one set of columns (what the SB3 VecEnv hands on)."""
+        ended = (self.terminated | self.truncated).tolist()
+        columns = self._step_columns(slice(None), with_end=any(ended))
+        rows = {key: _rows(value) for key, value in columns.items()}
+        keys, step_keys = list(rows), [key for key in rows if key not in END_KEYS]
+        return [{key: rows[key][i] for key in (keys if ended[i] else step_keys)} for i in range(self.n_scenes)]
+
     def step_infos(self, rows: np.ndarray, ended: np.ndarray | None = None) -> dict[str, Any]:
         """The step infos of ``rows`` batched as gymnasium's vector envs do (``_key`` masks; end keys in ``ended``).
 
@@ -329,6 +337,19 @@ END_KEYS = (
     "missed_route",
     "episode_reward_components",
 )
+
+
+def _rows(value: Any) -> list[Any]:
+    """A column of all scenes as one info value per scene, as :func:`~sb3_adherence.contract.info_values` gives it.
+
+    Python scalars, rows of a copied array, dicts of floats: what one scene's ``info_values`` holds.
+    """
+    if isinstance(value, dict):
+        items = {name: np.asarray(item, dtype=float).tolist() for name, item in value.items()}
+        return [dict(zip(items, row, strict=True)) for row in zip(*items.values(), strict=True)]
+    if value.ndim > 1:
+        return list(value.copy())
+    return value.tolist()
 
 
 def _masked(value: Any, mask: np.ndarray, everywhere: bool) -> Any:

@@ -179,7 +179,9 @@ class LaneChangeVectorEnv(VectorEnv):
         """
         observations, rewards, terminations, truncations, stepped, resetting = self._step(actions)
         batch = self.batch
-        infos = [batch.reset_info(i) if resetting[i] else batch.step_info(i) for i in range(self.num_envs)]
+        infos = batch.step_info_list()
+        for i in np.flatnonzero(resetting).tolist():
+            infos[i] = batch.reset_info(i)
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             ended = np.flatnonzero(terminations | truncations).tolist()
             self._reset_scenes(ended, [None] * len(ended))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import pathlib
 import warnings
+from collections.abc import Iterator
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -47,6 +48,8 @@ from sb3_adherence.adherence_dqn.targets import (
 from sb3_adherence.contract import AdherenceSteps, check_discrete_action_space, check_theta
 
 SelfAdherenceDQN = TypeVar("SelfAdherenceDQN", bound="AdherenceDQN")
+#: ``train()`` gathers at most this many minibatches at once (bounds the memory of a long offline ``train``).
+MINIBATCHES_GATHERED = 64
 
 
 class AdherenceDQN(DQN):
@@ -363,7 +366,7 @@ class AdherenceDQN(DQN):
         """
         theta = self.theta_hat if theta is None else theta
         with th.no_grad():
-            next_q_values = self.q_net_target(replay_data.next_observations)
+            next_q_values = self.next_target_q_values(replay_data)
             selecting_q_values = self._selecting_q_values(replay_data.next_observations, next_q_values)
             baseline_values = baseline_next_q_values(next_q_values, replay_data, self.baseline_target)
             next_values = adherence_next_values(next_q_values, selecting_q_values, theta, baseline_values)
@@ -372,6 +375,33 @@ class AdherenceDQN(DQN):
     def _train_compliance(self, replay_data: AdherenceReplayBufferSamples) -> dict[str, float]:
         """Learn about the human from a minibatch, before the Q step; returns metrics to log (none here)."""
         return {}
+
+    def _minibatches(self, gradient_steps: int, batch_size: int) -> Iterator[AdherenceReplayBufferSamples]:
+        """The minibatches of ``gradient_steps`` steps, as many calls of ``replay_buffer.sample`` would draw them.
+
+        Gathered :data:`MINIBATCHES_GATHERED` at a time (:meth:`AdherenceReplayBuffer.sample_batches`): the
+        same data and random draws, one sample's overhead for several steps.
+        """
+        for start in range(0, gradient_steps, MINIBATCHES_GATHERED):
+            n_batches = min(MINIBATCHES_GATHERED, gradient_steps - start)
+            batches = self.replay_buffer.sample_batches(n_batches, batch_size, env=self._vec_normalize_env)
+            if n_batches > 1 and isinstance(batches[0].next_observations, th.Tensor):
+                # The target network is fixed within train(): one forward for all the minibatches' next states.
+                with th.no_grad():
+                    next_observations = th.cat([batch.next_observations for batch in batches])
+                    next_q_values = self.q_net_target(next_observations).split(batch_size)
+                batches = [
+                    batch._replace(next_target_q_values=values)
+                    for batch, values in zip(batches, next_q_values, strict=True)
+                ]
+            yield from batches
+
+    def next_target_q_values(self, replay_data: AdherenceReplayBufferSamples) -> th.Tensor:
+        """``Q_target(x', .)`` of a minibatch: the one ``train()`` computed for several minibatches, else now."""
+        if replay_data.next_target_q_values is not None:
+            return replay_data.next_target_q_values
+        with th.no_grad():
+            return self.q_net_target(replay_data.next_observations)
 
     def train(
         self, gradient_steps: int, batch_size: int = 100, theta: float | None = None, conservative_weight: float = 0.0
@@ -389,8 +419,7 @@ class AdherenceDQN(DQN):
 
         losses = []
         compliance_metrics: list[dict[str, float]] = []
-        for _ in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+        for replay_data in self._minibatches(gradient_steps, batch_size):
             compliance_metrics.append(self._train_compliance(replay_data))
             target_q_values = self.target_q_values(replay_data, theta)
             # The value of what the human actually did, not of what was recommended.

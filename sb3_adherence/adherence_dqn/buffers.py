@@ -33,6 +33,9 @@ class AdherenceReplayBufferSamples(NamedTuple):
     next_baseline_probs: th.Tensor
     # Kept for the interface of SB3's ReplayBufferSamples (n-step returns are not used here).
     discounts: th.Tensor | None = None
+    #: ``Q_target(x', .)``, when ``train()`` computed it for several minibatches at once (the target network does
+    #: not change within ``train()``); None: not computed yet.
+    next_target_q_values: th.Tensor | None = None
 
 
 class AdherenceReplayBuffer(ReplayBuffer):
@@ -134,18 +137,54 @@ class AdherenceReplayBuffer(ReplayBuffer):
         # The rows are a fresh array: the tensor may share it (a copy would only cost time).
         return self.to_torch(self._normalize_obs(self._rows(observations, flat_indices), env), copy=False)
 
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
-        # The parent draws its env indices internally; draw them here (the same way) so that every field
-        # of a sample comes from the same (step, env) pair.
+    def sample_batches(
+        self, n_batches: int, batch_size: int, env: VecNormalize | None = None
+    ) -> list[AdherenceReplayBufferSamples]:
+        """``n_batches`` minibatches, equal to those of ``n_batches`` calls of :meth:`sample`, gathered at once.
+
+        The indices are drawn as those calls draw them (the same numpy draws in the same order), then one gather and
+        one tensor per dtype serve every minibatch: what ``train()`` does for several gradient steps (e.g. on a
+        vector env with ``gradient_steps=-1``) costs one sample's overhead. A subclass that overrides how a sample
+        is drawn gets its own ``sample`` called ``n_batches`` times.
+
+        :param n_batches: number of minibatches
+        :param batch_size: size of each
+        :param env: associated VecNormalize env, to normalize observations and rewards
+        :return: the minibatches, in the order ``sample`` would give them
+        """
+        own_draws = type(self).sample is not ReplayBuffer.sample
+        if own_draws or type(self)._get_samples is not AdherenceReplayBuffer._get_samples:
+            return [self.sample(batch_size, env=env) for _ in range(n_batches)]
+        upper_bound = self.buffer_size if self.full else self.pos
+        flat_indices = np.empty((n_batches, batch_size), dtype=np.int64)
+        for row in flat_indices:
+            row[:] = self._flat_indices(np.random.randint(0, upper_bound, size=batch_size))
+        samples = self._gather(flat_indices.reshape(-1), env)
+        fields = [_split(field, batch_size, n_batches) for field in samples]
+        return [AdherenceReplayBufferSamples(*batch) for batch in zip(*fields, strict=True)]
+
+    def _flat_indices(self, batch_inds: np.ndarray) -> np.ndarray:
+        """The (step, env) pairs of sampled steps as indices of the flattened axis, with env indices drawn here.
+
+        The parent draws its env indices internally; they are drawn here (the same way) so that every field of a
+        sample comes from the same (step, env) pair.
+        """
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        flat_indices = batch_inds * self.n_envs + env_indices
+        return batch_inds * self.n_envs + env_indices
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AdherenceReplayBufferSamples:
+        return self._gather(self._flat_indices(batch_inds), env)
+
+    def _gather(self, flat_indices: np.ndarray, env: VecNormalize | None) -> AdherenceReplayBufferSamples:
+        """The transitions at ``flat_indices`` (see :meth:`_flat_indices`) as one minibatch of tensors."""
         # One array and one tensor per dtype, the fields column views of it: a tensor per field costs more.
-        integers = np.empty((len(batch_inds), 4), dtype=np.int64)
+        n_rows = len(flat_indices)
+        integers = np.empty((n_rows, 4), dtype=np.int64)
         for column, field in enumerate(
             (self.actions, self.executed_actions, self.baseline_actions, self.next_baseline_actions)
         ):
             integers[:, column] = self._rows(field, flat_indices).reshape(-1)
-        floats = np.empty((len(batch_inds), 2 + self.n_actions), dtype=np.float32)
+        floats = np.empty((n_rows, 2 + self.n_actions), dtype=np.float32)
         floats[:, 0] = self._rows(self.dones, flat_indices) * (1 - self._rows(self.timeouts, flat_indices))
         floats[:, 1] = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
         floats[:, 2:] = self._rows(self.next_baseline_probs, flat_indices)
@@ -190,6 +229,16 @@ class AdherenceDictReplayBuffer(AdherenceReplayBuffer, DictReplayBuffer):
         """The (normalized) observations of the sampled (step, env) pairs, as a dict of tensors."""
         normalized = self._normalize_obs({key: self._rows(obs, flat_indices) for key, obs in observations.items()}, env)
         return {key: self.to_torch(obs, copy=False) for key, obs in normalized.items()}  # type: ignore[union-attr]
+
+
+def _split(field: Any, batch_size: int, n_batches: int) -> list[Any]:
+    """A field of a gathered minibatch cut into ``n_batches`` of ``batch_size`` rows (a dict per key; None stays)."""
+    if field is None:
+        return [None] * n_batches
+    if isinstance(field, dict):
+        parts = {key: value.split(batch_size) for key, value in field.items()}
+        return [{key: value[index] for key, value in parts.items()} for index in range(n_batches)]
+    return list(field.split(batch_size))
 
 
 def check_replay_buffer_class(buffer_class: Any, observation_space: spaces.Space | None = None) -> None:

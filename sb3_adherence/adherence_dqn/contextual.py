@@ -156,7 +156,7 @@ class ContextualAdherenceDQN(AdherenceDQN):
         if theta is not None:
             raise ValueError("ContextualAdherenceDQN's target uses its learnt theta_hat(x, u): pass theta=None.")
         with th.no_grad():
-            next_q_values = self.q_net_target(replay_data.next_observations)
+            next_q_values = self.next_target_q_values(replay_data)
             theta_table, baseline_probs = self.compliance_net.probabilities(replay_data.next_observations)
             selecting_q_values = self._selecting_q_values(replay_data.next_observations, next_q_values)
             baseline_values = baseline_next_q_values(next_q_values, replay_data, self.baseline_target)
