@@ -33,6 +33,7 @@ from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.models import (
     build_model,
     curve_point,
+    final_evaluation_env,
     greedy_episodes,
     learn_with_curve,
     make_env,
@@ -181,8 +182,9 @@ class SimulatorTransferSpec(RunSpec):
             model, n_timesteps, budget.curve(n_timesteps), make_env(self.theta, env_kwargs), budget.validation_seeds
         )
         train_cpu = time.process_time() - train_cpu - evaluation_cpu
-        stages = [self._stage(self.method, model, curve, greedy_episodes(model, model.get_env().envs[0],
-                                                                          budget.test_seeds), n_timesteps)]  # fmt: skip
+        test_env = final_evaluation_env(model, self.theta, env_kwargs, budget.env_id)
+        test = greedy_episodes(model, test_env, budget.test_seeds)
+        stages = [self._stage(self.method, model, curve, test, n_timesteps)]
         sumo_spec = RunSpec(self.preset, self.method, self.theta, self.seed, sumo, self.definition)
         _, sumo_kwargs, _ = build_model(sumo_spec)  # the SUMO section's env kwargs
         validation_env = make_env(self.theta, sumo_kwargs, SUMO_ENV_ID)
@@ -197,7 +199,8 @@ class SimulatorTransferSpec(RunSpec):
             model, fine_steps, sumo.curve(fine_steps), validation_env, sumo.validation_seeds, reset_num_timesteps=False
         )
         train_cpu += time.process_time() - fine_cpu - evaluation_cpu
-        test = greedy_episodes(model, model.get_env().envs[0], sumo.test_seeds)
+        test_env = final_evaluation_env(model, self.theta, sumo_kwargs, SUMO_ENV_ID)
+        test = greedy_episodes(model, test_env, sumo.test_seeds)
         stages.append(self._stage(f"{self.method}_fine_tuned", model, [zero_shot, *fine_curve], test, fine_steps))
         record = spec_record(self)
         # The training CPU time (the runner's time estimates read it), the evaluations left out.

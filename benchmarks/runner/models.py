@@ -183,16 +183,21 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
     return model, env_kwargs, n_timesteps
 
 
-def final_evaluation_env(model: Any, spec: RunSpec, env_kwargs: dict[str, Any]) -> gym.Env:
+def final_evaluation_env(model: Any, theta: float, env_kwargs: dict[str, Any], env_id: str = ENV_ID) -> gym.Env:
     """The env of a trained model's test episodes: its training env if it trained on one, else a fresh single env.
 
     The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
     drivers a seeded reset makes this the same as a fresh env, which is what a vector env's run gets: see
     :func:`make_training_env`).
+
+    :param model: the trained model
+    :param theta: the compliance of its (last) training env
+    :param env_kwargs: the env kwargs it trained with
+    :param env_id: the env it trained on
     """
     if model.n_envs == 1:
         return model.get_env().envs[0]
-    return make_env(spec.theta, env_kwargs, spec.budget.env_id)
+    return make_env(theta, env_kwargs, env_id)
 
 
 def greedy_policy(model: Any) -> Any:
@@ -350,7 +355,7 @@ def run(spec: RunSpec) -> dict[str, Any]:
     )
     train_seconds = time.perf_counter() - started - evaluation_wall
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu
-    test_episodes_env = InformativeSteps(final_evaluation_env(model, spec, env_kwargs))
+    test_episodes_env = InformativeSteps(final_evaluation_env(model, spec.theta, env_kwargs, spec.budget.env_id))
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,

@@ -18,6 +18,7 @@ from benchmarks.runner.models import (
     algorithm_kwargs,
     build_model,
     curve_point,
+    final_evaluation_env,
     greedy_policy,
     learn_with_curve,
     make_env,
@@ -97,7 +98,7 @@ class TransferSpec(RunSpec):
             model, n_timesteps, budget.curve(n_timesteps), make_env(self.theta, env_kwargs), budget.validation_seeds,
             evaluate,
         )  # fmt: skip
-        test = evaluate(model, model.get_env().envs[0], budget.test_seeds)
+        test = evaluate(model, final_evaluation_env(model, self.theta, env_kwargs, budget.env_id), budget.test_seeds)
         stages = [_stage(self, self.method, self.theta, model, curve, test, n_timesteps)]
         with tempfile.TemporaryDirectory() as directory:
             model.save(os.path.join(directory, "model"))
@@ -116,7 +117,7 @@ class TransferSpec(RunSpec):
                     tuned, n_timesteps, budget.curve(n_timesteps), validation_env, budget.validation_seeds, evaluate,
                     reset_num_timesteps=False,
                 )  # fmt: skip
-                test = evaluate(tuned, tuned.get_env().envs[0], budget.test_seeds)
+                test = evaluate(tuned, final_evaluation_env(tuned, theta, env_kwargs, budget.env_id), budget.test_seeds)
                 method = f"{self.method}_transfer"
                 stages.append(_stage(self, method, theta, tuned, [], zero_shot_test, 0))
                 stages.append(_stage(self, method, theta, tuned, [zero_shot, *fine_curve], test, n_timesteps))
@@ -208,7 +209,8 @@ class OfflineSpec(RunSpec):
             fine_curve, _, _ = learn_with_curve(
                 model, n_timesteps, budget.curve(n_timesteps), validation_env, budget.validation_seeds, evaluate
             )
-            test = evaluate(model, model.get_env().envs[0], budget.test_seeds)
+            test_env = final_evaluation_env(model, self.theta, env_kwargs, budget.env_id)
+            test = evaluate(model, test_env, budget.test_seeds)
             stages.append(
                 _stage(self, "adherence_dqn_offline_finetuned", self.theta, model, [curve[-1], *fine_curve], test,
                        n_timesteps)
