@@ -174,6 +174,51 @@ def rules_table(runs: pd.DataFrame) -> str:
     return stats.markdown_table(pd.DataFrame(rows))
 
 
+def episode_situations(candidate: str, n_episodes: int) -> pd.DataFrame:
+    """The ego's destination and start lane in each selection episode (drawn at reset from the episode's seed)."""
+    import gymnasium as gym
+
+    import sb3_adherence  # noqa: F401  (registers the envs)
+    from sb3_adherence.envs.lane_change.logic import RIGHT_TURN
+
+    env = gym.make(SITUATIONS_ENV_ID, config=CANDIDATES[candidate]).unwrapped
+    rows = []
+    for index in range(n_episodes):
+        env.reset(seed=SELECTION_SEED_START + index)
+        snapshot = env.snapshot()
+        destination = "right turn" if snapshot.ego_destination == RIGHT_TURN else "straight on"
+        rows.append({"episode": index, "destination": destination, "start lane": snapshot.ego_lane})
+    return pd.DataFrame(rows)
+
+
+def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: str) -> str:
+    """Markdown: the selection return by destination and start lane, of the best rule and each learner.
+
+    Descriptive: the mean over the episodes of a situation, pooled over a learner's runs (not a comparison across
+    training seeds); with each destination's share of missed turns (a negative route term).
+    """
+    methods = (best_rule, *LEARNED_METHODS)
+    episodes = pd.DataFrame([
+        {"method": result["spec"]["method"], "episode": index, "return": episode["return"],
+         "missed turn": episode.get("route", 0.0) < 0}
+        for result in results
+        if candidate_of(result) == candidate and result["spec"]["method"] in methods
+        for index, episode in enumerate(result["test"])
+    ])  # fmt: skip
+    if episodes.empty:
+        return ""
+    episodes = episodes.merge(episode_situations(candidate, int(episodes["episode"].max()) + 1), on="episode")
+    present = [method for method in methods if method in set(episodes["method"])]
+    labels = {method: METHODS[method].label for method in present}
+    by_lane = episodes.pivot_table("return", ["destination", "start lane"], "method", aggfunc="mean")[present]
+    counts = episodes[episodes["method"] == best_rule].groupby(["destination", "start lane"]).size()
+    by_lane = by_lane.map("{:.2f}".format).rename(columns=labels).assign(episodes=counts).reset_index()
+    missed = episodes.pivot_table("missed turn", "destination", "method", aggfunc="mean")[present]
+    missed = (100 * missed).map("{:.1f}".format).rename(columns=labels).reset_index()
+    return (f"### {candidate}\n\nMean selection return:\n\n{stats.markdown_table(by_lane)}\n\n"
+            f"Missed turns (% of episodes):\n\n{stats.markdown_table(missed)}")
+
+
 def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], preset: str,
            timing: str) -> str:  # fmt: skip
     """Write the tidy table and the markdown report of ``preset`` (a key of :data:`BUDGETS`); return the markdown."""
@@ -196,6 +241,9 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
                   + ("." if best["adherence_dqn difference"] > 0 else ": below 0, in no candidate is AdherenceDQN "
                      "above the best rule."))  # fmt: skip
     shown = table.drop(columns=[column for column in table if column.endswith(("lower bound", " difference"))])
+    by_situation = [
+        situation_table(results, row["candidate"], row["best rule"].split(" ")[0]) for row in rows if "best rule" in row
+    ]
     text = "\n\n".join([
         "# Scenario selection: LaneChangeSituations-v0 on validation episodes",
         f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with "
@@ -206,6 +254,9 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         "## Candidates\n\n" + "\n".join(f"- **{name}**: {config}" for name, config in CANDIDATES.items()),
         "## Learners against the best rule (selection episodes)\n\n" + stats.markdown_table(shown),
         "## Every rule (selection return, one run each)\n\n" + rules_table(runs),
+        "## By situation (selection episodes)\n\nWhere the best rule and the learners gain and lose: means over "
+        "the episodes of each situation, pooled over a learner's runs (descriptive, not a comparison across "
+        "training seeds).\n\n" + "\n\n".join(table for table in by_situation if table),
         "## Choice\n\n" + chosen,
         timing,
         provenance_markdown(run_provenance),

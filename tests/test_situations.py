@@ -185,6 +185,42 @@ def test_scenario_selection_runs_only_validation_episodes_and_every_run_has_its_
             assert selection.candidate_of({"spec": {"env_config": config}}) == spec.candidate
 
 
+def test_the_selection_breaks_returns_down_by_the_episodes_situation():
+    from benchmarks import scenario_selection as selection
+
+    situations = selection.episode_situations("situations", 6)
+    env = gym.make("LaneChangeSituations-v0", config=selection.CANDIDATES["situations"]).unwrapped
+    for index, row in situations.iterrows():
+        env.reset(seed=selection.SELECTION_SEED_START + index)
+        assert row["start lane"] == env.snapshot().ego_lane
+        assert (row["destination"] == "right turn") == (env.snapshot().ego_destination == RIGHT_TURN)
+    config = {key: list(value) if isinstance(value, tuple) else value
+              for key, value in selection.CANDIDATES["situations"].items()}  # as JSON stores it  # fmt: skip
+
+    def result(method, returns, routes):
+        episodes = [{"return": value, "route": route} for value, route in zip(returns, routes, strict=True)]
+        return {"spec": {"method": method, "env_config": config}, "test": episodes}
+
+    returns = np.arange(6.0)
+    results = [
+        result("constant_left", -returns, [0.0] * 6),
+        result("adherence_dqn", -2 * returns, [-90.0, 0, 0, 0, 0, 0]),
+        result("adherence_dqn", -4 * returns, [0.0] * 6),
+    ]
+    text = selection.situation_table(results, "situations", "constant_left")
+    frame = situations.assign(rule=-returns, learner=-3 * returns)  # the learner's two runs pooled
+    for (destination, lane), group in frame.groupby(["destination", "start lane"]):
+        line = next(line for line in text.splitlines() if line.startswith(f"| {destination} | {lane} |"))
+        cells = line.strip("|").split("|")
+        assert float(cells[2]) == pytest.approx(group["rule"].mean())
+        assert float(cells[3]) == pytest.approx(group["learner"].mean())
+        assert int(cells[4]) == len(group)
+    first = situations.loc[0, "destination"]
+    missed = next(line for line in text.splitlines()[-3:] if line.startswith(f"| {first} |"))
+    share = 100 / (2 * int((situations["destination"] == first).sum()))
+    assert float(missed.strip("|").split("|")[2]) == pytest.approx(share, abs=0.05)
+
+
 def test_a_snapshots_situation_entries_are_the_vector_envs():
     # The SUMO env observes the situation of a snapshot; LaneChange-v0 of all its scenes at once (batch.py).
     env = gym.make("LaneChangeSituations-v0", config={"blocked_lane_probability": 1.0})
