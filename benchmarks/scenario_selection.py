@@ -4,7 +4,8 @@ For each candidate of :data:`CANDIDATES` (a complete setting of the situation ke
 registered defaults changes no run of this script), at theta 0.5: the driver alone, every constant and scripted
 rule (:data:`~benchmarks.runner.specs.RULE_METHODS` and :data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`),
 AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` at the tuned budget of 40k steps (preset
-``long``: ``zoo_configs/situations_fast/``, 500k steps).
+``long``: ``zoo_configs/situations_fast/``, 500k steps; ``long_horizon``: ``zoo_configs/situations_long/``, the same
+with gamma 0.99, a buffer of the whole run and a shorter exploration).
 Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
 2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
 
@@ -14,6 +15,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --candidates situations   # one candidate's runs first
     python -m benchmarks.scenario_selection --output        # the report committed: results/scenario_selection.md
     python -m benchmarks.scenario_selection --preset long --seeds 5 --candidates situations   # 500k steps, fast path
+    python -m benchmarks.scenario_selection --preset long_horizon --seeds 2 --candidates situations  # gamma 0.99
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -59,6 +61,11 @@ BUDGETS = {
     # benchmarks' fast path (8 envs, fused Adam), 500k transitions, a learning-curve point every 100k.
     "long": Budget("situations_fast", 500_000, 100, 20, curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    # Whether credit assignment is what keeps them from it: the long budget with a horizon of ~100 decisions
+    # (gamma 0.99), a buffer of the whole run and a shorter exploration (zoo_configs/situations_long/).
+    "long_horizon": Budget("situations_long", 500_000, 100, 20,
+                           curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
+                           test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip
@@ -273,6 +280,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=count, default=len(SEEDS), help="training seeds per learner and candidate")
     parser.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), default=list(CANDIDATES),
                         help="run only these (the report covers every cached run)")  # fmt: skip
+    parser.add_argument("--methods", nargs="+", choices=["baseline", *ALL_RULES, *LEARNED_METHODS],
+                        help="run only these methods (default: all; the report covers every cached run)")  # fmt: skip
     parser.add_argument("--estimate", action="store_true", help="run nothing: report and estimate the missing time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
@@ -280,6 +289,8 @@ def main(argv: list[str] | None = None) -> None:
     preset = "scenario_selection" if args.preset == "full" else f"scenario_selection_{args.preset}"
     specs = all_specs(preset, BUDGETS[args.preset], seeds)
     to_run = all_specs(preset, BUDGETS[args.preset], seeds, args.candidates)
+    if args.methods is not None:
+        to_run = [spec for spec in to_run if spec.method in args.methods]
 
     def timing(results: list[dict[str, Any]], missing: list[RunSpec]) -> str:
         return estimate_text(results, specs, missing, args.workers, "selection")

@@ -19,6 +19,8 @@ from sb3_adherence.zoo_config import ZooConfigError, read_zoo_file, read_zoo_n_e
 
 CACHE_DIR = os.path.join(ROOT, "benchmarks", "results")
 FAST_SET = "situations_fast"
+#: The zoo sets on the fast path (8 envs): the fast set and the long-horizon probe built on it.
+VECTOR_SETS = (FAST_SET, "situations_long")
 ZOO_SETS = sorted(path.name for path in Path(ROOT, "zoo_configs").iterdir() if path.is_dir())
 
 
@@ -39,11 +41,11 @@ def test_the_committed_runs_keep_their_fingerprints() -> None:
 
 
 @pytest.mark.parametrize("zoo_set", ZOO_SETS)
-def test_only_the_fast_set_trains_on_several_envs(zoo_set: str) -> None:
+def test_only_the_fast_path_sets_train_on_several_envs(zoo_set: str) -> None:
     for algo in ("adherence_dqn", "dqn"):
         path = zoo_file(zoo_set, algo)
         for env_id in read_zoo_file(path):
-            assert read_zoo_n_envs(path, env_id) == (8 if zoo_set == FAST_SET else 1), (path, env_id)
+            assert read_zoo_n_envs(path, env_id) == (8 if zoo_set in VECTOR_SETS else 1), (path, env_id)
 
 
 @pytest.mark.parametrize("n_envs", [0, -2, 2.5, True, "8"])

@@ -285,7 +285,7 @@ def test_shipped_config_builds_its_algorithm(config_path: Path) -> None:
         # On the env of its section: a network may read that env's observation (the attention set's does).
         env = gym.make(env_id, **env_kwargs)
         model = algo_class(hyperparams["policy"], env, **kwargs)
-        assert model.gamma == 0.95
+        assert model.gamma == hyperparams["gamma"]  # the file's values reach the model
         env.close()
 
 
