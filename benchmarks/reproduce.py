@@ -9,7 +9,12 @@ results since) is listed but is no mismatch.
     python -m benchmarks.reproduce dynamic_compliance --preset full --run \
         adherence_dqn_contextual_theta0.5_compliance-contextual_seed200
 
-Exit status 0 when the run reproduces, 1 when it does not (so ``git bisect run`` can use it).
+With ``--compare-dir DIR`` nothing is redone: every run of the preset cached in both ``--cache-dir`` and ``DIR``
+(e.g. the preset run by two commits into two ``--results-dir`` folders) is compared, one line per run:
+
+    python -m benchmarks.reproduce paper_table --preset quick --cache-dir before --compare-dir after
+
+Exit status 0 when the run reproduces (every compared run), 1 when it does not (so ``git bisect run`` can use it).
 """
 
 from __future__ import annotations
@@ -66,17 +71,25 @@ BENCHMARKS: dict[str, Callable[[], tuple[Mapping[str, Any], Callable[[str], list
 }
 
 
-def find_spec(benchmark: str, preset: str, run_name: str) -> RunSpec:
-    """The spec of the run named ``run_name`` (its cache file's name without ``.json``) in a benchmark's preset.
+def preset_runs(benchmark: str, preset: str) -> list[RunSpec]:
+    """Every run of a benchmark's preset.
 
-    :raises ValueError: an unknown benchmark, preset or run name (the message lists the valid ones)
+    :raises ValueError: an unknown benchmark or preset (the message lists the valid ones)
     """
     if benchmark not in BENCHMARKS:
         raise ValueError(f"Unknown benchmark {benchmark!r}: use one of {sorted(BENCHMARKS)}.")
     presets, preset_specs = BENCHMARKS[benchmark]()
     if preset not in presets:
         raise ValueError(f"{benchmark} has no preset {preset!r}: use one of {sorted(presets)}.")
-    specs = {spec.name: spec for spec in preset_specs(preset)}
+    return preset_specs(preset)
+
+
+def find_spec(benchmark: str, preset: str, run_name: str) -> RunSpec:
+    """The spec of the run named ``run_name`` (its cache file's name without ``.json``) in a benchmark's preset.
+
+    :raises ValueError: an unknown benchmark, preset or run name (the message lists the valid ones)
+    """
+    specs = {spec.name: spec for spec in preset_runs(benchmark, preset)}
     if run_name not in specs:
         raise ValueError(f"{benchmark}'s preset {preset!r} has no run {run_name!r}; its runs: {sorted(specs)}.")
     return specs[run_name]
@@ -152,16 +165,61 @@ def reproduce(spec: RunSpec, cache_dir: str, redo_dir: str | None = None) -> tup
         return cached, redo(spec, directory)
 
 
+def compare_folders(specs: list[RunSpec], cache_dir: str, other_dir: str) -> list[tuple[str, str]]:
+    """Each spec's (name, outcome) between the run caches ``cache_dir`` and ``other_dir``.
+
+    Outcomes: ``match``, ``mismatch in N field(s)`` (the first differing field named), or ``only in <dir>`` /
+    ``in neither`` for a run not cached with the spec's inputs in both.
+    """
+    outcomes = []
+    for spec in specs:
+        first, second = load_cached(spec, cache_dir), load_cached(spec, other_dir)
+        if first is None or second is None:
+            present = [directory for directory, result in ((cache_dir, first), (other_dir, second)) if result]
+            outcomes.append((spec.name, f"only in {present[0]}" if present else "in neither"))
+            continue
+        differing, _ = differences(json.loads(json.dumps(first)), json.loads(json.dumps(second)))
+        outcomes.append((spec.name, f"mismatch in {len(differing)} field(s), first {differing[0]}" if differing
+                         else "match"))  # fmt: skip
+    return outcomes
+
+
+def main_compare(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``--compare-dir``: compare every run of the preset in both folders; exit 1 on a mismatch."""
+    try:
+        specs = [find_spec(args.benchmark, args.preset, args.run)] if args.run else preset_runs(args.benchmark,
+                                                                                                args.preset)
+        outcomes = compare_folders(specs, args.cache_dir, args.compare_dir)
+    except (ValueError, UnusableCacheFile) as error:
+        parser.error(str(error))
+    for name, outcome in outcomes:
+        print(f"{name}: {outcome}")
+    compared = [outcome for _, outcome in outcomes if outcome == "match" or outcome.startswith("mismatch")]
+    mismatches = [outcome for outcome in compared if outcome != "match"]
+    print(f"{len(compared) - len(mismatches)} of {len(compared)} runs in both folders match "
+          f"({len(outcomes) - len(compared)} of the preset's {len(outcomes)} not in both)")  # fmt: skip
+    if mismatches or not compared:
+        sys.exit(1)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Redo one run, print match or mismatch with the differing fields, and exit 0 (match) or 1 (mismatch)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("benchmark", help=f"one of {', '.join(sorted(BENCHMARKS))}")
     parser.add_argument("--preset", required=True, help="the benchmark's preset (e.g. quick)")
-    parser.add_argument("--run", required=True, help="the run's name: its cache file's name without .json")
+    parser.add_argument("--run", help="the run's name: its cache file's name without .json (required unless "
+                        "--compare-dir, which compares every run of the preset without it)")  # fmt: skip
     parser.add_argument("--cache-dir", default=RESULTS, help="the run cache's folder (default: %(default)s)")
     parser.add_argument("--redo-dir", default=None,
                         help="keep the redone run in this run-cache folder (default: a temporary one)")  # fmt: skip
+    parser.add_argument("--compare-dir", default=None,
+                        help="redo nothing: compare the runs cached in --cache-dir with this folder's")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.compare_dir is not None:
+        main_compare(parser, args)
+        return
+    if args.run is None:
+        parser.error("--run is required (or --compare-dir to compare two run caches).")
     try:
         spec = find_spec(args.benchmark, args.preset, args.run)
         cached, redone = reproduce(spec, args.cache_dir, args.redo_dir)

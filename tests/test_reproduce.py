@@ -88,3 +88,27 @@ def test_a_missing_or_foreign_cached_run_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
         reproduce.main(arguments(tmp_path))
     assert "was made with other inputs (fingerprint 0123456789abcdef" in capsys.readouterr().err
+
+
+def test_two_run_caches_are_compared_run_by_run(tmp_path, capsys):
+    spec = reproduce.find_spec(BENCHMARK, PRESET, RUN)
+    before, after = tmp_path / "before", tmp_path / "after"
+    result = spec.execute()
+    for directory in (before, after):
+        store(spec, result, str(directory), provenance())
+    argv = [BENCHMARK, "--preset", PRESET, "--cache-dir", str(before), "--compare-dir", str(after)]
+    reproduce.main(argv)
+    out = capsys.readouterr().out
+    assert f"{RUN}: match" in out and "1 of 1 runs in both folders match" in out
+    assert "in neither" in out  # the preset's other runs, cached nowhere
+
+    path = cache_path(spec, str(after))
+    with open(path) as file:
+        changed = json.load(file)
+    changed["theta_hat"] += 1e-12
+    with open(path, "w") as file:
+        json.dump(changed, file)
+    with pytest.raises(SystemExit) as stopped:
+        reproduce.main(argv)
+    assert stopped.value.code == 1
+    assert f"{RUN}: mismatch in 1 field(s), first theta_hat: " in capsys.readouterr().out
