@@ -293,10 +293,7 @@ def main(argv: list[str] | None = None) -> None:
         f"{toy_quartiles[0]:.3f} - {toy_quartiles[1]:.3f} |",
     ]
     report = "\n".join(lines) + "\n"
-    if args.output:
-        write_report(args.output, report)
-    else:
-        print(report)
+    write_report(args.output, report)
 
 
 if __name__ == "__main__":

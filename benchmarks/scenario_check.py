@@ -115,10 +115,7 @@ def main() -> None:
             "",
         ]
     )
-    if args.output:
-        write_report(args.output, report)
-    else:
-        print(report)
+    write_report(args.output, report)
 
 
 if __name__ == "__main__":

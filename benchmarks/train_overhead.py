@@ -176,10 +176,7 @@ def main() -> None:
         f"{learn_quartiles[0]:.3f} - {learn_quartiles[1]:.3f} |",
     ]
     report = "\n".join(lines) + "\n"
-    if args.output:
-        write_report(args.output, report)
-    else:
-        print(report)
+    write_report(args.output, report)
 
 
 if __name__ == "__main__":

@@ -77,9 +77,11 @@ def run_commits_markdown(commits: Iterable[str]) -> str:
     return line
 
 
-def write_report(path: str | os.PathLike, text: str) -> None:
-    """Print a benchmark's markdown report and write it to ``path``."""
+def write_report(path: str | os.PathLike | None, text: str) -> None:
+    """Print a benchmark's markdown report and write it to ``path`` (None: print it only)."""
     print(text)
+    if path is None:
+        return
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as file:
         file.write(text)
