@@ -5,7 +5,8 @@ registered defaults changes no run of this script), at theta 0.5: the driver alo
 rule (:data:`~benchmarks.runner.specs.RULE_METHODS` and :data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`),
 AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` at the tuned budget of 40k steps (preset
 ``long``: ``zoo_configs/situations_fast/``, 500k steps; ``long_horizon``: ``zoo_configs/situations_long/``, the same
-with gamma 0.99, a buffer of the whole run and a shorter exploration).
+with gamma 0.99, a buffer of the whole run and a shorter exploration; ``long_norm``: ``zoo_configs/situations_norm/``,
+the fast set with the training rewards normalized).
 Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
 2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
 
@@ -16,6 +17,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --output        # the report committed: results/scenario_selection.md
     python -m benchmarks.scenario_selection --preset long --seeds 5 --candidates situations   # 500k steps, fast path
     python -m benchmarks.scenario_selection --preset long_horizon --seeds 2 --candidates situations  # gamma 0.99
+    python -m benchmarks.scenario_selection --preset long_norm --seeds 2 --candidates situations  # normalized rewards
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -66,6 +68,11 @@ BUDGETS = {
     "long_horizon": Budget("situations_long", 500_000, 100, 20,
                            curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
                            test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    # Whether the Huber loss is what keeps them from it: the long budget with the rewards normalized for training
+    # (zoo_configs/situations_norm/: rl-zoo's normalize, rewards only).
+    "long_norm": Budget("situations_norm", 500_000, 100, 20,
+                        curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
+                        test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip

@@ -16,7 +16,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
-from stable_baselines3.common.vec_env import VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 from torch import nn
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
@@ -303,3 +303,34 @@ def read_zoo_n_envs(path: str, env_id: str) -> int:
     n_envs = zoo_entry(path, env_id).get("n_envs", 1)
     _check_n_envs(n_envs, f"{path} ({env_id})")
     return n_envs
+
+
+def read_zoo_normalize(path: str, env_id: str) -> dict[str, Any] | None:
+    """The ``VecNormalize`` kwargs of ``env_id``'s entry (rl-zoo's ``normalize``), or None where it has none.
+
+    As rl-zoo reads the key: ``true`` is VecNormalize's defaults, a string such as
+    ``"dict(norm_obs=False, norm_reward=True)"`` its kwargs; the entry's ``gamma`` is the discount of the return
+    whose scale normalizes the rewards (rl-zoo uses the algorithm's too).
+
+    :param path: the YAML file
+    :param env_id: the entry to read
+    :return: VecNormalize's kwargs (without the env), or None
+    :raises ZooConfigError: ``normalize`` is neither a bool nor a dict of VecNormalize's arguments
+    """
+    entry = zoo_entry(path, env_id)
+    where = f"{path} ({env_id}): normalize"
+    normalize = entry.get("normalize", False)
+    if isinstance(normalize, str):
+        normalize = evaluate_zoo_expression(normalize, where)
+    if normalize is False:
+        return None
+    kwargs = {} if normalize is True else normalize
+    arguments = set(inspect.signature(VecNormalize.__init__).parameters) - {"self", "venv"}
+    if not isinstance(kwargs, dict) or not set(kwargs) <= arguments:
+        raise ZooConfigError(
+            f"{where} is {normalize!r}: write true, false or a dict of VecNormalize's arguments "
+            f"({', '.join(sorted(arguments))}), e.g. \"dict(norm_obs=False, norm_reward=True)\"."
+        )
+    if "gamma" in entry:
+        kwargs = {**kwargs, "gamma": entry["gamma"]}
+    return kwargs

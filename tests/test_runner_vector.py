@@ -20,7 +20,7 @@ from sb3_adherence.zoo_config import ZooConfigError, read_zoo_file, read_zoo_n_e
 CACHE_DIR = os.path.join(ROOT, "benchmarks", "results")
 FAST_SET = "situations_fast"
 #: The zoo sets on the fast path (8 envs): the fast set and the long-horizon probe built on it.
-VECTOR_SETS = (FAST_SET, "situations_long")
+VECTOR_SETS = (FAST_SET, "situations_long", "situations_norm")
 ZOO_SETS = sorted(path.name for path in Path(ROOT, "zoo_configs").iterdir() if path.is_dir())
 
 
@@ -93,3 +93,44 @@ def test_a_tiny_run_of_the_fast_set_trains_one_step_per_transition_and_evaluates
     assert [(point["timesteps"], point.get("trained_timesteps")) for point in result["curve"]] == [(100, 104),
                                                                                                    (200, None)]
     assert len(result["test"]) == 2 and all(-1e4 < episode["return"] < 1e4 for episode in result["test"])
+
+
+def test_normalize_trains_on_rewards_scaled_by_the_return_and_is_scored_on_raw_returns() -> None:
+    import numpy as np
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    fast = fast_spec("adherence_dqn")
+    spec = replace(fast, budget=replace(fast.budget, zoo_set="situations_norm"))
+    model, _, _ = build_model(spec)
+    venv = model.get_env()
+    assert isinstance(venv, VecNormalize) and venv.norm_reward and not venv.norm_obs and venv.gamma == model.gamma
+    model.learn(200)
+    np.random.seed(0)
+    normalized = model.replay_buffer.sample(64, env=model._vec_normalize_env).rewards.numpy()
+    np.random.seed(0)
+    raw = model.replay_buffer.sample(64).rewards.numpy()  # the buffer keeps the env's own rewards
+    np.testing.assert_allclose(normalized, venv.normalize_reward(raw), rtol=1e-6)
+    assert np.abs(normalized).max() < np.abs(raw).max()
+    result = run(spec)  # the test episodes' returns are raw: those of the driver's own scale
+    assert all(-1e4 < episode["return"] < 1e4 for episode in result["test"])
+
+
+def test_normalize_is_read_as_rl_zoo_reads_it_and_nonsense_is_refused(tmp_path: Path) -> None:
+    from benchmarks.runner.models import normalized_training_env
+    from sb3_adherence.zoo_config import read_zoo_normalize
+
+    path = tmp_path / "adherence_dqn.yml"
+    for written, expected in [(None, None), (True, {"gamma": 0.9}), (False, None),
+                              ("dict(norm_obs=False, norm_reward=True)", {"norm_obs": False, "norm_reward": True,
+                                                                          "gamma": 0.9})]:  # fmt: skip
+        entry = {"n_timesteps": 100, "policy": "MlpPolicy", "gamma": 0.9}
+        if written is not None:
+            entry["normalize"] = written
+        path.write_text(json.dumps({"LaneChange-v0": entry}))
+        assert read_zoo_normalize(str(path), "LaneChange-v0") == expected
+    bad = {"n_timesteps": 100, "policy": "MlpPolicy", "normalize": "dict(x=1)"}
+    path.write_text(json.dumps({"LaneChange-v0": bad}))
+    with pytest.raises(ZooConfigError, match="normalize is {'x': 1}: write true, false or a dict of VecNormalize's"):
+        read_zoo_normalize(str(path), "LaneChange-v0")
+    with pytest.raises(ValueError, match="only rewards can be normalized"):
+        normalized_training_env(gym.make("LaneChange-v0"), {"norm_reward": True})

@@ -21,7 +21,7 @@ from sb3_adherence.contract import (
     RECOMMENDED_ACTION,
 )
 from sb3_adherence.evaluation import run_driver_alone, run_episodes
-from sb3_adherence.zoo_config import read_zoo_hyperparameters, read_zoo_n_envs
+from sb3_adherence.zoo_config import read_zoo_hyperparameters, read_zoo_n_envs, read_zoo_normalize
 
 #: The vector entry point of the envs that have a native vector env (LaneChange-v0, LaneChangeSituations-v0).
 NATIVE_VECTOR_ENTRY_POINT = "sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv"
@@ -94,6 +94,33 @@ def make_training_env(theta: float, env_kwargs: dict[str, Any], env_id: str, n_e
             "left it, and N envs train N humans; use a zoo file without n_envs for this env config."
         )
     return venv
+
+
+def normalized_training_env(env: Any, normalize: dict[str, Any]) -> Any:
+    """The training env in ``VecNormalize``, as rl-zoo wraps it for a zoo file's ``normalize`` (rewards only).
+
+    The learner then trains on rewards divided by the running scale of its discounted return (clipped), which
+    SB3's off-policy algorithms apply when they sample the replay buffer; the evaluations (learning curves, test
+    episodes) score raw returns on their own envs. A single env gets SB3's own wrapping first (``Monitor``,
+    ``DummyVecEnv``).
+
+    :param env: the env of :func:`make_training_env`
+    :param normalize: VecNormalize's kwargs (:func:`~sb3_adherence.zoo_config.read_zoo_normalize`)
+    :raises ValueError: the observations would be normalized (``norm_obs`` is not False): the runner evaluates the
+        model on raw observations
+    """
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+
+    if normalize.get("norm_obs", True):
+        raise ValueError(
+            f"normalize is {normalize}: the benchmarks evaluate a model on raw observations, so only rewards can be "
+            'normalized: write normalize: "dict(norm_obs=False, norm_reward=True)" in the zoo file.'
+        )
+    if not isinstance(env, VecEnv):
+        single = env
+        env = DummyVecEnv([lambda: Monitor(single)])
+    return VecNormalize(env, **normalize)
 
 
 def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
@@ -179,6 +206,9 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
     algorithm = algorithm_class(method.algo, kwargs)
     n_envs = read_zoo_n_envs(zoo_file(spec.zoo_set, method.algo), spec.budget.env_id)
     env = make_training_env(spec.theta, env_kwargs, spec.budget.env_id, n_envs, spec.seed)
+    normalize = read_zoo_normalize(zoo_file(spec.zoo_set, method.algo), spec.budget.env_id)
+    if normalize is not None:
+        env = normalized_training_env(env, normalize)
     model = algorithm("MlpPolicy", env, seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
 
