@@ -178,7 +178,7 @@ def compare_folders(specs: list[RunSpec], cache_dir: str, other_dir: str) -> lis
             present = [directory for directory, result in ((cache_dir, first), (other_dir, second)) if result]
             outcomes.append((spec.name, f"only in {present[0]}" if present else "in neither"))
             continue
-        differing, _ = differences(json.loads(json.dumps(first)), json.loads(json.dumps(second)))
+        differing, _ = differences(first, second)
         outcomes.append((spec.name, f"mismatch in {len(differing)} field(s), first {differing[0]}" if differing
                          else "match"))  # fmt: skip
     return outcomes
@@ -187,8 +187,10 @@ def compare_folders(specs: list[RunSpec], cache_dir: str, other_dir: str) -> lis
 def main_compare(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """``--compare-dir``: compare every run of the preset in both folders; exit 1 on a mismatch."""
     try:
-        specs = [find_spec(args.benchmark, args.preset, args.run)] if args.run else preset_runs(args.benchmark,
-                                                                                                args.preset)
+        if args.run:
+            specs = [find_spec(args.benchmark, args.preset, args.run)]
+        else:
+            specs = preset_runs(args.benchmark, args.preset)
         outcomes = compare_folders(specs, args.cache_dir, args.compare_dir)
     except (ValueError, UnusableCacheFile) as error:
         parser.error(str(error))

@@ -160,6 +160,8 @@ class AdherenceReplayBuffer(ReplayBuffer):
         for row in flat_indices:
             row[:] = self._flat_indices(np.random.randint(0, upper_bound, size=batch_size))
         samples = self._gather(flat_indices.reshape(-1), env)
+        if n_batches == 1:  # one gradient step per train() (one env): nothing to cut
+            return [samples]
         fields = [_split(field, batch_size, n_batches) for field in samples]
         return [AdherenceReplayBufferSamples(*batch) for batch in zip(*fields, strict=True)]
 
