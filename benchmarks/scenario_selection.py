@@ -41,6 +41,7 @@ from benchmarks.runner.rule_comparison import minus_rule
 from benchmarks.runner.specs import (
     METHODS,
     PAPER_THETA,
+    PLANNER_METHODS,
     RULE_METHODS,
     SITUATION_RULE_METHODS,
     TINY_OVERRIDES,
@@ -108,6 +109,15 @@ CHOICE_RULE = (
 )
 
 
+HEADROOM_NOTE = (
+    "How much better than the best rule can advice do here? The rollout planner (`envs/lane_change/planner.py`) "
+    "recommends, at each decision, what did best in rollouts of the true simulator that then follow the rule (one "
+    "step of policy improvement; it knows the driver's compliance and own policy, which no recommender does). It is "
+    "a reference, not a rule: it is never the best rule. Its gain over the rule estimates a lower bound of the "
+    "headroom a learned recommender has in the scenario."
+)
+
+
 @dataclass(frozen=True)
 class CandidateRun(RunSpec):
     """A run in one candidate's env, its file named by the candidate (the env config, in the cache key, is long).
@@ -126,7 +136,7 @@ class CandidateRun(RunSpec):
 def candidate_specs(preset: str, budget: Budget, candidate: str, seeds: tuple[int, ...]) -> list[RunSpec]:
     """The runs of one candidate: the driver alone and the rules (one run each), the two learners per seed."""
     config = tuple(CANDIDATES[candidate].items())
-    untrained = [(method, [0]) for method in ("baseline", *ALL_RULES)]
+    untrained = [(method, [0]) for method in ("baseline", *ALL_RULES, *PLANNER_METHODS)]
     return [
         CandidateRun(preset, method, PAPER_THETA, seed, budget, METHODS[method], config, candidate)
         for method, method_seeds in (*untrained, *((method, seeds) for method in LEARNED_METHODS))
@@ -179,7 +189,7 @@ def candidate_rows(runs: pd.DataFrame, candidate: str) -> dict[str, Any]:
 def rules_table(runs: pd.DataFrame) -> str:
     """Markdown: every untrained method's selection return (rows) in each candidate (columns)."""
     rows = []
-    for name in ("baseline", *ALL_RULES):
+    for name in ("baseline", *ALL_RULES, *PLANNER_METHODS):
         row = {"method": METHODS[name].label}
         for candidate in CANDIDATES:
             scores = stats.run_scores(runs[runs["scenario"] == candidate], "return", method=name, split="test")
@@ -211,7 +221,7 @@ def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: st
     Descriptive: the mean over the episodes of a situation, pooled over a learner's runs (not a comparison across
     training seeds); with each destination's share of missed turns (a negative route term).
     """
-    methods = (best_rule, *LEARNED_METHODS)
+    methods = (best_rule, *LEARNED_METHODS, *PLANNER_METHODS)
     episodes = pd.DataFrame([
         {"method": result["spec"]["method"], "episode": index, "return": episode["return"],
          "missed turn": episode.get("route", 0.0) < 0}
@@ -231,6 +241,32 @@ def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: st
     missed = (100 * missed).map("{:.1f}".format).rename(columns=labels).reset_index()
     return (f"### {candidate}\n\nMean selection return:\n\n{stats.markdown_table(by_lane)}\n\n"
             f"Missed turns (% of episodes):\n\n{stats.markdown_table(missed)}")
+
+
+def headroom_text(results: list[dict[str, Any]], candidate: str, best_rule: str) -> str:
+    """Markdown: each rollout planner's return minus the best rule's, episode by episode (neither is trained).
+
+    The planner improves a rule with the true simulator (:data:`~benchmarks.runner.specs.PLANNER_METHODS`), so
+    the difference estimates a lower bound of what the scenario leaves to a recommender beyond that rule; both are
+    deterministic given the episode seeds, so the uncertainty is over episodes (a paired t interval).
+    """
+    from scipy import stats as scipy_stats
+
+    returns = {
+        result["spec"]["method"]: np.array([episode["return"] for episode in result["test"]])
+        for result in results
+        if candidate_of(result) == candidate and result["spec"]["method"] in (best_rule, *PLANNER_METHODS)
+    }
+    lines = []
+    for planner in PLANNER_METHODS:
+        if planner in returns and best_rule in returns:
+            difference = returns[planner] - returns[best_rule]
+            low, high = scipy_stats.t.interval(0.95, len(difference) - 1, difference.mean(),
+                                               scipy_stats.sem(difference))  # fmt: skip
+            lines.append(f"- {METHODS[planner].label} minus {best_rule}: **{difference.mean():+.2f}** "
+                         f"[{low:+.2f}, {high:+.2f}] (mean over {len(difference)} selection episodes, 95% paired t "
+                         f"interval; equal in {np.mean(difference == 0):.0%} of them)")  # fmt: skip
+    return "\n".join(lines)
 
 
 def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], preset: str,
@@ -255,9 +291,10 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
                   + ("." if best["adherence_dqn difference"] > 0 else ": below 0, in no candidate is AdherenceDQN "
                      "above the best rule."))  # fmt: skip
     shown = table.drop(columns=[column for column in table if column.endswith(("lower bound", " difference"))])
-    by_situation = [
-        situation_table(results, row["candidate"], row["best rule"].split(" ")[0]) for row in rows if "best rule" in row
-    ]
+    best_rules = {row["candidate"]: row["best rule"].split(" ")[0] for row in rows if "best rule" in row}
+    by_situation = [situation_table(results, candidate, rule) for candidate, rule in best_rules.items()]
+    headroom = [f"### {candidate}\n\n{lines}" for candidate, rule in best_rules.items()
+                if (lines := headroom_text(results, candidate, rule))]  # fmt: skip
     text = "\n\n".join([
         "# Scenario selection: LaneChangeSituations-v0 on validation episodes",
         f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with "
@@ -268,6 +305,8 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         "## Candidates\n\n" + "\n".join(f"- **{name}**: {config}" for name, config in CANDIDATES.items()),
         "## Learners against the best rule (selection episodes)\n\n" + stats.markdown_table(shown),
         "## Every rule (selection return, one run each)\n\n" + rules_table(runs),
+        "## Headroom: the simulator's planner against the best rule\n\n" + HEADROOM_NOTE + "\n\n"
+        + ("\n\n".join(headroom) or "No planner run yet."),
         "## By situation (selection episodes)\n\nWhere the best rule and the learners gain and lose: means over "
         "the episodes of each situation, pooled over a learner's runs (descriptive, not a comparison across "
         "training seeds).\n\n" + "\n\n".join(table for table in by_situation if table),
@@ -287,7 +326,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=count, default=len(SEEDS), help="training seeds per learner and candidate")
     parser.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), default=list(CANDIDATES),
                         help="run only these (the report covers every cached run)")  # fmt: skip
-    parser.add_argument("--methods", nargs="+", choices=["baseline", *ALL_RULES, *LEARNED_METHODS],
+    parser.add_argument("--methods", nargs="+", choices=["baseline", *ALL_RULES, *PLANNER_METHODS, *LEARNED_METHODS],
                         help="run only these methods (default: all; the report covers every cached run)")  # fmt: skip
     parser.add_argument("--estimate", action="store_true", help="run nothing: report and estimate the missing time")
     add_run_arguments(parser)

@@ -111,3 +111,22 @@ def test_the_budgets_env_id_is_in_the_cache_key_only_where_it_is_not_lane_change
     assert inputs_fingerprint(same) == inputs_fingerprint(spec) != inputs_fingerprint(other)
     with pytest.raises(Exception, match="Other-v0"):  # the zoo file has no section for it
         other.execute()
+
+
+def test_a_planner_run_is_the_rollout_planner_on_its_rule_with_its_own_cache_key():
+    from benchmarks import scenario_selection as selection
+    from benchmarks.runner.specs import PLANNER_METHODS
+    from sb3_adherence.envs.lane_change.planner import RolloutPlanner
+
+    budget = selection.BUDGETS["tiny"]
+    specs = {spec.method: spec for spec in selection.all_specs("tiny", budget, selection.SEEDS)}
+    (name,) = PLANNER_METHODS
+    planner, rule = specs[name], specs[METHODS[name].recommender]
+    assert inputs_fingerprint(planner) != inputs_fingerprint(rule)
+    # One rollout per recommendation keeps the test short; the run is the planner on the budget's test seeds.
+    cheap = dataclasses.replace(planner, definition=dataclasses.replace(planner.definition, rollouts=1))
+    result = cheap.execute()
+    env = gym.make(budget.env_id, theta=cheap.theta, config=dict(cheap.env_config))
+    expected = run_episodes(RolloutPlanner(RULES[rule.method], env, 1, cheap.seed), env, budget.test_seeds)
+    assert result["test"] == expected
+    assert result["test"] != rule.execute()["test"]

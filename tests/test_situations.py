@@ -234,3 +234,25 @@ def test_a_snapshots_situation_entries_are_the_vector_envs():
             break
     assert observation[OBSERVATION_SIZE + 1] == -1.0  # the stopped vehicle is behind the ego by now
     env.close()
+
+
+def test_the_selection_reports_the_planners_gain_over_the_best_rule_episode_by_episode():
+    from scipy import stats as scipy_stats
+
+    from benchmarks import scenario_selection as selection
+    from benchmarks.runner.specs import PLANNER_METHODS
+
+    config = {key: list(value) if isinstance(value, tuple) else value
+              for key, value in selection.CANDIDATES["situations"].items()}  # as JSON stores it  # fmt: skip
+    rule = -np.arange(10.0)
+    gain = np.array([0.0, 0, 0, 0, 1, 2, 3, 0, 5, -1])
+
+    def result(method, returns):
+        return {"spec": {"method": method, "env_config": config}, "test": [{"return": value} for value in returns]}
+
+    assert selection.headroom_text([result("constant_left", rule)], "situations", "constant_left") == ""
+    text = selection.headroom_text([result("constant_left", rule), result(PLANNER_METHODS[0], rule + gain)],
+                                   "situations", "constant_left")  # fmt: skip
+    low, high = scipy_stats.t.interval(0.95, 9, gain.mean(), scipy_stats.sem(gain))
+    assert f"**{gain.mean():+.2f}** [{low:+.2f}, {high:+.2f}]" in text
+    assert "over 10 selection episodes" in text and "equal in 50% of them" in text

@@ -330,9 +330,11 @@ class DriverDistribution(gym.Wrapper):
 def untrained_episodes(spec: RunSpec) -> Callable[[Any], list[dict[str, float]]]:
     """``seeds -> episodes`` of a method without training: the driver alone, or a rule followed with probability theta.
 
-    Both in the zoo file's env (with the spec's env config); each call meets a fresh env.
+    Both in the zoo file's env (with the spec's env config); each call meets a fresh env. A method with
+    ``rollouts`` is the rollout planner on its rule (its rollouts seeded by the spec's seed).
     """
     import sb3_adherence  # noqa: F401  (registers LaneChange-v0)
+    from sb3_adherence.envs.lane_change.planner import RolloutPlanner
     from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
 
     env_id = spec.budget.env_id
@@ -346,7 +348,9 @@ def untrained_episodes(spec: RunSpec) -> Callable[[Any], list[dict[str, float]]]
 
     def rule_episodes(seeds: Any) -> list[dict[str, float]]:
         env = make_env(spec.theta, env_kwargs, env_id)
-        return run_episodes(rule_policy(RULES[name], env), env, seeds)
+        rollouts = spec.definition.rollouts
+        policy = RolloutPlanner(RULES[name], env, rollouts, spec.seed) if rollouts else rule_policy(RULES[name], env)
+        return run_episodes(policy, env, seeds)
 
     return rule_episodes
 

@@ -76,6 +76,9 @@ class Method:
     :param recommender: a recommender that needs no learning (a key of
         :data:`~sb3_adherence.envs.lane_change.recommenders.RULES`, ``algo`` None), followed with probability
         theta; in the cache key only where set
+    :param rollouts: with ``recommender``, not the rule itself but the simulator's rollout planner on it
+        (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`), this many rollouts per recommendation:
+        a reference for what advice can gain, never a rule that needs no learning; in the cache key only where set
     """
 
     label: str
@@ -85,6 +88,7 @@ class Method:
     initial_theta: float | None = None
     overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
     recommender: str | None = field(default=None, repr=False)
+    rollouts: int = field(default=0, repr=False)
 
 
 #: The recommenders that need no learning (the keys of
@@ -107,6 +111,10 @@ SITUATION_RULE_METHODS = (
     "destination_lanes_late",
     "destination_outer_lane",
 )
+
+#: The rollout planners (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`) on a rule: they use the
+#: true simulator, so they are a reference for the scenario's headroom over that rule, not one of the rules.
+PLANNER_METHODS = ("rollout_destination_outer_lane",)
 
 
 METHODS: dict[str, Method] = {
@@ -131,6 +139,10 @@ METHODS: dict[str, Method] = {
     ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
+    "rollout_destination_outer_lane": Method(
+        "Planner: destination_outer_lane improved by 8 rollouts (true simulator)", None,
+        recommender="destination_outer_lane", rollouts=8,
+    ),
 }
 
 

@@ -7,6 +7,8 @@
 - :mod:`.batch`: ``ScenarioBatch``, one env step for N scenes in a few kernel calls;
 - :mod:`.human`: the scenario's humans from the config (compliance models, a ``SimulatedHumans`` per batch);
 - :mod:`.env`: :class:`LaneChangeEnv`, the gym env (one scene); :mod:`.vector`: its batched vector env (N scenes);
+- :mod:`.recommenders`: the recommenders that need no learning; :mod:`.planner`: a rule improved by rollouts in
+  forks of the env (the simulator as a reference, not a rule);
 - :mod:`.renderer`: the drawing (the only part that imports pygame; no part imports highway-env, whose models the
   kernels re-implement and ``tests/test_lane_change_fidelity.py`` checks against).
 """

@@ -10,6 +10,7 @@ render).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from copy import deepcopy
 from typing import Any
 
 import gymnasium as gym
@@ -29,6 +30,9 @@ from sb3_adherence.envs.lane_change.logic import (
 )
 from sb3_adherence.envs.lane_change.traffic import EGO, TrafficModel
 from sb3_adherence.human.driver import SimulatedDriver
+
+#: Spawn key of a fork's random streams, so that a fork seeded with ``s`` does not replay a reset with seed ``s``.
+FORK_STREAM = 0xF02C
 
 
 def env_config(
@@ -261,6 +265,36 @@ class LaneChangeEnv(gym.Env):
         terminated, truncated = bool(batch.terminated[0]), bool(batch.truncated[0])
         self._episode_over = terminated or truncated
         return batch.observations[0].copy(), float(batch.components[0, -1]), terminated, truncated, batch.step_info(0)
+
+    def fork(self, seed: int) -> LaneChangeEnv:
+        """A copy of the env in its current state whose future random draws all come from ``seed``.
+
+        For planning with the simulator: forks of one state made with the same seed draw the same traffic (new
+        vehicles, their destinations and speeds) and the same human coin flips whatever is recommended, so that
+        returns after different recommendations differ by the recommendations (common random numbers). The
+        human's own choice at the current state, drawn when the state was observed, is drawn again from the fork's
+        stream: a fork does not reveal it. The copy does not render.
+
+        :param seed: the fork's seed (any int >= 0)
+        :return: the fork, ready to step
+        :raises RuntimeError: before the first reset or after the episode ended
+        """
+        if self._episode_over:
+            raise RuntimeError("LaneChangeEnv.fork() needs an episode under way: call reset() first.")
+        seed = checked_seed(seed, "fork seed")
+        renderer, self._renderer = self._renderer, None
+        try:
+            fork = deepcopy(self)
+        finally:
+            self._renderer = renderer
+        fork.render_mode = None
+        traffic_stream, human_stream = np.random.SeedSequence(seed, spawn_key=(FORK_STREAM,)).spawn(2)
+        # In place: the traffic model and the batch hold this same generator.
+        fork.np_random.bit_generator.state = type(fork.np_random.bit_generator)(traffic_stream).state
+        humans = fork._batch.humans
+        humans.rngs[0] = np.random.default_rng(human_stream)
+        humans.observe_one(0, humans.baseline_probs[0])
+        return fork
 
     # ----------------------------------------------------------------- rendering
     def frame_state(self) -> Any:
