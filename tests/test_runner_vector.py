@@ -134,3 +134,23 @@ def test_normalize_is_read_as_rl_zoo_reads_it_and_nonsense_is_refused(tmp_path: 
         read_zoo_normalize(str(path), "LaneChange-v0")
     with pytest.raises(ValueError, match="only rewards can be normalized"):
         normalized_training_env(gym.make("LaneChange-v0"), {"norm_reward": True})
+
+
+def test_keep_best_ends_with_the_weights_of_the_best_curve_point() -> None:
+    import numpy as np
+
+    from benchmarks.runner.models import greedy_episodes, learn_with_curve, make_env
+
+    fast = fast_spec("adherence_dqn")
+    budget = replace(fast.budget, n_timesteps=600, n_validation_episodes=3, keep_best=True,
+                     curve_timesteps=(200, 400, 600), overrides=(*TINY_OVERRIDES, ("learning_rate", 1e-2)))
+    spec = replace(fast, budget=budget)
+    assert inputs_fingerprint(spec) != inputs_fingerprint(replace(spec, budget=replace(budget, keep_best=False)))
+    model, env_kwargs, n_timesteps = build_model(spec)
+    env = make_env(spec.theta, env_kwargs, budget.env_id)
+    curve, _, _ = learn_with_curve(model, n_timesteps, budget.curve(n_timesteps), env, budget.validation_seeds,
+                                   keep_best=True)  # fmt: skip
+    means = [np.mean([episode["return"] for episode in point["episodes"]]) for point in curve]
+    (kept,) = [index for index, point in enumerate(curve) if point.get("kept")]
+    assert kept == int(np.argmax(means)) and kept < len(curve) - 1  # the fixture's best point is not the last
+    assert greedy_episodes(model, env, budget.validation_seeds) == curve[kept]["episodes"]

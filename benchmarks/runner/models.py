@@ -259,6 +259,7 @@ def learn_with_curve(
     validation_env: gym.Env,
     validation_seeds: Any,
     evaluate: Callable = greedy_episodes,
+    keep_best: bool = False,
     **learn_kwargs: Any,
 ) -> tuple[list[dict[str, Any]], float, float]:
     """``model.learn(n_timesteps)``, with a learning-curve point on the validation episodes at each of ``curve_steps``.
@@ -269,6 +270,8 @@ def learn_with_curve(
     ``trained_timesteps`` where they differ (by at most N - 1).
 
     :param evaluate: ``(model, env, seeds) -> episodes`` of each point (default: :func:`greedy_episodes`)
+    :param keep_best: at the end, give the model the policy weights of the point with the highest mean validation
+        return (the first of equals), as rl-zoo keeps its ``best_model``; that point is marked ``"kept": True``
 
     :return: (the curve points, the wall and CPU seconds the evaluations took)
     """
@@ -277,6 +280,7 @@ def learn_with_curve(
     curve: list[dict[str, Any]] = []
     pending = sorted(step for step in set(curve_steps) if step > 0)  # a count of 0 is never reached by a step
     evaluation_seconds = [0.0, 0.0]  # wall, CPU
+    best: dict[str, Any] = {}  # with keep_best: the best point so far and a copy of its policy weights
 
     class LearningCurve(BaseCallback):
         """Validation episodes (and theta_hat) at each learning-curve step count."""
@@ -292,11 +296,18 @@ def learn_with_curve(
                 if point["timesteps"] != trained:
                     point["trained_timesteps"] = trained
                 curve.append(point)
+                mean_return = float(np.mean([episode["return"] for episode in point["episodes"]]))
+                if keep_best and (not best or mean_return > best["return"]):
+                    weights = {key: value.detach().clone() for key, value in model.policy.state_dict().items()}
+                    best.update(point=point, weights=weights, **{"return": mean_return})
                 evaluation_seconds[0] += time.perf_counter() - evaluation_started[0]
                 evaluation_seconds[1] += time.process_time() - evaluation_started[1]
             return True
 
     model.learn(n_timesteps, callback=LearningCurve(), **learn_kwargs)
+    if best:
+        model.policy.load_state_dict(best["weights"])
+        best["point"]["kept"] = True
     return curve, evaluation_seconds[0], evaluation_seconds[1]
 
 
@@ -386,6 +397,7 @@ def run(spec: RunSpec) -> dict[str, Any]:
         budget.curve(n_timesteps),
         make_env(spec.theta, env_kwargs, budget.env_id),
         budget.validation_seeds,
+        keep_best=budget.keep_best,
     )
     train_seconds = time.perf_counter() - started - evaluation_wall
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu

@@ -31,6 +31,8 @@ class Budget:
     :param validation_seed_start: the learning-curve episodes are seeds ``validation_seed_start + i``
     :param env_id: the registered env the runs train and are evaluated in (its section of the zoo file); in the
         cache key only where it is not ``LaneChange-v0``
+    :param keep_best: the final model is the learning-curve point with the highest mean validation return, not the
+        last (rl-zoo's ``best_model``; the test episodes are never the curve's); in the cache key only where set
     """
 
     zoo_set: str
@@ -43,6 +45,7 @@ class Budget:
     test_seed_start: int = TEST_SEED_START
     validation_seed_start: int = VALIDATION_SEED_START
     env_id: str = field(default=ENV_ID, repr=False)
+    keep_best: bool = field(default=False, repr=False)
 
     def curve(self, n_timesteps: int) -> tuple[int, ...]:
         """The learning-curve step counts of a run of ``n_timesteps``."""
