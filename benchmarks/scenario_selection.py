@@ -7,7 +7,7 @@ AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` 
 ``long``: ``zoo_configs/situations_fast/``, 500k steps; ``long_horizon``: ``zoo_configs/situations_long/``, the same
 with gamma 0.99, a buffer of the whole run and a shorter exploration; ``long_norm``: ``zoo_configs/situations_norm/``,
 the fast set with the training rewards normalized; ``long_norm_best``: the same, the model kept from its best curve
-point on the validation episodes).
+point on the validation episodes; ``long_attention``: long_norm with the ego-attention network).
 Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
 2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
 
@@ -20,6 +20,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --preset long_horizon --seeds 2 --candidates situations  # gamma 0.99
     python -m benchmarks.scenario_selection --preset long_norm --seeds 2 --candidates situations  # normalized rewards
     python -m benchmarks.scenario_selection --preset long_norm_best --seeds 2 --candidates situations  # best point
+    python -m benchmarks.scenario_selection --preset long_attention --seeds 2 --candidates situations  # attention
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -81,6 +82,11 @@ BUDGETS = {
     # (rl-zoo's best_model), evaluated on the selection episodes, which the curve never uses.
     "long_norm_best": Budget("situations_norm", 500_000, 100, 100,
                              curve_timesteps=tuple(range(50_000, 500_001, 50_000)), keep_best=True,
+                             test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    # Whether the network is what holds them back (issue 21, item 4): long_norm with ego-attention over the key
+    # vehicles instead of the MLP (zoo_configs/situations_attention/ differs from situations_norm/ only there).
+    "long_attention": Budget("situations_attention", 500_000, 100, 20,
+                             curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
                              test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
