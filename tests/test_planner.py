@@ -1,4 +1,4 @@
-"""LaneChangeEnv.fork and the rollout planner (envs/lane_change/planner.py): the simulator as a reference recommender."""
+"""LaneChangeEnv.fork and the rollout planner (envs/lane_change/planner.py): the simulator as a reference."""
 
 from __future__ import annotations
 
@@ -35,10 +35,9 @@ def test_forks_leave_the_env_as_it_was_and_forks_with_one_seed_agree():
     trace = []
     for step, action in enumerate(actions):
         if step % 5 == 0:  # forks taken and played on the way change nothing of the episode
-            first, second = env.fork(step), env.fork(step)
-            assert len(play(first, actions[step:])) > 0
-            second_trace, third_trace = play(second, actions[step:]), play(env.fork(step), actions[step:])
-            assert all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(second_trace, third_trace))
+            first, second = play(env.fork(step), actions[step:]), play(env.fork(step), actions[step:])
+            assert len(first) == len(second) > 0
+            assert all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(first, second, strict=True))
         observation, reward, terminated, truncated, _ = env.step(action)
         trace.append((observation.copy(), reward))
         if terminated or truncated:
