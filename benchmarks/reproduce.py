@@ -184,6 +184,20 @@ def compare_folders(specs: list[RunSpec], cache_dir: str, other_dir: str) -> lis
     return outcomes
 
 
+def seconds_in_both(specs: list[RunSpec], cache_dir: str, other_dir: str) -> dict[str, tuple[float, float]]:
+    """For each folder, the wall and CPU seconds its runs took, summed over the runs cached in both.
+
+    A run's seconds are its own (training and evaluation, as the runner records them), so the sums compare two
+    codes' cost run by run also when a preset was made over several sessions (its cache resumed).
+    """
+    pairs = [(load_cached(spec, cache_dir), load_cached(spec, other_dir)) for spec in specs]
+    pairs = [pair for pair in pairs if pair[0] is not None and pair[1] is not None]
+    return {
+        directory: (sum(pair[index]["seconds"] for pair in pairs), sum(pair[index]["cpu_seconds"] for pair in pairs))
+        for index, directory in enumerate((cache_dir, other_dir))
+    }
+
+
 def main_compare(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """``--compare-dir``: compare every run of the preset in both folders; exit 1 on a mismatch."""
     try:
@@ -192,6 +206,7 @@ def main_compare(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
         else:
             specs = preset_runs(args.benchmark, args.preset)
         outcomes = compare_folders(specs, args.cache_dir, args.compare_dir)
+        seconds = seconds_in_both(specs, args.cache_dir, args.compare_dir)
     except (ValueError, UnusableCacheFile) as error:
         parser.error(str(error))
     for name, outcome in outcomes:
@@ -200,6 +215,8 @@ def main_compare(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
     mismatches = [outcome for outcome in compared if outcome != "match"]
     print(f"{len(compared) - len(mismatches)} of {len(compared)} runs in both folders match "
           f"({len(outcomes) - len(compared)} of the preset's {len(outcomes)} not in both)")  # fmt: skip
+    for directory, (wall, cpu) in seconds.items():
+        print(f"{directory}: the runs in both took {wall:.0f} s of wall clock and {cpu:.0f} s of CPU")
     if mismatches or not compared:
         sys.exit(1)
 

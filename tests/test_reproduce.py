@@ -101,6 +101,9 @@ def test_two_run_caches_are_compared_run_by_run(tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"{RUN}: match" in out and "1 of 1 runs in both folders match" in out
     assert "in neither" in out  # the preset's other runs, cached nowhere
+    for directory in (before, after):  # the one run's own seconds (the same result in both)
+        assert f"{directory}: the runs in both took {result['seconds']:.0f} s of wall clock and " \
+               f"{result['cpu_seconds']:.0f} s of CPU" in out
 
     path = cache_path(spec, str(after))
     with open(path) as file:
