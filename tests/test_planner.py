@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sb3_adherence  # noqa: F401  (registers the envs)
-from sb3_adherence.envs.lane_change.logic import KEEP, RIGHT
+from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT
 from sb3_adherence.envs.lane_change.planner import RolloutPlanner
 from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
 from sb3_adherence.evaluation import run_episodes
@@ -63,6 +63,8 @@ def test_fork_needs_an_episode_and_a_valid_seed():
         env.fork(-1)
     with pytest.raises(ValueError, match="n_rollouts"):
         RolloutPlanner(RULES["constant_keep"], env, 0)
+    with pytest.raises(ValueError, match="min_standard_errors"):
+        RolloutPlanner(RULES["constant_keep"], env, 1, min_standard_errors=2.0)
 
 
 def test_a_driver_who_never_complies_leaves_the_planner_the_rules_advice():
@@ -95,3 +97,17 @@ def test_the_planner_improves_on_a_rule_that_misses_the_turn():
     assert info["reward_components"]["route"] == 0.0
     keep = run_episodes(rule_policy(RULES["constant_keep"], env), env, [21])
     assert keep[0]["route"] < 0
+
+
+def test_a_planner_that_must_be_sure_leaves_the_rule_only_for_a_clear_gain(monkeypatch):
+    env = gym.make(SITUATIONS, theta=0.5).unwrapped
+    env.reset(seed=21)
+    rule = RULES["constant_keep"]
+    # Rollout returns by recommendation (left, keep, right) and seed: left gains 10 on average with a spread of 23,
+    # right gains 1.05 with a spread of 0.1.
+    returns = np.array([[30.0, -10.0, 30.0, -10.0], [0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.2]])
+    monkeypatch.setattr(RolloutPlanner, "rollout_returns", lambda self: returns)
+    assert RolloutPlanner(rule, env, 4)(None) == LEFT  # the largest mean gain
+    assert RolloutPlanner(rule, env, 4, min_standard_errors=2.0)(None) == RIGHT  # the sure one
+    returns[2] = 0.0
+    assert RolloutPlanner(rule, env, 4, min_standard_errors=2.0)(None) == KEEP  # nothing sure: the rule's

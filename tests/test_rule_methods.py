@@ -120,9 +120,10 @@ def test_a_planner_run_is_the_rollout_planner_on_its_rule_with_its_own_cache_key
 
     budget = selection.BUDGETS["tiny"]
     specs = {spec.method: spec for spec in selection.all_specs("tiny", budget, selection.SEEDS)}
-    (name,) = PLANNER_METHODS
-    planner, rule = specs[name], specs[METHODS[name].recommender]
-    assert inputs_fingerprint(planner) != inputs_fingerprint(rule)
+    fingerprints = {inputs_fingerprint(specs[name]) for name in PLANNER_METHODS}
+    assert len(fingerprints) == len(PLANNER_METHODS)
+    assert not fingerprints & {inputs_fingerprint(specs[METHODS[name].recommender]) for name in PLANNER_METHODS}
+    planner, rule = specs[PLANNER_METHODS[0]], specs[METHODS[PLANNER_METHODS[0]].recommender]
     # One rollout per recommendation keeps the test short; the run is the planner on the budget's test seeds.
     cheap = dataclasses.replace(planner, definition=dataclasses.replace(planner.definition, rollouts=1))
     result = cheap.execute()

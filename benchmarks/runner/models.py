@@ -359,8 +359,9 @@ def untrained_episodes(spec: RunSpec) -> Callable[[Any], list[dict[str, float]]]
 
     def rule_episodes(seeds: Any) -> list[dict[str, float]]:
         env = make_env(spec.theta, env_kwargs, env_id)
-        rollouts = spec.definition.rollouts
-        policy = RolloutPlanner(RULES[name], env, rollouts, spec.seed) if rollouts else rule_policy(RULES[name], env)
+        rollouts, definition = spec.definition.rollouts, spec.definition
+        policy = (RolloutPlanner(RULES[name], env, rollouts, spec.seed, definition.rollout_standard_errors)
+                  if rollouts else rule_policy(RULES[name], env))  # fmt: skip
         return run_episodes(policy, env, seeds)
 
     return rule_episodes

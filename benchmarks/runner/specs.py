@@ -82,6 +82,8 @@ class Method:
     :param rollouts: with ``recommender``, not the rule itself but the simulator's rollout planner on it
         (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`), this many rollouts per recommendation:
         a reference for what advice can gain, never a rule that needs no learning; in the cache key only where set
+    :param rollout_standard_errors: with ``rollouts``, the planner leaves the rule only for a gain of more than this
+        many standard errors (its ``min_standard_errors``); in the cache key only where set
     """
 
     label: str
@@ -92,6 +94,7 @@ class Method:
     overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
     recommender: str | None = field(default=None, repr=False)
     rollouts: int = field(default=0, repr=False)
+    rollout_standard_errors: float = field(default=0.0, repr=False)
 
 
 #: The recommenders that need no learning (the keys of
@@ -117,7 +120,7 @@ SITUATION_RULE_METHODS = (
 
 #: The rollout planners (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`) on a rule: they use the
 #: true simulator, so they are a reference for the scenario's headroom over that rule, not one of the rules.
-PLANNER_METHODS = ("rollout_destination_outer_lane",)
+PLANNER_METHODS = ("rollout_destination_outer_lane", "careful_rollout_destination_outer_lane")
 
 
 METHODS: dict[str, Method] = {
@@ -145,6 +148,10 @@ METHODS: dict[str, Method] = {
     "rollout_destination_outer_lane": Method(
         "Planner: destination_outer_lane improved by 8 rollouts (true simulator)", None,
         recommender="destination_outer_lane", rollouts=8,
+    ),
+    "careful_rollout_destination_outer_lane": Method(
+        "Planner: destination_outer_lane left only for a gain of 2 standard errors in 12 rollouts (true simulator)",
+        None, recommender="destination_outer_lane", rollouts=12, rollout_standard_errors=2.0,
     ),
 }
 

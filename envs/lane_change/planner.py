@@ -28,18 +28,28 @@ class RolloutPlanner:
 
     At each call, fork ``k`` of every recommendation is seeded alike (common random numbers), so that the
     recommendations' estimates differ by what they do, not by the traffic each happened to draw. Ties go to the
-    base rule's own recommendation.
+    base rule's own recommendation. The estimates are noisy (a rollout's return after two recommendations part
+    ways has a spread of tens), and the largest of three noisy means overstates its own value: with
+    ``min_standard_errors`` the planner leaves the rule only for a recommendation whose mean gain over the rule's,
+    rollout by rollout, exceeds that many standard errors of the gain.
 
     :param base: the rule followed after the first step of every rollout
     :param env: the env the planner recommends in (a ``LaneChangeEnv`` or a wrapper of one)
     :param n_rollouts: rollouts per recommendation and decision
     :param seed: seed of the rollouts' seeds (the planner's runs are reproducible from the episodes' seeds and this)
+    :param min_standard_errors: how sure a gain over the rule must be to leave it (0: any gain)
     """
 
-    def __init__(self, base: Recommender, env: gym.Env, n_rollouts: int, seed: int = 0) -> None:
+    def __init__(
+        self, base: Recommender, env: gym.Env, n_rollouts: int, seed: int = 0, min_standard_errors: float = 0.0
+    ) -> None:
         if not isinstance(n_rollouts, int) or n_rollouts < 1:
             raise ValueError(f"RolloutPlanner needs n_rollouts >= 1 (an int), got {n_rollouts!r}.")
+        if min_standard_errors < 0 or (min_standard_errors > 0 and n_rollouts < 2):
+            raise ValueError(f"RolloutPlanner needs min_standard_errors >= 0, and n_rollouts >= 2 to use it; got "
+                             f"{min_standard_errors!r} with n_rollouts {n_rollouts}.")  # fmt: skip
         self.base, self.env, self.n_rollouts = base, env.unwrapped, n_rollouts
+        self.min_standard_errors = min_standard_errors
         self.rng = np.random.default_rng(seed)
 
     def rule_action(self, env: Any) -> int:
@@ -56,17 +66,25 @@ class RolloutPlanner:
                 return total
             action = self.rule_action(env)
 
-    def action_values(self) -> np.ndarray:
-        """The mean rollout return of each recommendation from the env's current state."""
+    def rollout_returns(self) -> np.ndarray:
+        """Shape (n_actions, n_rollouts): the return of each rollout of each recommendation (column k: one seed)."""
         seeds = self.rng.integers(2**63, size=self.n_rollouts).tolist()
         return np.array([
-            np.mean([self.rollout_return(self.env.fork(seed), action) for seed in seeds])
-            for action in range(N_ACTIONS)
+            [self.rollout_return(self.env.fork(seed), action) for seed in seeds] for action in range(N_ACTIONS)
         ])  # fmt: skip
+
+    def action_values(self) -> np.ndarray:
+        """The mean rollout return of each recommendation from the env's current state."""
+        return self.rollout_returns().mean(axis=1)
 
     def __call__(self, observation: Any) -> int:
         """The recommendation at the env's current state (the planner reads the state, not ``observation``)."""
-        values = self.action_values()
+        returns = self.rollout_returns()
         own = self.rule_action(self.env)
-        best = int(np.argmax(values))
-        return own if values[own] >= values[best] else best
+        gains = returns - returns[own]  # paired by seed: the rule's own row is 0
+        means = gains.mean(axis=1)
+        if self.min_standard_errors > 0:
+            errors = gains.std(axis=1, ddof=1) / np.sqrt(self.n_rollouts)
+            means = np.where(means > self.min_standard_errors * errors, means, 0.0)
+        best = int(np.argmax(means))
+        return best if means[best] > 0 else own
