@@ -7,7 +7,8 @@ AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` 
 ``long``: ``zoo_configs/situations_fast/``, 500k steps; ``long_horizon``: ``zoo_configs/situations_long/``, the same
 with gamma 0.99, a buffer of the whole run and a shorter exploration; ``long_norm``: ``zoo_configs/situations_norm/``,
 the fast set with the training rewards normalized; ``long_norm_best``: the same, the model kept from its best curve
-point on the validation episodes; ``long_attention``: long_norm with the ego-attention network).
+point on the validation episodes; ``long_attention``: long_norm with the ego-attention network; ``long_data``:
+long_norm_best's gradient steps on four times the transitions).
 Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
 2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
 
@@ -21,6 +22,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --preset long_norm --seeds 2 --candidates situations  # normalized rewards
     python -m benchmarks.scenario_selection --preset long_norm_best --seeds 2 --candidates situations  # best point
     python -m benchmarks.scenario_selection --preset long_attention --seeds 2 --candidates situations  # attention
+    python -m benchmarks.scenario_selection --preset long_data --seeds 2 --candidates situations  # 2M transitions
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -88,6 +90,14 @@ BUDGETS = {
     "long_attention": Budget("situations_attention", 500_000, 100, 20,
                              curve_timesteps=(100_000, 200_000, 300_000, 400_000, 500_000),
                              test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    # Whether fresh data is what holds them back (a return has a spread of tens; the buffer of 50k is about 1,200
+    # episodes): long_norm_best's 500k gradient steps on 2M transitions (2 gradient steps per vector step of 8, a
+    # buffer of the last 200k: the same age in gradient steps), the best of ten curve points. The env is about four
+    # times cheaper per transition than a gradient step, so a run costs about 1.7 times long_norm_best's.
+    "long_data": Budget("situations_norm", 2_000_000, 100, 100,
+                        curve_timesteps=tuple(range(200_000, 2_000_001, 200_000)), keep_best=True,
+                        overrides=(("gradient_steps", 2), ("buffer_size", 200_000)),
+                        test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip
@@ -312,7 +322,9 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
     text = "\n\n".join([
         "# Scenario selection: LaneChangeSituations-v0 on validation episodes",
         f"Theta {PAPER_THETA}; learners trained {BUDGETS[preset].n_timesteps} steps with "
-        f"zoo_configs/{BUDGETS[preset].zoo_set}/; "
+        f"zoo_configs/{BUDGETS[preset].zoo_set}/"
+        + "".join(f", {key} {value}" for key, value in BUDGETS[preset].overrides) + "; "
+        + ("the model of the best learning-curve point; " if BUDGETS[preset].keep_best else "") +
         f"final evaluation on validation seeds {SELECTION_SEED_START}+ (no test episode of the scenario is run).",
         f"Rule of choice (fixed before the runs): {CHOICE_RULE}",
         "## What was tried\n\n" + HISTORY,

@@ -154,3 +154,15 @@ def test_keep_best_ends_with_the_weights_of_the_best_curve_point() -> None:
     (kept,) = [index for index, point in enumerate(curve) if point.get("kept")]
     assert kept == int(np.argmax(means)) and kept < len(curve) - 1  # the fixture's best point is not the last
     assert greedy_episodes(model, env, budget.validation_seeds) == curve[kept]["episodes"]
+
+
+def test_the_long_data_preset_takes_long_norm_best_s_gradient_steps_on_four_times_the_transitions() -> None:
+    budget, reference = selection.BUDGETS["long_data"], selection.BUDGETS["long_norm_best"]
+    (spec, *_) = (spec for spec in selection.all_specs("long_data", budget, (700,), ["situations"])
+                  if spec.definition.algo)  # fmt: skip
+    model, _, n_timesteps = build_model(spec)
+    assert n_timesteps == 4 * reference.n_timesteps and budget.keep_best and budget.zoo_set == reference.zoo_set
+    # Two gradient steps per vector step of 8 transitions (a quarter per transition, long_norm_best's one).
+    assert model.n_envs == 8 and model.train_freq.frequency == 1 and model.gradient_steps == 2
+    assert model.replay_buffer.buffer_size * model.n_envs == 200_000  # SB3 splits the buffer over the envs
+    assert len(budget.curve(n_timesteps)) == len(reference.curve(reference.n_timesteps)) == 10
