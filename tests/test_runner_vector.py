@@ -104,6 +104,9 @@ def test_normalize_trains_on_rewards_scaled_by_the_return_and_is_scored_on_raw_r
     model, _, _ = build_model(spec)
     venv = model.get_env()
     assert isinstance(venv, VecNormalize) and venv.norm_reward and not venv.norm_obs and venv.gamma == model.gamma
+    # A budget's gamma (the file's is 0.95) discounts the normalizing return too, as rl-zoo's hyperparameters do.
+    overridden = replace(spec, budget=replace(spec.budget, overrides=(*spec.budget.overrides, ("gamma", 0.99))))
+    assert build_model(overridden)[0].get_env().gamma == 0.99
     model.learn(200)
     np.random.seed(0)
     normalized = model.replay_buffer.sample(64, env=model._vec_normalize_env).rewards.numpy()

@@ -208,7 +208,8 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
     env = make_training_env(spec.theta, env_kwargs, spec.budget.env_id, n_envs, spec.seed)
     normalize = read_zoo_normalize(zoo_file(spec.zoo_set, method.algo), spec.budget.env_id)
     if normalize is not None:
-        env = normalized_training_env(env, normalize)
+        # The return whose scale divides the rewards is discounted as the learner's (rl-zoo's rule), overrides too.
+        env = normalized_training_env(env, {**normalize, "gamma": kwargs.get("gamma", normalize.get("gamma", 0.99))})
     model = algorithm("MlpPolicy", env, seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
 
