@@ -6,18 +6,19 @@ built from the same pieces, :mod:`benchmarks.runner.maps`) on training seeds and
 result used, with 300 test episodes per final model (the adherence map's 100 did not carry over to another episode
 set):
 
-- ``situations``: ``LaneChangeSituations-v0`` (situations where the best advice changes), zoo set ``situations``,
-  its own scripted rules (:data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`) next to the constant and the
-  scenario check's ones;
-- ``paper_scenario``: the same design on ``LaneChange-v0`` (zoo set ``tuned``): the same table for the existing
-  scenario, as found;
+- ``situations``: ``LaneChangeSituations-v0`` (situations where the best advice changes) with the learner setting
+  chosen on validation episodes (:data:`benchmarks.scenario_selection.CHOSEN_PRESET`: its zoo set, steps and curve
+  points), its own scripted rules (:data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`) next to the constant and
+  the scenario check's ones;
+- ``paper_scenario``: the same design on ``LaneChange-v0`` (zoo set ``tuned``, 40k steps): the same table for the
+  existing scenario, as found;
 - ``tiny``: every kind of run, a few hundred steps each, for the test suite.
 
 At theta in {0.1, 0.2, 0.3, 0.5, 1.0}: 10 training seeds of AdherenceDQN (theta estimated online) and Regular DQN,
-40k steps with learning-curve points on validation episodes; the driver alone (one run); every rule, one run at each
-theta on the same episodes. The report says, per scenario: AdherenceDQN at theta 0.5 minus each rule (IQM and mean
-difference, 95% CI across training seeds); every method's IQM return per theta; AdherenceDQN - Regular DQN and
-P(AdherenceDQN > Regular DQN) per theta and budget.
+the scenario's budget with learning-curve points on validation episodes; the driver alone (one run); every rule,
+one run at each theta on the same episodes. The report says, per scenario: AdherenceDQN at theta 0.5 minus each
+rule (IQM and mean difference, 95% CI across training seeds); every method's IQM return per theta; AdherenceDQN -
+Regular DQN and P(AdherenceDQN > Regular DQN) per theta and budget.
 
     python -m benchmarks.scenario_map --scenarios situations --thetas 0.5 --seeds 5   # the must-show first
     python -m benchmarks.scenario_map --output                                       # both scenarios, committed
@@ -41,6 +42,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from benchmarks import scenario_selection as selection
 from benchmarks.runner import stats
 from benchmarks.runner.cache import inputs_fingerprint
 from benchmarks.runner.cli import add_run_arguments, count, run_and_report
@@ -74,19 +76,13 @@ from benchmarks.runner.specs import (
 )
 from benchmarks.runner.tables import tidy_table
 
-SITUATIONS_ENV_ID = "LaneChangeSituations-v0"
 THETAS = (0.1, 0.2, 0.3, 0.5, 1.0)
 
 
-def _budget(zoo_set: str, test_seed_start: int, validation_seed_start: int, env_id: str = MAP_BUDGET.env_id) -> Budget:
-    """The map's budget (40k steps, its curve points, 20 validation episodes each) with 300 test episodes."""
+def _budget(base: Budget, test_seed_start: int, validation_seed_start: int) -> Budget:
+    """``base`` (its steps, zoo set and curve points) with 300 test episodes and the scenario's own episode seeds."""
     return dataclasses.replace(
-        MAP_BUDGET,
-        zoo_set=zoo_set,
-        n_test_episodes=300,
-        test_seed_start=test_seed_start,
-        validation_seed_start=validation_seed_start,
-        env_id=env_id,
+        base, n_test_episodes=300, test_seed_start=test_seed_start, validation_seed_start=validation_seed_start
     )
 
 
@@ -94,7 +90,7 @@ def _budget(zoo_set: str, test_seed_start: int, validation_seed_start: int, env_
 #: 500-509; episode seeds 0+, 1_000_000+ to 9_000_000+ by the million).
 SCENARIOS: dict[str, MapPreset] = {
     "situations": MapPreset(
-        _budget("situations", 10_000_000, 12_000_000, SITUATIONS_ENV_ID),
+        _budget(selection.BUDGETS[selection.CHOSEN_PRESET], 10_000_000, 12_000_000),
         THETAS,
         10,
         (),
@@ -102,7 +98,7 @@ SCENARIOS: dict[str, MapPreset] = {
         first_seed=600,
         rules=(*RULE_METHODS, *SITUATION_RULE_METHODS),
     ),
-    "paper_scenario": MapPreset(_budget("tuned", 11_000_000, 13_000_000), THETAS, 10, (), (), first_seed=700),
+    "paper_scenario": MapPreset(_budget(MAP_BUDGET, 11_000_000, 13_000_000), THETAS, 10, (), (), first_seed=700),
     # Every kind of run, a few hundred steps each (gradient steps from step 50), for the test suite.
     "tiny": MapPreset(TINY_BUDGET, (PAPER_THETA,), 2, (), ()),
 }

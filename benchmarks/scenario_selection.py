@@ -108,6 +108,10 @@ BUDGETS = {
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip
+#: The learner setting of the scenario map's situations (``benchmarks.scenario_map``): the preset whose learners came
+#: closest to the best rule on the selection episodes so far. Provisional, as the scenario's defaults are, until a
+#: preset shows AdherenceDQN above every rule; the map is run once one does.
+CHOSEN_PRESET = "long_norm_best"
 
 # A missed turn costs a detour: 90 is about one minute standing at the speed weight (0.1 x 15.3 m/s x 60 s), 45 half.
 _COMMON = {"situation_observation": True, "max_vehicles": 25, "blocked_zone": (80.0, 200.0),

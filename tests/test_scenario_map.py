@@ -10,6 +10,7 @@ import pytest
 from timeouts import BENCHMARK_TIMEOUT_S
 
 from benchmarks import adherence_map, algorithm_variants, dynamic_compliance, paper_table, scenario_map
+from benchmarks import scenario_selection as selection
 from benchmarks.runner.maps import MapPreset
 from benchmarks.runner.specs import RULE_METHODS, SITUATION_RULE_METHODS
 from benchmarks.structural_edge import presets as structural_edge
@@ -53,7 +54,9 @@ def test_each_scenario_uses_training_seeds_and_episodes_no_earlier_result_used(s
 
 def test_the_situations_scenario_runs_its_env_with_every_rule_and_the_two_scenarios_stay_apart():
     situations, paper = scenario_map.SCENARIOS["situations"], scenario_map.SCENARIOS["paper_scenario"]
-    assert (situations.budget.env_id, situations.budget.zoo_set) == ("LaneChangeSituations-v0", "situations")
+    chosen = selection.BUDGETS[selection.CHOSEN_PRESET]  # the learner setting chosen on validation episodes
+    assert (situations.budget.env_id, situations.budget.zoo_set) == ("LaneChangeSituations-v0", chosen.zoo_set)
+    assert situations.budget.n_timesteps == chosen.n_timesteps and situations.budget.keep_best == chosen.keep_best
     assert (paper.budget.env_id, paper.budget.zoo_set) == ("LaneChange-v0", "tuned")
     assert situations.rules == (*RULE_METHODS, *SITUATION_RULE_METHODS) and paper.rules == RULE_METHODS
     for preset in (situations, paper):
