@@ -120,11 +120,17 @@ _COMMON = {"situation_observation": True, "max_vehicles": 25, "blocked_zone": (8
 #: The candidates: every situation key set, so each run's env is its own whatever the registered defaults. A first
 #: set with a 10-reward detour was dropped before any learner ran: "always left" beat every destination-aware rule
 #: there (the detour cost less than the right-turn queue), so the destination did not matter.
+#: The first three ran with LaneChange-v0's crash penalty (10); "situations_crash" is "situations" with a crash
+#: costing more than any trip (275), after the rollout planner was found crashing on purpose in the right turns.
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "situations": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.3},
-    "situations_short_detour": {**_COMMON, "missed_route_penalty": 45.0, "entrance_flood_probability": 0.3},
-    "destination_block": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.0},
-}
+    "situations": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.3, "crash_penalty": 10.0},
+    "situations_short_detour": {**_COMMON, "missed_route_penalty": 45.0, "entrance_flood_probability": 0.3,
+                                "crash_penalty": 10.0},
+    "destination_block": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.0,
+                          "crash_penalty": 10.0},
+    "situations_crash": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.3,
+                         "crash_penalty": 275.0},
+}  # fmt: skip
 #: What was tried before these candidates, and how they were found (all on validation episodes).
 HISTORY = (
     "Before these candidates: a first set with a 10-reward detour (the same three settings otherwise) ran its rules "
@@ -134,7 +140,10 @@ HISTORY = (
     "on 40 other validation episodes (seeds 2,500,000+) with detours of 45 and 90 (fastest_destination_lane -65.2 "
     "and -75.4, constant_left -61.1 and -81.3), which gave the candidates' detours. A stopped vehicle stood in the "
     "way for good at first (a vehicle behind it could not move over at speed 0), found on those episodes and fixed "
-    "in the traffic model before any candidate ran."
+    "in the traffic model before any candidate ran. The candidate situations_crash came after the learners and the "
+    "rollout planner had run in the first three: read episode by episode, the planner crashed on purpose (at "
+    "LaneChange-v0's crash penalty of 10 a crash, which ends the episode, cost less than the average drive and than "
+    "a missed turn), so the situations' crash penalty became 275, more than any trip costs."
 )
 CHOICE_RULE = (
     "Keep the candidate with the largest lower bound of the 95% CI (across training seeds) of AdherenceDQN's return "

@@ -119,7 +119,8 @@ def test_a_planner_run_is_the_rollout_planner_on_its_rule_with_its_own_cache_key
     from sb3_adherence.envs.lane_change.planner import RolloutPlanner
 
     budget = selection.BUDGETS["tiny"]
-    specs = {spec.method: spec for spec in selection.all_specs("tiny", budget, selection.SEEDS)}
+    # The candidate whose two tiny test episodes the one-rollout planner plays differently from the rule.
+    specs = {spec.method: spec for spec in selection.all_specs("tiny", budget, selection.SEEDS, ["destination_block"])}
     fingerprints = {inputs_fingerprint(specs[name]) for name in PLANNER_METHODS}
     assert len(fingerprints) == len(PLANNER_METHODS)
     assert not fingerprints & {inputs_fingerprint(specs[METHODS[name].recommender]) for name in PLANNER_METHODS}

@@ -100,6 +100,15 @@ def test_the_stopped_vehicle_holds_its_lane_and_the_route_penalty_is_paid_at_the
     assert info["reached_stop_line"] and not info["missed_route"] and info["episode_reward_components"]["route"] == 0.0
 
 
+def test_a_crash_in_the_situations_costs_more_than_any_trip():
+    # Else ending the episode by a crash can be the cheapest way out of the right-turn queue (the rollout planner
+    # found it at LaneChange-v0's penalty of 10): the worst trip stands still to the time limit and misses its route.
+    config = scenario_config("situations")
+    standstill = config.speed_weight * config.speed_limit * config.time_limit_s / config.decision_period
+    assert config.crash_penalty > standstill + config.missed_route_penalty
+    assert scenario_config("paper").crash_penalty == 10.0  # LaneChange-v0's is the paper scenario's, unchanged
+
+
 def test_vector_env_replays_single_envs_of_the_situations():
     venv = gym.make_vec("LaneChangeSituations-v0", num_envs=3, vectorization_mode="vector_entry_point", config=SHORT)
     assert isinstance(venv, LaneChangeVectorEnv) and venv.single_observation_space.shape == (len(FIELDS),)

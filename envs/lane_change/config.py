@@ -356,6 +356,10 @@ SITUATIONS_DEFAULTS: dict[str, Any] = {
     "entrance_flood_right_turn_probability": 0.1,
     "situation_observation": True,
     "max_vehicles": 25,
+    # More than any trip costs: the time limit at a standstill (0.1 x 15.3 m/s x 120 s = 183) plus the detour (90),
+    # so that no crash is cheaper than driving on. At LaneChange-v0's 10 a crash cost less than the average drive
+    # here (-19 against -66 with the best rule) and the simulator's rollout planner crashed on purpose.
+    "crash_penalty": 275.0,
 }
 #: The base configs of the registered scenarios (constructor argument ``scenario``).
 SCENARIOS = ("paper", "situations")
