@@ -296,20 +296,25 @@ def headroom_text(results: list[dict[str, Any]], candidate: str, best_rule: str)
     """
     from scipy import stats as scipy_stats
 
-    returns = {
-        result["spec"]["method"]: np.array([episode["return"] for episode in result["test"]])
-        for result in results
-        if candidate_of(result) == candidate and result["spec"]["method"] in (best_rule, *PLANNER_METHODS)
-    }
+    own = [result for result in results
+           if candidate_of(result) == candidate and result["spec"]["method"] in (best_rule, *PLANNER_METHODS)]
+    returns = {result["spec"]["method"]: np.array([episode["return"] for episode in result["test"]]) for result in own}
+    crashed = {result["spec"]["method"]: np.array([bool(episode.get("crashed")) for episode in result["test"]])
+               for result in own}  # fmt: skip
     lines = []
     for planner in PLANNER_METHODS:
         if planner in returns and best_rule in returns:
             difference = returns[planner] - returns[best_rule]
             low, high = scipy_stats.t.interval(0.95, len(difference) - 1, difference.mean(),
                                                scipy_stats.sem(difference))  # fmt: skip
+            # A crash ends the episode: where it is cheaper than driving on, part of a gain can be crashes.
+            only_planner = crashed[planner] & ~crashed[best_rule]
             lines.append(f"- {METHODS[planner].label} minus {best_rule}: **{difference.mean():+.2f}** "
                          f"[{low:+.2f}, {high:+.2f}] (mean over {len(difference)} selection episodes, 95% paired t "
-                         f"interval; equal in {np.mean(difference == 0):.0%} of them)")  # fmt: skip
+                         f"interval; equal in {np.mean(difference == 0):.0%} of them); crashed in "
+                         f"{crashed[planner].sum()} (the rule in {crashed[best_rule].sum()}), and the "
+                         f"{only_planner.sum()} where only the planner crashed make "
+                         f"{difference[only_planner].sum() / len(difference):+.2f} of the mean")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -256,12 +256,16 @@ def test_the_selection_reports_the_planners_gain_over_the_best_rule_episode_by_e
     rule = -np.arange(10.0)
     gain = np.array([0.0, 0, 0, 0, 1, 2, 3, 0, 5, -1])
 
-    def result(method, returns):
-        return {"spec": {"method": method, "env_config": config}, "test": [{"return": value} for value in returns]}
+    def result(method, returns, crashes=()):
+        episodes = [{"return": value, "crashed": float(index in crashes)} for index, value in enumerate(returns)]
+        return {"spec": {"method": method, "env_config": config}, "test": episodes}
 
     assert selection.headroom_text([result("constant_left", rule)], "situations", "constant_left") == ""
-    text = selection.headroom_text([result("constant_left", rule), result(PLANNER_METHODS[0], rule + gain)],
+    text = selection.headroom_text([result("constant_left", rule, crashes=(8, 9)),
+                                    result(PLANNER_METHODS[0], rule + gain, crashes=(5, 8))],
                                    "situations", "constant_left")  # fmt: skip
     low, high = scipy_stats.t.interval(0.95, 9, gain.mean(), scipy_stats.sem(gain))
     assert f"**{gain.mean():+.2f}** [{low:+.2f}, {high:+.2f}]" in text
     assert "over 10 selection episodes" in text and "equal in 50% of them" in text
+    # Episode 5 (gain 2) is the one crash of the planner's that the rule did not make: 0.2 of the mean gain.
+    assert "crashed in 2 (the rule in 2), and the 1 where only the planner crashed make +0.20 of the mean" in text
