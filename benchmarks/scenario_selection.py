@@ -263,12 +263,12 @@ def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: st
     """Markdown: the selection return by destination and start lane, of the best rule and each learner.
 
     Descriptive: the mean over the episodes of a situation, pooled over a learner's runs (not a comparison across
-    training seeds); with each destination's share of missed turns (a negative route term).
+    training seeds); with each destination's share of missed turns (a negative route term) and of crashes.
     """
     methods = (best_rule, *LEARNED_METHODS, *PLANNER_METHODS)
     episodes = pd.DataFrame([
         {"method": result["spec"]["method"], "episode": index, "return": episode["return"],
-         "missed turn": episode.get("route", 0.0) < 0}
+         "missed turn": episode.get("route", 0.0) < 0, "crashed": bool(episode.get("crashed"))}
         for result in results
         if candidate_of(result) == candidate and result["spec"]["method"] in methods
         for index, episode in enumerate(result["test"])
@@ -281,10 +281,14 @@ def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: st
     by_lane = episodes.pivot_table("return", ["destination", "start lane"], "method", aggfunc="mean")[present]
     counts = episodes[episodes["method"] == best_rule].groupby(["destination", "start lane"]).size()
     by_lane = by_lane.map("{:.2f}".format).rename(columns=labels).assign(episodes=counts).reset_index()
-    missed = episodes.pivot_table("missed turn", "destination", "method", aggfunc="mean")[present]
-    missed = (100 * missed).map("{:.1f}".format).rename(columns=labels).reset_index()
+    shares = {
+        event: (100 * episodes.pivot_table(event, "destination", "method", aggfunc="mean")[present])
+        .map("{:.1f}".format).rename(columns=labels).reset_index()
+        for event in ("missed turn", "crashed")
+    }
     return (f"### {candidate}\n\nMean selection return:\n\n{stats.markdown_table(by_lane)}\n\n"
-            f"Missed turns (% of episodes):\n\n{stats.markdown_table(missed)}")
+            f"Missed turns (% of episodes):\n\n{stats.markdown_table(shares['missed turn'])}\n\n"
+            f"Crashes (% of episodes):\n\n{stats.markdown_table(shares['crashed'])}")
 
 
 def headroom_text(results: list[dict[str, Any]], candidate: str, best_rule: str) -> str:

@@ -207,13 +207,14 @@ def test_the_selection_breaks_returns_down_by_the_episodes_situation():
               for key, value in selection.CANDIDATES["situations"].items()}  # as JSON stores it  # fmt: skip
 
     def result(method, returns, routes):
-        episodes = [{"return": value, "route": route} for value, route in zip(returns, routes, strict=True)]
+        episodes = [{"return": value, "route": route, "crashed": float(index == 1 and route < 0)}
+                    for index, (value, route) in enumerate(zip(returns, routes, strict=True))]  # fmt: skip
         return {"spec": {"method": method, "env_config": config}, "test": episodes}
 
     returns = np.arange(6.0)
     results = [
         result("constant_left", -returns, [0.0] * 6),
-        result("adherence_dqn", -2 * returns, [-90.0, 0, 0, 0, 0, 0]),
+        result("adherence_dqn", -2 * returns, [-90.0, -90.0, 0, 0, 0, 0]),  # missed turns; the second crashed
         result("adherence_dqn", -4 * returns, [0.0] * 6),
     ]
     text = selection.situation_table(results, "situations", "constant_left")
@@ -224,10 +225,13 @@ def test_the_selection_breaks_returns_down_by_the_episodes_situation():
         assert float(cells[2]) == pytest.approx(group["rule"].mean())
         assert float(cells[3]) == pytest.approx(group["learner"].mean())
         assert int(cells[4]) == len(group)
-    first = situations.loc[0, "destination"]
-    missed = next(line for line in text.splitlines()[-3:] if line.startswith(f"| {first} |"))
-    share = 100 / (2 * int((situations["destination"] == first).sum()))
-    assert float(missed.strip("|").split("|")[2]) == pytest.approx(share, abs=0.05)
+    missed_text, crashed_text = text.split("Missed turns (% of episodes):")[1].split("Crashes (% of episodes):")
+    for table, episodes in ((missed_text, (0, 1)), (crashed_text, (1,))):
+        for destination in set(situations.loc[list(episodes), "destination"]):
+            line = next(line for line in table.splitlines() if line.startswith(f"| {destination} |"))
+            in_it = sum(situations.loc[episode, "destination"] == destination for episode in episodes)
+            share = 100 * in_it / (2 * int((situations["destination"] == destination).sum()))
+            assert float(line.strip("|").split("|")[2]) == pytest.approx(share, abs=0.05), (table, destination)
 
 
 def test_a_snapshots_situation_entries_are_the_vector_envs():
