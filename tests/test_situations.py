@@ -192,6 +192,8 @@ def test_scenario_selection_runs_only_validation_episodes_and_every_run_has_its_
             config = dict(spec.env_config)
             assert set(SITUATIONS_DEFAULTS) - {"max_vehicles", "situation_observation"} <= set(config)
             assert selection.candidate_of({"spec": {"env_config": config}}) == spec.candidate
+    # The registered defaults are the candidate they were last set from.
+    assert selection.CANDIDATES["situations_crash"] == SITUATIONS_DEFAULTS
 
 
 def test_the_selection_breaks_returns_down_by_the_episodes_situation():

@@ -345,7 +345,7 @@ _KEYS = LaneChangeConfig.names()
 
 #: The defaults of LaneChangeSituations-v0 (the same env, these keys changed): per episode, the ego's start lane,
 #: its destination, a stopped vehicle and a flooded on-ramp, all observed. Chosen on validation episodes by
-#: ``benchmarks/scenario_selection.py`` (its candidate "situations"; see benchmarks/results/scenario_selection.md).
+#: ``benchmarks/scenario_selection.py`` (its candidate "situations_crash"; provisional, see docs/situations.md).
 SITUATIONS_DEFAULTS: dict[str, Any] = {
     "ego_start_lanes": (0, 1, 2, 3),
     "ego_right_turn_probability": 0.5,
