@@ -383,7 +383,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="run only these (the report covers every cached run)")  # fmt: skip
     parser.add_argument("--methods", nargs="+", choices=["baseline", *ALL_RULES, *PLANNER_METHODS, *LEARNED_METHODS],
                         help="run only these methods (default: all; the report covers every cached run)")  # fmt: skip
-    parser.add_argument("--estimate", action="store_true", help="run nothing: report and estimate the missing time")
+    # "--estimate" is the name the committed reports' commands used before it was named as in the other benchmarks.
+    parser.add_argument("--estimate-only", "--estimate", dest="estimate_only", action="store_true",
+                        help="run nothing: report and estimate the missing time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     seeds = tuple(SEEDS[0] + i for i in range(args.seeds))
@@ -399,7 +401,7 @@ def main(argv: list[str] | None = None) -> None:
     def write(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], text: str) -> str:
         return report(output_dir, results, run_provenance, args.preset, text)
 
-    run_and_report(args, to_run, specs, timing, write, estimate_only=args.estimate)
+    run_and_report(args, to_run, specs, timing, write, estimate_only=args.estimate_only)
 
 
 if __name__ == "__main__":
