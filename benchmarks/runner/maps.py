@@ -244,7 +244,8 @@ def plot_profiles(path: str, runs: Any, thetas: tuple[float, ...], n_thresholds:
 def plot_learning_curves(path: str, runs: Any, thetas: tuple[float, ...]) -> None:
     """Per theta: IQM validation-return curves of every trained method, and theta_hat converging from its prior."""
     plt = pyplot()
-    figure, axes = plt.subplots(2, len(thetas), figsize=(4.2 * len(thetas), 7), squeeze=False, sharex=True)
+    # At least 7 inches wide: the title fits over a single theta
+    figure, axes = plt.subplots(2, len(thetas), figsize=(max(4.2 * len(thetas), 7.0), 7), squeeze=False, sharex=True)
     trained = [m for m in (METHOD_B, METHOD_A, *PAPER_HP_METHODS, PRIOR_METHOD) if m in set(runs["method"])]
     for column, theta in enumerate(thetas):
         returns_axis, theta_axis = axes[0][column], axes[1][column]
