@@ -8,7 +8,8 @@ AdherenceDQN (estimated theta) and Regular DQN with ``zoo_configs/situations/`` 
 with gamma 0.99, a buffer of the whole run and a shorter exploration; ``long_norm``: ``zoo_configs/situations_norm/``,
 the fast set with the training rewards normalized; ``long_norm_best``: the same, the model kept from its best curve
 point on the validation episodes; ``long_attention``: long_norm with the ego-attention network; ``long_data``:
-long_norm_best's gradient steps on four times the transitions; ``long_norm_horizon``: long_norm_best with gamma 0.99).
+long_norm_best's gradient steps on four times the transitions; ``long_norm_horizon``: long_norm_best with gamma 0.99;
+``long_data_horizon``: long_data with gamma 0.99).
 Every episode is a validation episode: the learning curves on seeds 2,000,000+, the final evaluation on seeds
 2,100,000+ (the runner calls them its "test" split; no test episode of the new scenario is run here).
 
@@ -24,6 +25,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --preset long_attention --seeds 2 --candidates situations  # attention
     python -m benchmarks.scenario_selection --preset long_data --seeds 2 --candidates situations  # 2M transitions
     python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 2 --candidates situations  # gamma 0.99
+    python -m benchmarks.scenario_selection --preset long_data_horizon --seeds 2 --candidates situations  # both
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -104,6 +106,12 @@ BUDGETS = {
     "long_norm_horizon": Budget("situations_norm", 500_000, 100, 100,
                                 curve_timesteps=tuple(range(50_000, 500_001, 50_000)), keep_best=True,
                                 overrides=(("gamma", 0.99),),
+                                test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
+    # Both at once (a straight-on driver in the rightmost lane needs three changes left some 40 decisions before the
+    # stop line, where gamma 0.95 leaves an eighth of the detour): long_data with gamma 0.99.
+    "long_data_horizon": Budget("situations_norm", 2_000_000, 100, 100,
+                                curve_timesteps=tuple(range(200_000, 2_000_001, 200_000)), keep_best=True,
+                                overrides=(("gradient_steps", 2), ("buffer_size", 200_000), ("gamma", 0.99)),
                                 test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),

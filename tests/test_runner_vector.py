@@ -169,3 +169,13 @@ def test_the_long_data_preset_takes_long_norm_best_s_gradient_steps_on_four_time
     assert model.n_envs == 8 and model.train_freq.frequency == 1 and model.gradient_steps == 2
     assert model.replay_buffer.buffer_size * model.n_envs == 200_000  # SB3 splits the buffer over the envs
     assert len(budget.curve(n_timesteps)) == len(reference.curve(reference.n_timesteps)) == 10
+
+
+def test_the_long_data_horizon_preset_is_long_data_with_gamma_0_99() -> None:
+    budget, reference = selection.BUDGETS["long_data_horizon"], selection.BUDGETS["long_data"]
+    assert replace(budget, overrides=reference.overrides) == reference
+    assert dict(budget.overrides) == {**dict(reference.overrides), "gamma": 0.99}
+    (spec, *_) = (spec for spec in selection.all_specs("long_data_horizon", budget, (700,), ["situations"])
+                  if spec.definition.algo)  # fmt: skip
+    model, _, _ = build_model(spec)
+    assert model.gamma == 0.99 and model.gradient_steps == 2
