@@ -116,10 +116,11 @@ BUDGETS = {
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip
-#: The learner setting of the scenario map's situations (``benchmarks.scenario_map``): the preset whose learners came
-#: closest to the best rule on the selection episodes so far. Provisional, as the scenario's defaults are, until a
-#: preset shows AdherenceDQN above every rule; the map is run once one does.
-CHOSEN_PRESET = "long_norm_best"
+#: The learner setting of the scenario map's situations (``benchmarks.scenario_map``), chosen by :data:`CHOICE_RULE`
+#: on the selection episodes: the first preset whose AdherenceDQN is above every rule with the lower bound of the CI
+#: across 5 training seeds above 0 (in situations_crash, the registered defaults;
+#: ``results/scenario_selection_long_norm_horizon.md``).
+CHOSEN_PRESET = "long_norm_horizon"
 
 # A missed turn costs a detour: 90 is about one minute standing at the speed weight (0.1 x 15.3 m/s x 60 s), 45 half.
 _COMMON = {"situation_observation": True, "max_vehicles": 25, "blocked_zone": (80.0, 200.0),
