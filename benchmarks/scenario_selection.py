@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -101,21 +101,21 @@ BUDGETS = {
                         curve_timesteps=tuple(range(200_000, 2_000_001, 200_000)), keep_best=True,
                         overrides=(("gradient_steps", 2), ("buffer_size", 200_000)),
                         test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
-    # Whether a longer horizon helps once the loss sees the detour (long_horizon's gamma 0.99 was with raw rewards,
-    # under Huber): long_norm_best with gamma 0.99 (the normalizing return discounted alike), nothing else changed.
-    "long_norm_horizon": Budget("situations_norm", 500_000, 100, 100,
-                                curve_timesteps=tuple(range(50_000, 500_001, 50_000)), keep_best=True,
-                                overrides=(("gamma", 0.99),),
-                                test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
-    # Both at once (a straight-on driver in the rightmost lane needs three changes left some 40 decisions before the
-    # stop line, where gamma 0.95 leaves an eighth of the detour): long_data with gamma 0.99.
-    "long_data_horizon": Budget("situations_norm", 2_000_000, 100, 100,
-                                curve_timesteps=tuple(range(200_000, 2_000_001, 200_000)), keep_best=True,
-                                overrides=(("gradient_steps", 2), ("buffer_size", 200_000), ("gamma", 0.99)),
-                                test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
     "tiny": Budget("situations", 200, 2, 1, curve_timesteps=(100, 200), overrides=TINY_OVERRIDES,
                    test_seed_start=SELECTION_SEED_START, env_id=SITUATIONS_ENV_ID),
 }  # fmt: skip
+
+
+def _longer_horizon(budget: Budget) -> Budget:
+    """``budget`` with gamma 0.99 (the runner discounts the normalizing return alike), nothing else changed."""
+    return replace(budget, overrides=(*budget.overrides, ("gamma", 0.99)))
+
+
+# Whether a longer horizon helps once the loss sees the detour (long_horizon's gamma 0.99 was with raw rewards, under
+# Huber): a straight-on driver in the rightmost lane needs three changes left some 40 decisions before the stop line,
+# where gamma 0.95 leaves an eighth of the detour.
+BUDGETS["long_norm_horizon"] = _longer_horizon(BUDGETS["long_norm_best"])
+BUDGETS["long_data_horizon"] = _longer_horizon(BUDGETS["long_data"])
 #: The learner setting of the scenario map's situations (``benchmarks.scenario_map``), chosen by :data:`CHOICE_RULE`
 #: on the selection episodes: the first preset whose AdherenceDQN is above every rule with the lower bound of the CI
 #: across 5 training seeds above 0 (in situations_crash, the registered defaults;
