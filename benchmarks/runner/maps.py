@@ -19,6 +19,7 @@ from benchmarks.runner.rule_comparison import (
     RULES_NOTE,
     against_best_rule_columns,
     best_rule,
+    best_rule_text,
     minus_rule,
     rule_scores,
     rules_table,
@@ -242,7 +243,7 @@ def plot_profiles(path: str, runs: Any, thetas: tuple[float, ...], n_thresholds:
 
 
 def plot_learning_curves(path: str, runs: Any, thetas: tuple[float, ...]) -> None:
-    """Per theta: IQM validation-return curves of every trained method, and theta_hat converging from its prior."""
+    """Per theta: IQM validation-return curves of the trained methods and the best rule; theta_hat from its prior."""
     plt = pyplot()
     # At least 7 inches wide: the title fits over a single theta
     figure, axes = plt.subplots(2, len(thetas), figsize=(max(4.2 * len(thetas), 7.0), 7), squeeze=False, sharex=True)
@@ -253,6 +254,8 @@ def plot_learning_curves(path: str, runs: Any, thetas: tuple[float, ...]) -> Non
             plot_iqm_curve(returns_axis, runs, METHODS[method].label, method=method, theta=theta)
             if METHODS[method].algo == "adherence_dqn":
                 plot_iqm_curve(theta_axis, runs, METHODS[method].label, "theta_hat", method=method, theta=theta)
+        if best := best_rule(runs, theta, split="validation"):
+            returns_axis.axhline(best[1], color="black", linestyle=":", label=f"best rule: {best_rule_text(best)}")
         returns_axis.set(title=f"theta = {theta:g}", ylabel="validation return (IQM)")
         returns_axis.legend(fontsize=6)
         theta_axis.axhline(theta, color="gray", linestyle="--", label="true theta")
@@ -301,8 +304,10 @@ def method_table(runs: Any) -> str:
     import pandas as pd
 
     final = stats.select(runs, split="test")
+    # The methods in METHODS' order (the driver alone, the learners, then the rules), not alphabetically
+    final = final.assign(order=final["method"].map(list(METHODS).index)).sort_values(["order", "theta"])
     rows = []
-    for (method, theta), group in final.groupby(["method", "theta"]):
+    for (method, theta), group in final.groupby(["method", "theta"], sort=False):
         rows.append({"method": METHODS[method].label, "theta": f"{theta:g}", "n": len(group),
                      "return": stats.aggregate(group["return"].to_numpy()).format(),
                      "travel time (s)": stats.aggregate(group["travel_time"].to_numpy()).format()
