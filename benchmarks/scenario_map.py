@@ -63,7 +63,7 @@ from benchmarks.runner.maps import (
 )
 from benchmarks.runner.paths import ROOT
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
-from benchmarks.runner.rule_comparison import RULES_NOTE, minus_each_rule_table
+from benchmarks.runner.rule_comparison import RULES_NOTE, best_rule, minus_each_rule_table
 from benchmarks.runner.specs import (
     MAP_BUDGET,
     METHODS,
@@ -163,7 +163,46 @@ def runs_table(results: list[dict[str, Any]], scenarios: tuple[str, ...]) -> Any
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def scenario_section(output_dir: str, scenario: str, runs: Any) -> list[str]:
+def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) -> str:
+    """Markdown: where each AdherenceDQN run's test return minus ``rule``'s comes from, at theta 0.5.
+
+    Each episode's difference summed over a part of the test episodes and divided by all of them, so that the parts
+    add up to the run's difference: the episodes in which either crashed (a crash ends the episode and costs the
+    crash penalty) and the rest; and, in the situations' env, the ego's destination and start lane. Descriptive:
+    one set of episodes, a row per training seed.
+    """
+    import pandas as pd
+
+    budget = SCENARIOS[scenario].budget
+    own = {inputs_fingerprint(spec) for spec in scenario_specs(scenario, (PAPER_THETA,), methods=(METHOD_A, rule))}
+    episodes = {(r["spec"]["method"], r["spec"]["seed"]): pd.DataFrame(r["test"])
+                for r in results if r["inputs"] in own and r["spec"]["theta"] == PAPER_THETA}  # fmt: skip
+    rule_episodes = next((frame for (method, _), frame in episodes.items() if method == rule), None)
+    runs = sorted((seed, frame) for (method, seed), frame in episodes.items() if method == METHOD_A)
+    if rule_episodes is None or not runs:
+        return "No run yet."
+    situations = None
+    if budget.env_id == selection.SITUATIONS_ENV_ID:
+        situations = selection.episode_situations({}, len(rule_episodes), budget.test_seed_start)
+        situations = situations["destination"].str.replace("straight on", "straight") + " from lane " + \
+            situations["start lane"].astype(str)
+    rows = []
+    for seed, frame in runs:
+        difference = frame["return"] - rule_episodes["return"]
+        crashed = (frame["crashed"] > 0) | (rule_episodes["crashed"] > 0)
+        row = {"training seed": seed, "difference": difference.mean(),
+               "episodes with a crash": difference[crashed].sum() / len(difference),
+               "the others": difference[~crashed].sum() / len(difference),
+               "crashes (AdherenceDQN / rule)": f"{frame['crashed'].sum():.0f} / {rule_episodes['crashed'].sum():.0f}"}
+        if situations is not None:
+            row |= (difference.groupby(situations).sum() / len(difference)).to_dict()
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    parts = table.columns.drop(["training seed", "crashes (AdherenceDQN / rule)"])
+    return stats.markdown_table(table.assign(**{part: table[part].map("{:+.2f}".format) for part in parts}))
+
+
+def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[dict[str, Any]]) -> list[str]:
     """Markdown of one scenario (and its figures): the rules against AdherenceDQN at theta 0.5, the map, A - B."""
     preset = SCENARIOS[scenario]
     budget = preset.budget
@@ -197,6 +236,19 @@ def scenario_section(output_dir: str, scenario: str, runs: Any) -> list[str]:
         "",
         minus_each_rule_table(runs, METHOD_A, PAPER_THETA),
         "",
+    ]
+    if best := best_rule(runs, PAPER_THETA):
+        lines += [
+            f"Where each run's difference from the best rule ({best[0]}) comes from: the sum over a part of the test "
+            "episodes divided by all of them (the parts add up to the difference): the episodes in which either "
+            "crashed and the others"
+            + (", and the ego's destination and start lane" if budget.env_id == selection.SITUATIONS_ENV_ID else "")
+            + ". Descriptive: one set of episodes.",
+            "",
+            difference_sources(results, scenario, best[0]),
+            "",
+        ]
+    lines += [
         "### The map: every method at every theta on the test episodes, IQM [95% CI]",
         "",
         method_table(runs),
@@ -242,7 +294,7 @@ def write_report(
         "",
     ]
     for scenario in scenarios:
-        lines += scenario_section(output_dir, scenario, runs)
+        lines += scenario_section(output_dir, scenario, runs, results)
     lines += ["## Time", "", timing, ""]
     markdown = "\n".join(lines)
     with open(os.path.join(output_dir, f"{report}.md"), "w") as file:

@@ -251,17 +251,20 @@ def rules_table(runs: pd.DataFrame) -> str:
     return stats.markdown_table(pd.DataFrame(rows))
 
 
-def episode_situations(candidate: str, n_episodes: int) -> pd.DataFrame:
-    """The ego's destination and start lane in each selection episode (drawn at reset from the episode's seed)."""
+def episode_situations(config: dict[str, Any], n_episodes: int, seed_start: int = SELECTION_SEED_START) -> pd.DataFrame:
+    """The ego's destination and start lane in each of the episodes with seeds ``seed_start``.. (drawn at reset).
+
+    :param config: the env's situation keys (a candidate's; ``{}``: the registered defaults)
+    """
     import gymnasium as gym
 
     import sb3_adherence  # noqa: F401  (registers the envs)
     from sb3_adherence.envs.lane_change.logic import RIGHT_TURN
 
-    env = gym.make(SITUATIONS_ENV_ID, config=CANDIDATES[candidate]).unwrapped
+    env = gym.make(SITUATIONS_ENV_ID, config=config).unwrapped
     rows = []
     for index in range(n_episodes):
-        env.reset(seed=SELECTION_SEED_START + index)
+        env.reset(seed=seed_start + index)
         snapshot = env.snapshot()
         destination = "right turn" if snapshot.ego_destination == RIGHT_TURN else "straight on"
         rows.append({"episode": index, "destination": destination, "start lane": snapshot.ego_lane})
@@ -284,7 +287,8 @@ def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: st
     ])  # fmt: skip
     if episodes.empty:
         return ""
-    episodes = episodes.merge(episode_situations(candidate, int(episodes["episode"].max()) + 1), on="episode")
+    situations = episode_situations(CANDIDATES[candidate], int(episodes["episode"].max()) + 1)
+    episodes = episodes.merge(situations, on="episode")
     present = [method for method in methods if method in set(episodes["method"])]
     labels = {method: METHODS[method].label for method in present}
     by_lane = episodes.pivot_table("return", ["destination", "start lane"], "method", aggfunc="mean")[present]

@@ -101,6 +101,10 @@ def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adher
     assert all(f"| {rule} |" in must_show for rule in RULE_METHODS)
     assert "| IQM difference | IQM: CI excludes 0 | mean difference | mean: CI excludes 0 | n |" in must_show
     assert "P(A > B)" in report and "| Rule: constant_left | 0.5 | 1 |" in report
+    sources = report.split("Where each run's difference from the best rule")[1].split("###")[0]
+    rows = [line.strip("|").split("|") for line in sources.splitlines() if line.startswith("| ") and "seed" not in line]
+    assert len(rows) == 2  # AdherenceDQN's two seeds; the parts add up to each run's difference (to rounding)
+    assert all(abs(float(row[1]) - float(row[2]) - float(row[3])) <= 0.011 for row in rows)
     assert (tmp_path / "scenario_map_tiny_curves.png").stat().st_size > 0
 
     scenario_map.main(map_arguments(tmp_path, "--estimate-only"))  # from the cache: nothing redone

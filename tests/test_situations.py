@@ -199,7 +199,7 @@ def test_scenario_selection_runs_only_validation_episodes_and_every_run_has_its_
 def test_the_selection_breaks_returns_down_by_the_episodes_situation():
     from benchmarks import scenario_selection as selection
 
-    situations = selection.episode_situations("situations", 6)
+    situations = selection.episode_situations(selection.CANDIDATES["situations"], 6)
     env = gym.make("LaneChangeSituations-v0", config=selection.CANDIDATES["situations"]).unwrapped
     for index, row in situations.iterrows():
         env.reset(seed=selection.SELECTION_SEED_START + index)
