@@ -8,6 +8,7 @@ import sb3_adherence  # noqa: F401  (registers the envs)
 from benchmarks.runner.specs import METHODS, RULE_METHODS, SITUATION_RULE_METHODS
 from sb3_adherence.envs.lane_change import LaneChangeEnv, recommenders
 from sb3_adherence.envs.lane_change.config import SITUATIONS_DEFAULTS, LaneChangeConfig, scenario_config
+from sb3_adherence.envs.lane_change.kinematics import VEHICLE_LENGTH
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,
@@ -169,6 +170,16 @@ def test_situation_rules_go_to_the_destination_and_around_the_block():
     outer = recommenders.destination_outer_lane
     assert outer(snapshot(2, RIGHT_TURN), layout) == RIGHT and outer(snapshot(1, STRAIGHT), layout) == LEFT
     assert outer(snapshot(3, RIGHT_TURN), layout) == KEEP and outer(snapshot(3, RIGHT_TURN, blocked=3), layout) == LEFT
+    # With a time to collision: no change toward a slower leader that the ego would reach within 1 s.
+    ttc = recommenders.destination_outer_lane_ttc
+
+    def with_leader(gap, leader_speed):  # the ego (12 m/s, lane 1, straight on) and a leader in lane 0
+        return TrafficSnapshot(positions=np.array([0.0, gap + VEHICLE_LENGTH]), speeds=np.array([12.0, leader_speed]),
+                               lanes=np.array([1, 0]), destinations=np.array([STRAIGHT, STRAIGHT]))  # fmt: skip
+
+    assert ttc(snapshot(1, STRAIGHT), layout) == LEFT and ttc(with_leader(30.0, 12.0), layout) == LEFT
+    assert ttc(with_leader(5.0, 6.0), layout) == KEEP and ttc(with_leader(7.0, 6.0), layout) == LEFT  # 6 m/s closing
+    assert ttc(snapshot(3, RIGHT_TURN), layout) == KEEP
     assert set(SITUATION_RULE_METHODS) <= set(recommenders.RULES)
     assert not set(SITUATION_RULE_METHODS) & set(RULE_METHODS)
     assert all(METHODS[name].recommender == name for name in SITUATION_RULE_METHODS)

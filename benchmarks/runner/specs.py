@@ -116,6 +116,7 @@ SITUATION_RULE_METHODS = (
     "fastest_destination_lane",
     "destination_lanes_late",
     "destination_outer_lane",
+    "destination_outer_lane_ttc",
 )
 
 #: The rollout planners (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`) on a rule: they use the

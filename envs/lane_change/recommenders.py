@@ -12,6 +12,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from sb3_adherence.envs.lane_change.kinematics import VEHICLE_LENGTH
 from sb3_adherence.envs.lane_change.logic import (
     KEEP,
     LEFT,
@@ -20,6 +21,7 @@ from sb3_adherence.envs.lane_change.logic import (
     TrafficSnapshot,
     lane_change_allowed,
     lane_speeds,
+    neighbour_in_lane,
 )
 
 Recommender = Callable[[TrafficSnapshot, RoadLayout], int]
@@ -131,6 +133,28 @@ def destination_outer_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int
     return toward(snapshot.ego_lane, (min(lanes) if snapshot.ego_destination == 0 else max(lanes),))
 
 
+#: The time to collision below which :func:`destination_outer_lane_ttc` advises no change: chosen on the selection
+#: episodes among 1, 2 and 3 s (docs/situations.md). The driver's safety check passes a change whose bumper gap
+#: exceeds 2 m, and one behind a slower leader 8 m ahead still ends in its back.
+MIN_TIME_TO_COLLISION = 1.0  # [s]
+
+
+def destination_outer_lane_ttc(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """:func:`destination_outer_lane`, but keep while a change would bring the new lane's leader too close.
+
+    Too close: within :data:`MIN_TIME_TO_COLLISION` of it (the bumper gap over the closing speed).
+    """
+    action = destination_outer_lane(snapshot, layout)
+    if action == KEEP:
+        return KEEP
+    leader = neighbour_in_lane(snapshot, snapshot.ego_lane + (1 if action == RIGHT else -1), ahead=True)
+    if leader < 0:
+        return action
+    gap = snapshot.positions[leader] - snapshot.ego_position - VEHICLE_LENGTH
+    closing = snapshot.ego_speed - snapshot.speeds[leader]
+    return KEEP if closing > 0 and gap < MIN_TIME_TO_COLLISION * closing else action
+
+
 #: The scripted recommenders of the situations (LaneChangeSituations-v0): what an engineer would write knowing the
 #: destination and the stopped vehicle (``benchmarks.runner.specs.SITUATION_RULE_METHODS``).
 SITUATION_RECOMMENDERS: dict[str, Recommender] = {
@@ -139,6 +163,7 @@ SITUATION_RECOMMENDERS: dict[str, Recommender] = {
     "fastest_destination_lane": fastest_destination_lane,
     "destination_lanes_late": destination_lanes_late,
     "destination_outer_lane": destination_outer_lane,
+    "destination_outer_lane_ttc": destination_outer_lane_ttc,
 }
 
 
