@@ -121,7 +121,11 @@ SITUATION_RULE_METHODS = (
 
 #: The rollout planners (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`) on a rule: they use the
 #: true simulator, so they are a reference for the scenario's headroom over that rule, not one of the rules.
-PLANNER_METHODS = ("rollout_destination_outer_lane", "careful_rollout_destination_outer_lane")
+PLANNER_METHODS = (
+    "rollout_destination_outer_lane",
+    "careful_rollout_destination_outer_lane",
+    "careful_rollout_destination_outer_lane_ttc",
+)
 
 
 METHODS: dict[str, Method] = {
@@ -150,10 +154,10 @@ METHODS: dict[str, Method] = {
         "Planner: destination_outer_lane improved by 8 rollouts (true simulator)", None,
         recommender="destination_outer_lane", rollouts=8,
     ),
-    "careful_rollout_destination_outer_lane": Method(
-        "Planner: destination_outer_lane left only for a gain of 2 standard errors in 12 rollouts (true simulator)",
-        None, recommender="destination_outer_lane", rollouts=12, rollout_standard_errors=2.0,
-    ),
+    **{f"careful_rollout_{rule}": Method(
+        f"Planner: {rule} left only for a gain of 2 standard errors in 12 rollouts (true simulator)",
+        None, recommender=rule, rollouts=12, rollout_standard_errors=2.0,
+    ) for rule in ("destination_outer_lane", "destination_outer_lane_ttc")},
 }
 
 
