@@ -240,11 +240,11 @@ def candidate_rows(runs: pd.DataFrame, candidate: str) -> dict[str, Any]:
 
 
 def rules_table(runs: pd.DataFrame) -> str:
-    """Markdown: every untrained method's selection return (rows) in each candidate (columns)."""
+    """Markdown: every untrained method's selection return (rows) in each candidate with runs (columns)."""
     rows = []
     for name in ("baseline", *ALL_RULES, *PLANNER_METHODS):
         row = {"method": METHODS[name].label}
-        for candidate in CANDIDATES:
+        for candidate in (candidate for candidate in CANDIDATES if candidate in set(runs["scenario"])):
             scores = stats.run_scores(runs[runs["scenario"] == candidate], "return", method=name, split="test")
             row[candidate] = f"{scores[0]:.2f}" if len(scores) else ""
         rows.append(row)
@@ -341,7 +341,8 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
     suffix = "" if preset == "full" else f"_{preset}"
     runs = pd.DataFrame([{"scenario": candidate_of(result), **row} for result in results for row in tidy_rows(result)])
     runs.to_csv(os.path.join(output_dir, f"scenario_selection{suffix}_runs.csv"), index=False)
-    rows = [candidate_rows(runs, candidate) for candidate in CANDIDATES]
+    present = [candidate for candidate in CANDIDATES if candidate in set(runs["scenario"])]  # a preset may run a few
+    rows = [candidate_rows(runs, candidate) for candidate in present]
     table = pd.DataFrame(rows)
     chosen = "No learned run yet."
     if "adherence_dqn lower bound" in table and table["adherence_dqn lower bound"].notna().any():
