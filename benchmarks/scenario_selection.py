@@ -62,6 +62,8 @@ SITUATIONS_ENV_ID = "LaneChangeSituations-v0"
 #: Training seeds no earlier result used (the map's are 0..9, the structural edge's 100+).
 SEEDS = (700, 701)
 LEARNED_METHODS = ("adherence_dqn", "regular_dqn")
+#: The learners whose runs also score their model over the best rule (``Method.default_rule``): run on request only.
+RULE_DEFAULT_METHODS = ("adherence_dqn_ttc_default", "regular_dqn_ttc_default")
 ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS
 #: Selection episodes: validation seeds (2,000,000+) that the learning curves (2,000,000..) do not use.
 SELECTION_SEED_START = 2_100_000
@@ -162,6 +164,16 @@ CHOICE_RULE = (
 )
 
 
+RULE_DEFAULT_NOTE = (
+    "Can the learnt values improve on the best rule where a learner's own advice does not? The runs of a method "
+    "named '..., also over <rule>' train as that learner does (the same seeds and files) and score its model three "
+    "ways on the same selection episodes: its own advice; its own advice with every change toward a leader it would "
+    "reach within the rule's time to collision replaced by keep; and the rule's advice unless the model's Q-value of "
+    "another action is higher than the rule's by more than a margin (in units of the Q-values, returns of the "
+    "normalized rewards; at margin 0 the model's own advice but for ties; safe policy improvement over a baseline, as "
+    "in Laroche et al. 2019). Uses and margins are chosen here, on validation episodes; a use kept is then tested on "
+    "training seeds and episodes that no result has used."
+)
 HEADROOM_NOTE = (
     "How much better than the best rule can advice do here? The rollout planner (`envs/lane_change/planner.py`) "
     "recommends, at each decision, what did best in rollouts of the true simulator that then follow the rule (one "
@@ -186,20 +198,25 @@ class CandidateRun(RunSpec):
         return f"{self.method}_theta{self.theta:g}_{self.candidate}_seed{self.seed}"
 
 
-def candidate_specs(preset: str, budget: Budget, candidate: str, seeds: tuple[int, ...]) -> list[RunSpec]:
-    """The runs of one candidate: the driver alone and the rules (one run each), the two learners per seed."""
+def candidate_specs(
+    preset: str, budget: Budget, candidate: str, seeds: tuple[int, ...], learned: tuple[str, ...] = LEARNED_METHODS
+) -> list[RunSpec]:
+    """The runs of one candidate: the driver alone and the rules (one run each), the ``learned`` methods per seed."""
     config = tuple(CANDIDATES[candidate].items())
     untrained = [(method, [0]) for method in ("baseline", *ALL_RULES, *PLANNER_METHODS)]
     return [
         CandidateRun(preset, method, PAPER_THETA, seed, budget, METHODS[method], config, candidate)
-        for method, method_seeds in (*untrained, *((method, seeds) for method in LEARNED_METHODS))
+        for method, method_seeds in (*untrained, *((method, seeds) for method in learned))
         for seed in method_seeds
     ]
 
 
-def all_specs(preset: str, budget: Budget, seeds: tuple[int, ...], candidates: Any = CANDIDATES) -> list[RunSpec]:
+def all_specs(
+    preset: str, budget: Budget, seeds: tuple[int, ...], candidates: Any = CANDIDATES,
+    learned: tuple[str, ...] = LEARNED_METHODS,
+) -> list[RunSpec]:
     """The runs of ``candidates``, ordered so that a partial call covers each: the untrained first, then by seed."""
-    specs = [spec for candidate in candidates for spec in candidate_specs(preset, budget, candidate, seeds)]
+    specs = [spec for candidate in candidates for spec in candidate_specs(preset, budget, candidate, seeds, learned)]
     untrained = [spec for spec in specs if spec.definition.algo is None]
     return untrained + sorted((spec for spec in specs if spec.definition.algo), key=lambda spec: spec.seed)
 
@@ -335,6 +352,32 @@ def headroom_text(results: list[dict[str, Any]], candidate: str, best_rule: str)
     return "\n".join(lines)
 
 
+def rule_default_table(results: list[dict[str, Any]], candidate: str, best_rule: tuple[str, float]) -> str:
+    """Markdown: each use of the trained models with a rule (``Method.default_rule``) against the best rule.
+
+    Per method and use: the IQM of the runs' selection returns, its difference from the best rule with a 95% CI
+    across training seeds, and the crashes per run (in 100 episodes).
+    """
+    own = [result for result in results if candidate_of(result) == candidate and "rule_default" in result]
+    rows = []
+    for method in (method for method in RULE_DEFAULT_METHODS if any(r["spec"]["method"] == method for r in own)):
+        runs = [result for result in own if result["spec"]["method"] == method]
+        rule = runs[0]["rule_default"]["rule"]
+        uses = {"its own advice": [result["test"] for result in runs],
+                "its own advice, no change within the time to collision": [
+                    result["rule_default"]["shielded"] for result in runs],
+                **{f"{rule} unless another action's Q is higher by more than {margin}": [
+                    result["rule_default"]["margins"][margin] for result in runs]
+                   for margin in runs[0]["rule_default"]["margins"]}}  # fmt: skip
+        for use, episode_lists in uses.items():
+            scores = np.array([np.mean([episode["return"] for episode in episodes]) for episodes in episode_lists])
+            crashes = np.mean([sum(bool(episode.get("crashed")) for episode in episodes) for episodes in episode_lists])
+            rows.append({"method": METHODS[method].label, "advice": use, "IQM": stats.aggregate(scores).format(),
+                         f"- {best_rule[0]}": minus_rule(scores, best_rule[1]).format(),
+                         "crashes per run": f"{crashes:.1f}", "n": len(scores)})  # fmt: skip
+    return f"### {candidate}\n\n{stats.markdown_table(pd.DataFrame(rows))}" if rows else ""
+
+
 def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], preset: str,
            timing: str) -> str:  # fmt: skip
     """Write the tidy table and the markdown report of ``preset`` (a key of :data:`BUDGETS`); return the markdown."""
@@ -359,6 +402,12 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
                      "above the best rule."))  # fmt: skip
     shown = table.drop(columns=[column for column in table if column.endswith(("lower bound", " difference"))])
     best_rules = {row["candidate"]: row["best rule"].split(" ")[0] for row in rows if "best rule" in row}
+    over_rule = []
+    for candidate, rule in best_rules.items():
+        frame = runs[runs["scenario"] == candidate]
+        rule_return = float(stats.run_scores(frame, "return", method=rule, split="test")[0])
+        if table := rule_default_table(results, candidate, (rule, rule_return)):
+            over_rule.append(table)
     by_situation = [situation_table(results, candidate, rule) for candidate, rule in best_rules.items()]
     headroom = [f"### {candidate}\n\n{lines}" for candidate, rule in best_rules.items()
                 if (lines := headroom_text(results, candidate, rule))]  # fmt: skip
@@ -376,6 +425,8 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         "## Every rule (selection return, one run each)\n\n" + rules_table(runs),
         "## Headroom: the simulator's planner against the best rule\n\n" + HEADROOM_NOTE + "\n\n"
         + ("\n\n".join(headroom) or "No planner run yet."),
+        *(["## The trained models over the best rule (selection episodes)\n\n" + RULE_DEFAULT_NOTE + "\n\n"
+           + "\n\n".join(over_rule)] if over_rule else []),
         "## By situation (selection episodes)\n\nWhere the best rule and the learners gain and lose: means over "
         "the episodes of each situation, pooled over a learner's runs (descriptive, not a comparison across "
         "training seeds).\n\n" + "\n\n".join(table for table in by_situation if table),
@@ -395,7 +446,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=count, default=len(SEEDS), help="training seeds per learner and candidate")
     parser.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), default=list(CANDIDATES),
                         help="run only these (the report covers every cached run)")  # fmt: skip
-    parser.add_argument("--methods", nargs="+", choices=["baseline", *ALL_RULES, *PLANNER_METHODS, *LEARNED_METHODS],
+    parser.add_argument("--methods", nargs="+",
+                        choices=["baseline", *ALL_RULES, *PLANNER_METHODS, *LEARNED_METHODS, *RULE_DEFAULT_METHODS],
                         help="run only these methods (default: all; the report covers every cached run)")  # fmt: skip
     # "--estimate" is the name the committed reports' commands used before it was named as in the other benchmarks.
     parser.add_argument("--estimate-only", "--estimate", dest="estimate_only", action="store_true",
@@ -404,8 +456,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     seeds = tuple(SEEDS[0] + i for i in range(args.seeds))
     preset = "scenario_selection" if args.preset == "full" else f"scenario_selection_{args.preset}"
-    specs = all_specs(preset, BUDGETS[args.preset], seeds)
-    to_run = all_specs(preset, BUDGETS[args.preset], seeds, args.candidates)
+    # The rule-default learners only where named: they retrain the learners' runs to score more uses of the model.
+    learned = (*LEARNED_METHODS, *(method for method in RULE_DEFAULT_METHODS if method in (args.methods or ())))
+    specs = all_specs(preset, BUDGETS[args.preset], seeds, learned=learned)
+    to_run = all_specs(preset, BUDGETS[args.preset], seeds, args.candidates, learned)
     if args.methods is not None:
         to_run = [spec for spec in to_run if spec.method in args.methods]
 

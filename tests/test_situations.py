@@ -286,3 +286,35 @@ def test_the_selection_reports_the_planners_gain_over_the_best_rule_episode_by_e
     assert "over 10 selection episodes" in text and "equal in 50% of them" in text
     # Episode 5 (gain 2) is the one crash of the planner's that the rule did not make: 0.2 of the mean gain.
     assert "crashed in 2 (the rule in 2), and the 1 where only the planner crashed make +0.20 of the mean" in text
+
+
+def test_a_rule_default_run_scores_its_model_between_its_own_advice_and_the_rule():
+    from benchmarks import scenario_selection as selection
+    from benchmarks.runner.cache import inputs_fingerprint
+    from benchmarks.runner.models import run
+    from benchmarks.runner.specs import RULE_DEFAULT_MARGINS
+
+    budget, config = selection.BUDGETS["tiny"], tuple(selection.CANDIDATES["situations_crash"].items())
+    specs = {method: selection.CandidateRun("p", method, 0.5, 0, budget, METHODS[method], config, "situations_crash")
+             for method in ("adherence_dqn_ttc_default", "adherence_dqn", "destination_outer_lane_ttc")}  # fmt: skip
+    # A different method from its learner (the extra scores are in its result), whose cache key stays its own.
+    assert inputs_fingerprint(specs["adherence_dqn_ttc_default"]) != inputs_fingerprint(specs["adherence_dqn"])
+    result = run(specs["adherence_dqn_ttc_default"])
+    uses = result["rule_default"]
+    assert uses["rule"] == "destination_outer_lane_ttc"
+    assert list(uses["margins"]) == [f"{margin:g}" for margin in RULE_DEFAULT_MARGINS]
+
+    def returns(episodes):
+        return [episode["return"] for episode in episodes]
+
+    # At margin 0 the model's own advice (its Q-values have no ties); a margin above any Q gap gives the rule's.
+    assert returns(uses["margins"]["0"]) == returns(result["test"])
+    assert returns(uses["margins"]["1"]) == returns(run(specs["destination_outer_lane_ttc"])["test"])
+    assert len(uses["shielded"]) == budget.n_test_episodes
+    # The report puts each use against the best rule.
+    rule_return = float(np.mean(returns(run(specs["destination_outer_lane_ttc"])["test"])))
+    text = selection.rule_default_table([{**result, "spec": {**result["spec"], "env_config": dict(config)}}],
+                                        "situations_crash", ("destination_outer_lane_ttc", rule_return))
+    assert text.count("| AdherenceDQN") == 2 + len(RULE_DEFAULT_MARGINS)
+    own = float(np.mean(returns(result["test"])))
+    assert f"{own - rule_return:.2f}" in text.splitlines()[4]

@@ -47,7 +47,7 @@ def inputs_fingerprint(spec: RunSpec) -> str:
               ("stages", spec.stage_inputs()), ("recommender", spec.definition.recommender),
               ("rollouts", spec.definition.rollouts),
               ("rollout_standard_errors", spec.definition.rollout_standard_errors),
-              ("keep_best", spec.budget.keep_best),
+              ("default_rule", spec.definition.default_rule), ("keep_best", spec.budget.keep_best),
               ("env_id", spec.budget.env_id if spec.budget.env_id != ENV_ID else None)) if value}  # fmt: skip
     digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:

@@ -236,6 +236,63 @@ def greedy_policy(model: Any) -> Any:
     return lambda observation: int(model.predict(observation, deterministic=True)[0])
 
 
+def q_values(model: Any, observation: np.ndarray) -> np.ndarray:
+    """The model's Q-values of the actions at one observation."""
+    import torch as th
+
+    with th.no_grad():
+        return model.q_net(model.policy.obs_to_tensor(observation)[0])[0].numpy()
+
+
+def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float) -> Callable[[Any], int]:
+    """``rule``'s advice in ``env``, unless the model's Q-value of another action exceeds the rule's by ``margin``.
+
+    Safe policy improvement in the spirit of baseline bootstrapping (Laroche et al. 2019): the rule where the learnt
+    values do not clearly say otherwise, the model's best action where they do.
+    """
+    from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
+
+    advice = rule_policy(RULES[rule], env)
+
+    def policy(observation: Any) -> int:
+        values, rule_action = q_values(model, observation), advice(observation)
+        best = int(np.argmax(values))
+        return best if values[best] - values[rule_action] > margin else rule_action
+
+    return policy
+
+
+def shielded_policy(model: Any, env: gym.Env) -> Callable[[Any], int]:
+    """The model's greedy advice, a change toward a leader within the rule's time to collision replaced by keep."""
+    from sb3_adherence.envs.lane_change.logic import KEEP
+    from sb3_adherence.envs.lane_change.recommenders import change_too_close
+
+    greedy, lane_change = greedy_policy(model), env.unwrapped
+
+    def policy(observation: Any) -> int:
+        action = greedy(observation)
+        return KEEP if change_too_close(lane_change.snapshot(), action) else action
+
+    return policy
+
+
+def rule_default_evaluations(model: Any, spec: RunSpec, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The test episodes of the model with its method's ``default_rule`` (see :class:`~benchmarks.runner.specs.Method`).
+
+    Each on a fresh env (as the test episodes of a vector env's run): ``{"rule": name, "margins": {margin: episodes},
+    "shielded": episodes}``.
+    """
+    from benchmarks.runner.specs import RULE_DEFAULT_MARGINS
+
+    rule, env_id, seeds = spec.definition.default_rule, spec.budget.env_id, spec.budget.test_seeds
+    margins = {}
+    for margin in RULE_DEFAULT_MARGINS:
+        env = make_env(spec.theta, env_kwargs, env_id)
+        margins[f"{margin:g}"] = run_episodes(rule_default_policy(model, rule, env, margin), env, seeds)
+    env = make_env(spec.theta, env_kwargs, env_id)
+    return {"rule": rule, "margins": margins, "shielded": run_episodes(shielded_policy(model, env), env, seeds)}
+
+
 def greedy_episodes(model: Any, env: gym.Env, seeds: Any) -> list[dict[str, float]]:
     """The model's greedy episodes at ``seeds`` (:func:`run_episodes`)."""
     return run_episodes(greedy_policy(model), env, seeds)
@@ -412,6 +469,8 @@ def run(spec: RunSpec) -> dict[str, Any]:
         train_seconds=train_seconds,
         train_cpu_seconds=train_cpu_seconds,
     )
+    if method.default_rule is not None:
+        record["rule_default"] = rule_default_evaluations(model, spec, env_kwargs)
     if model.n_envs > 1:  # in the record only where set, so that the one-env records stay as they were
         record["n_envs"] = model.n_envs
     if isinstance(model, AdherenceDQN):

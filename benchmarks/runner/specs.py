@@ -84,6 +84,11 @@ class Method:
         a reference for what advice can gain, never a rule that needs no learning; in the cache key only where set
     :param rollout_standard_errors: with ``rollouts``, the planner leaves the rule only for a gain of more than this
         many standard errors (its ``min_standard_errors``); in the cache key only where set
+    :param default_rule: a learned method whose runs also score, on their test episodes, two uses of the trained
+        model with this rule (a key of ``RULES``): the rule's advice unless the model's Q-value of another action
+        exceeds the rule's by more than a margin (each of :data:`RULE_DEFAULT_MARGINS`), and the model's own advice
+        with its changes that the rule's time-to-collision check refuses replaced by keep; their test stays the
+        model's own advice; in the cache key only where set
     """
 
     label: str
@@ -95,6 +100,7 @@ class Method:
     recommender: str | None = field(default=None, repr=False)
     rollouts: int = field(default=0, repr=False)
     rollout_standard_errors: float = field(default=0.0, repr=False)
+    default_rule: str | None = field(default=None, repr=False)
 
 
 #: The recommenders that need no learning (the keys of
@@ -118,6 +124,11 @@ SITUATION_RULE_METHODS = (
     "destination_outer_lane",
     "destination_outer_lane_ttc",
 )
+
+#: The margins of a ``default_rule`` method's rule-default advice, in units of the model's Q-values (the discounted
+#: return of the rewards it trained on: divided by their running scale where the zoo file normalizes them); at 0 the
+#: advice is the model's own but for ties, as the margin grows it becomes the rule's.
+RULE_DEFAULT_MARGINS = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0)
 
 #: The rollout planners (:class:`~sb3_adherence.envs.lane_change.planner.RolloutPlanner`) on a rule: they use the
 #: true simulator, so they are a reference for the scenario's headroom over that rule, not one of the rules.
@@ -148,6 +159,11 @@ METHODS: dict[str, Method] = {
     "adherence_dqn_contextual": Method(
         "AdherenceDQN (contextual theta)", "adherence_dqn", overrides=(("compliance_model", "contextual"),)
     ),
+    # Of the scenario selection: the trained model over the best rule of the situations (docs/situations.md).
+    "adherence_dqn_ttc_default": Method("AdherenceDQN (estimated theta), also over destination_outer_lane_ttc",
+                                        "adherence_dqn", default_rule="destination_outer_lane_ttc"),
+    "regular_dqn_ttc_default": Method("Regular DQN, also over destination_outer_lane_ttc", "dqn",
+                                      default_rule="destination_outer_lane_ttc"),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
     "rollout_destination_outer_lane": Method(

@@ -139,20 +139,25 @@ def destination_outer_lane(snapshot: TrafficSnapshot, layout: RoadLayout) -> int
 MIN_TIME_TO_COLLISION = 1.0  # [s]
 
 
-def destination_outer_lane_ttc(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
-    """:func:`destination_outer_lane`, but keep while a change would bring the new lane's leader too close.
+def change_too_close(snapshot: TrafficSnapshot, action: int) -> bool:
+    """Whether ``action`` is a change toward a leader the ego would reach within :data:`MIN_TIME_TO_COLLISION`.
 
-    Too close: within :data:`MIN_TIME_TO_COLLISION` of it (the bumper gap over the closing speed).
+    The time to collision is the bumper gap to the new lane's leader over the closing speed (none if it is faster).
     """
-    action = destination_outer_lane(snapshot, layout)
     if action == KEEP:
-        return KEEP
+        return False
     leader = neighbour_in_lane(snapshot, snapshot.ego_lane + (1 if action == RIGHT else -1), ahead=True)
     if leader < 0:
-        return action
+        return False
     gap = snapshot.positions[leader] - snapshot.ego_position - VEHICLE_LENGTH
     closing = snapshot.ego_speed - snapshot.speeds[leader]
-    return KEEP if closing > 0 and gap < MIN_TIME_TO_COLLISION * closing else action
+    return bool(closing > 0 and gap < MIN_TIME_TO_COLLISION * closing)
+
+
+def destination_outer_lane_ttc(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
+    """:func:`destination_outer_lane`, but keep while its change would bring the new lane's leader too close."""
+    action = destination_outer_lane(snapshot, layout)
+    return KEEP if change_too_close(snapshot, action) else action
 
 
 #: The scripted recommenders of the situations (LaneChangeSituations-v0): what an engineer would write knowing the
