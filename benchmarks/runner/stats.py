@@ -333,7 +333,10 @@ def pooled_improvement(
 
 
 def markdown_table(frame: pd.DataFrame) -> str:
-    """A DataFrame as a GitHub markdown table (no extra dependency)."""
+    """A DataFrame as a GitHub markdown table (no extra dependency); a missing value (NaN) is an empty cell."""
     header = "| " + " | ".join(str(column) for column in frame.columns) + " |"
-    rows = ["| " + " | ".join(str(value) for value in row) + " |" for row in frame.itertuples(index=False)]
+    def cell(value: Any) -> str:
+        return "" if isinstance(value, float) and np.isnan(value) else str(value)
+
+    rows = ["| " + " | ".join(cell(value) for value in row) + " |" for row in frame.itertuples(index=False)]
     return "\n".join([header, "|" + "---|" * len(frame.columns), *rows])
