@@ -42,7 +42,8 @@ import numpy as np
 import pandas as pd
 
 from benchmarks.runner import stats
-from benchmarks.runner.cli import add_run_arguments, count, run_and_report
+from benchmarks.runner.cache import cache_path
+from benchmarks.runner.cli import add_run_arguments, apply_run_arguments, count, run_and_report
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown, write_report
 from benchmarks.runner.rule_comparison import minus_rule
@@ -456,10 +457,18 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     seeds = tuple(SEEDS[0] + i for i in range(args.seeds))
     preset = "scenario_selection" if args.preset == "full" else f"scenario_selection_{args.preset}"
-    # The rule-default learners only where named: they retrain the learners' runs to score more uses of the model.
-    learned = (*LEARNED_METHODS, *(method for method in RULE_DEFAULT_METHODS if method in (args.methods or ())))
-    specs = all_specs(preset, BUDGETS[args.preset], seeds, learned=learned)
-    to_run = all_specs(preset, BUDGETS[args.preset], seeds, args.candidates, learned)
+    # The rule-default learners' runs only where named or cached: they retrain the learners to score more uses of
+    # the model, so they are not part of a preset's selection unless asked for.
+    cache_dir, _ = apply_run_arguments(args)
+    named = set(args.methods or ())
+
+    def wanted(spec: CandidateRun) -> bool:
+        return (spec.method not in RULE_DEFAULT_METHODS or (spec.method in named and spec.candidate in args.candidates)
+                or os.path.exists(cache_path(spec, cache_dir)))  # fmt: skip
+
+    learned = (*LEARNED_METHODS, *RULE_DEFAULT_METHODS)
+    specs = [spec for spec in all_specs(preset, BUDGETS[args.preset], seeds, learned=learned) if wanted(spec)]
+    to_run = [spec for spec in all_specs(preset, BUDGETS[args.preset], seeds, args.candidates, learned) if wanted(spec)]
     if args.methods is not None:
         to_run = [spec for spec in to_run if spec.method in args.methods]
 
