@@ -26,6 +26,8 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --preset long_data --seeds 2 --candidates situations  # 2M transitions
     python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 2 --candidates situations  # gamma 0.99
     python -m benchmarks.scenario_selection --preset long_data_horizon --seeds 2 --candidates situations  # both
+    python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 5 --candidates situations_crash \
+        --methods adherence_dqn_double   # a learner variant (double Q), run only where named
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -65,6 +67,10 @@ SEEDS = (700, 701)
 LEARNED_METHODS = ("adherence_dqn", "regular_dqn")
 #: The learners whose runs also score their model over the best rule (``Method.default_rule``): run on request only.
 RULE_DEFAULT_METHODS = ("adherence_dqn_ttc_default", "regular_dqn_ttc_default")
+#: Learner variants (algorithm changes, both learners alike), shown with the learners: run on request only.
+VARIANT_METHODS = ("adherence_dqn_double", "regular_dqn_double")
+#: The methods a preset runs only where named (``--methods``); their cached runs are always reported.
+ON_REQUEST_METHODS = RULE_DEFAULT_METHODS + VARIANT_METHODS
 ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS
 #: Selection episodes: validation seeds (2,000,000+) that the learning curves (2,000,000..) do not use.
 SELECTION_SEED_START = 2_100_000
@@ -246,7 +252,7 @@ def candidate_rows(runs: pd.DataFrame, candidate: str) -> dict[str, Any]:
         return row
     best = max(rules, key=rules.get)
     row["best rule"] = f"{best} ({rules[best]:.2f})"
-    for method in LEARNED_METHODS:
+    for method in (*LEARNED_METHODS, *VARIANT_METHODS):
         scores = stats.run_scores(frame, "return", method=method, split="test")
         if len(scores):
             difference = minus_rule(scores, rules[best])
@@ -448,7 +454,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), default=list(CANDIDATES),
                         help="run only these (the report covers every cached run)")  # fmt: skip
     parser.add_argument("--methods", nargs="+",
-                        choices=["baseline", *ALL_RULES, *PLANNER_METHODS, *LEARNED_METHODS, *RULE_DEFAULT_METHODS],
+                        choices=["baseline", *ALL_RULES, *PLANNER_METHODS, *LEARNED_METHODS, *ON_REQUEST_METHODS],
                         help="run only these methods (default: all; the report covers every cached run)")  # fmt: skip
     # "--estimate" is the name the committed reports' commands used before it was named as in the other benchmarks.
     parser.add_argument("--estimate-only", "--estimate", dest="estimate_only", action="store_true",
@@ -457,16 +463,16 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     seeds = tuple(SEEDS[0] + i for i in range(args.seeds))
     preset = "scenario_selection" if args.preset == "full" else f"scenario_selection_{args.preset}"
-    # The rule-default learners' runs only where named or cached: they retrain the learners to score more uses of
-    # the model, so they are not part of a preset's selection unless asked for.
+    # The on-request methods' runs only where named or cached: a rule-default learner retrains a learner to score
+    # more uses of its model, a variant is one more learner setting; neither is part of a preset unless asked for.
     cache_dir, _ = apply_run_arguments(args)
     named = set(args.methods or ())
 
     def wanted(spec: CandidateRun) -> bool:
-        return (spec.method not in RULE_DEFAULT_METHODS or (spec.method in named and spec.candidate in args.candidates)
+        return (spec.method not in ON_REQUEST_METHODS or (spec.method in named and spec.candidate in args.candidates)
                 or os.path.exists(cache_path(spec, cache_dir)))  # fmt: skip
 
-    learned = (*LEARNED_METHODS, *RULE_DEFAULT_METHODS)
+    learned = (*LEARNED_METHODS, *ON_REQUEST_METHODS)
     specs = [spec for spec in all_specs(preset, BUDGETS[args.preset], seeds, learned=learned) if wanted(spec)]
     to_run = [spec for spec in all_specs(preset, BUDGETS[args.preset], seeds, args.candidates, learned) if wanted(spec)]
     if args.methods is not None:
