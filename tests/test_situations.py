@@ -308,11 +308,12 @@ def test_a_rule_default_run_scores_its_model_between_its_own_advice_and_the_rule
         return [episode["return"] for episode in episodes]
 
     # At margin 0 the model's own advice (its Q-values have no ties); a margin above any Q gap gives the rule's.
+    rule_returns = returns(run(specs["destination_outer_lane_ttc"])["test"])
     assert returns(uses["margins"]["0"]) == returns(result["test"])
-    assert returns(uses["margins"]["1"]) == returns(run(specs["destination_outer_lane_ttc"])["test"])
+    assert returns(uses["margins"]["1"]) == rule_returns
     assert len(uses["shielded"]) == budget.n_test_episodes
     # The report puts each use against the best rule.
-    rule_return = float(np.mean(returns(run(specs["destination_outer_lane_ttc"])["test"])))
+    rule_return = float(np.mean(rule_returns))
     text = selection.rule_default_table([{**result, "spec": {**result["spec"], "env_config": dict(config)}}],
                                         "situations_crash", ("destination_outer_lane_ttc", rule_return))
     assert text.count("| AdherenceDQN") == 2 + len(RULE_DEFAULT_MARGINS)
