@@ -1,7 +1,7 @@
 """The algorithm variants tried by ``benchmarks.algorithm_variants``, which its pre-registered selection did not choose.
 
-- :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``) and informative exploration
-  (``exploration="informative"``);
+- :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``), informative exploration
+  (``exploration="informative"``) and the value of following a reference rule (``next_recommendation="reference"``);
 - :class:`DoubleDQN`: SB3's DQN with the double-Q target, the regular-DQN counterpart of ``double_q``;
 - :func:`algorithm_class`: the class a benchmark method's overrides name.
 
@@ -12,6 +12,16 @@ it and the target is biased upwards. Double Q picks with the online network and 
     y = r + gamma * (1 - done) * Q_target(x', argmax_a Q(x', a))
 
 In AdherenceDQN's target (:mod:`sb3_adherence.adherence_dqn.targets`) this is ``Q_select = Q``, the online network.
+
+The value of following a reference rule (``next_recommendation="reference"``): the target's next recommendation is
+not the greedy one but what a rule that needs no learning recommends at x' (the step info's
+``next_reference_action``, :mod:`sb3_adherence.contract`)::
+
+    y = r + gamma * (1 - done) * [theta * Q_target(x', rule(x')) + (1 - theta) * B(x')]
+
+so Q is the value of executing an action now and following the rule's advice from then on (policy evaluation,
+with no max to overestimate), and acting greedily on it is one step of policy improvement over the rule: what the
+rollout planner (``sb3_adherence.envs.lane_change.planner``) does with the true simulator, learnt from experience.
 """
 
 from __future__ import annotations
@@ -21,16 +31,19 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
+from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
 from sb3_adherence.adherence_dqn.checks import check_bool
 from sb3_adherence.adherence_dqn.targets import gradient_step
 from sb3_adherence.contract import AdherenceSteps
 
 EXPLORATIONS = ("uniform", "informative")
+#: What the target's next recommendation is: the greedy one (DQN's) or the reference rule's.
+NEXT_RECOMMENDATIONS = ("greedy", "reference")
 
 
 class AdherenceDQNVariant(AdherenceDQN):
@@ -45,6 +58,10 @@ class AdherenceDQNVariant(AdherenceDQN):
         human's own choice at that step (the last step's ``next_baseline_action``; uniform at an episode's first
         step, where it is not known yet). Recommending the human's own choice teaches nothing about the
         compliance level, and the human executes it anyway.
+    :param next_recommendation: the recommendation at the next state in the target: ``"greedy"`` (DQN's) or
+        ``"reference"``, the advice of a reference rule there, which every step's info must then carry
+        (``next_reference_action``; LaneChangeEnv's config key ``reference_recommender``): Q is then the value of
+        following that rule from the next state on (see the module docstring); not with ``double_q``
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     :param kwargs: the keyword arguments of :class:`~sb3_adherence.AdherenceDQN`
     """
@@ -56,15 +73,27 @@ class AdherenceDQNVariant(AdherenceDQN):
         *,
         double_q: bool = False,
         exploration: str = "uniform",
+        next_recommendation: str = "greedy",
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
         if exploration not in EXPLORATIONS:
             raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {exploration!r}.")
+        if next_recommendation not in NEXT_RECOMMENDATIONS:
+            raise ValueError(f"next_recommendation must be one of {NEXT_RECOMMENDATIONS}, got {next_recommendation!r}.")
         double_q = check_bool(double_q, "double_q")
+        if double_q and next_recommendation == "reference":
+            raise ValueError(
+                "double_q picks the next recommendation with the online network, next_recommendation='reference' "
+                "takes the reference rule's: choose one."
+            )
         super().__init__(policy, env, _init_setup_model=False, **kwargs)
         self.double_q = double_q
         self.exploration = exploration
+        self.next_recommendation = next_recommendation
+        if next_recommendation == "reference":
+            # A new dict: SB3 keeps the caller's, which may be reused for another model.
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_reference_actions": True}
         # The human's own choice at each env's current observation, -1 where unknown (informative exploration).
         self._next_baseline_actions: np.ndarray | None = None
         if _init_setup_model:
@@ -74,8 +103,10 @@ class AdherenceDQNVariant(AdherenceDQN):
         # Belongs to the env's current step, not to the model.
         return [*super()._excluded_save_params(), "_next_baseline_actions"]
 
-    def _selecting_q_values(self, next_observations: PyTorchObs, next_q_values: th.Tensor) -> th.Tensor:
-        return self.q_net(next_observations) if self.double_q else next_q_values
+    def _selecting_q_values(self, replay_data: AdherenceReplayBufferSamples, next_q_values: th.Tensor) -> th.Tensor:
+        if self.next_recommendation == "reference":  # a one-hot row: its argmax is the rule's recommendation
+            return F.one_hot(replay_data.next_reference_actions[:, 0], next_q_values.shape[1]).to(next_q_values)
+        return self.q_net(replay_data.next_observations) if self.double_q else next_q_values
 
     def _setup_learn(
         self,
@@ -160,7 +191,7 @@ def algorithm_class(algo: str, kwargs: dict[str, Any]) -> type[DQN]:
         raise ValueError(f"algo must be 'dqn' or 'adherence_dqn', got {algo!r}.")
     compliance_model = kwargs.pop("compliance_model", "constant")
     net_kwargs = kwargs.pop("compliance_model_kwargs", None)
-    variant_options = sorted({"double_q", "exploration"} & set(kwargs))
+    variant_options = sorted({"double_q", "exploration", "next_recommendation"} & set(kwargs))
     if compliance_model == "contextual":
         if variant_options:
             raise ValueError(f"{variant_options} are options of AdherenceDQNVariant, not of ContextualAdherenceDQN.")

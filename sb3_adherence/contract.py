@@ -13,7 +13,10 @@ Every ``step`` of such an environment returns, in its ``info`` dict:
   at the returned observation;
 - ``compliance_probability`` (optional): the probability with which the human followed this step's
   recommendation, theta(x, u) at this step (the simulated humans report it, so evaluations can check estimates;
-  AdherenceDQN does not read it).
+  AdherenceDQN does not read it);
+- ``next_reference_action`` (optional): the recommendation of a reference recommender (a rule that needs no
+  learning) at the returned observation, also on the last step; a learner that values following that rule from
+  the next state on reads it (``require_reference_actions`` of the replay buffer), AdherenceDQN does not.
 
 An env whose human chooses at the first state too (LaneChange-v0) reports that choice in its ``reset`` info:
 ``baseline_action`` (the human's own choice at the first observation) and ``baseline_probs`` (its distribution
@@ -39,6 +42,7 @@ NEXT_BASELINE_ACTION = "next_baseline_action"
 NEXT_BASELINE_PROBS = "next_baseline_probs"
 COMPLIANCE_PROBABILITY = "compliance_probability"
 BASELINE_PROBS = "baseline_probs"
+NEXT_REFERENCE_ACTION = "next_reference_action"
 
 #: The metadata key of an env that already has a simulated human in the loop; its value says how to set that
 #: human's compliance (a second human would make each follow only part of the time).
@@ -252,3 +256,24 @@ def parse_step_infos(infos: Sequence[dict[str, Any]], n_actions: int) -> Adheren
         next_baseline_probs=np.array(probs, dtype=np.float32).reshape(len(infos), n_actions),
         has_probs=np.array(has_probs, dtype=bool),
     )
+
+
+def parse_reference_actions(infos: Sequence[dict[str, Any]], n_actions: int) -> np.ndarray:
+    """The ``next_reference_action`` of each env's step info, checked, shape (n_envs,).
+
+    :param infos: one info dict per environment, as returned by ``VecEnv.step``
+    :param n_actions: the size of the Discrete action space
+    :raises AdherenceInfoError: naming the first env whose info lacks it or holds no action, and what to do
+    """
+    actions = []
+    for env_index, info in enumerate(infos):
+        if NEXT_REFERENCE_ACTION not in info:
+            raise AdherenceInfoError(
+                f"The step info of env {env_index} lacks {NEXT_REFERENCE_ACTION!r}, which a learner of the value of "
+                "following a reference recommender needs at every step: set LaneChangeEnv's config key "
+                "'reference_recommender' (or add the key in the env's step())."
+            )
+        actions.append(
+            check_action(info[NEXT_REFERENCE_ACTION], n_actions, f"info[{NEXT_REFERENCE_ACTION!r}] of env {env_index}")
+        )
+    return np.array(actions, dtype=np.int64)

@@ -83,8 +83,9 @@ def check_value(key, value):
 
 NUMERIC_CHECKS = ("positive", "non_negative", "probability", "rate", "finite")
 NUMERIC_KEYS = sorted(key for key, check in CHECKS.items() if check in NUMERIC_CHECKS)
-# Keys whose valid range also depends on other keys.
-RELATED = {"road_length", "solid_zone_length", "merge_zone_start", "merge_zone_end", "entrance_upstream_length"}
+# Keys whose valid range also depends on other keys (a stopped vehicle needs room in max_vehicles).
+RELATED = {"road_length", "solid_zone_length", "merge_zone_start", "merge_zone_end", "entrance_upstream_length",
+           "blocked_lane_probability"}
 
 
 @settings(max_examples=150, deadline=None)

@@ -174,7 +174,8 @@ def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int
     kwargs, env_kwargs, zoo_timesteps = zoo_hyperparameters(spec.zoo_set, spec.definition.algo, spec.budget.env_id)
     kwargs.update(dict(spec.budget.overrides))
     kwargs.update(dict(spec.definition.overrides))
-    return kwargs, with_env_config(env_kwargs, spec.env_config), spec.budget.n_timesteps or zoo_timesteps
+    env_config = spec.env_config + spec.definition.env_config
+    return kwargs, with_env_config(env_kwargs, env_config), spec.budget.n_timesteps or zoo_timesteps
 
 
 def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any], int]:

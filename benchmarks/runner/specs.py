@@ -89,6 +89,8 @@ class Method:
         exceeds the rule's by more than a margin (each of :data:`RULE_DEFAULT_MARGINS`), and the model's own advice
         with its changes that the rule's time-to-collision check refuses replaced by keep; their test stays the
         model's own advice; in the cache key only where set
+    :param env_config: (key, value) pairs of the env's ``config`` that this method's runs add to the spec's (e.g. a
+        key the algorithm reads from the step infos); in the cache key only where set
     """
 
     label: str
@@ -101,6 +103,7 @@ class Method:
     rollouts: int = field(default=0, repr=False)
     rollout_standard_errors: float = field(default=0.0, repr=False)
     default_rule: str | None = field(default=None, repr=False)
+    env_config: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
 
 
 #: The recommenders that need no learning (the keys of
@@ -164,6 +167,12 @@ METHODS: dict[str, Method] = {
                                         "adherence_dqn", default_rule="destination_outer_lane_ttc"),
     "regular_dqn_ttc_default": Method("Regular DQN, also over destination_outer_lane_ttc", "dqn",
                                       default_rule="destination_outer_lane_ttc"),
+    # The value of following the best rule, improved on by acting greedily (benchmarks.variants, docs/situations.md).
+    "adherence_dqn_ttc_target": Method(
+        "AdherenceDQN (estimated theta), valuing destination_outer_lane_ttc's advice", "adherence_dqn",
+        overrides=(("next_recommendation", "reference"),),
+        env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
+    ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
     "rollout_destination_outer_lane": Method(

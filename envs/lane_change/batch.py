@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_adherence.contract import check_baseline_probs, info_values
+from sb3_adherence.contract import NEXT_REFERENCE_ACTION, check_baseline_probs, info_values
 from sb3_adherence.envs.lane_change import kinematics as k
 from sb3_adherence.envs.lane_change.config import KMH, MS_TO_KMH, LaneChangeConfig
 from sb3_adherence.envs.lane_change.human import lane_change_humans, same_human
@@ -33,6 +33,7 @@ from sb3_adherence.envs.lane_change.logic import (
     observation_fields,
     paper_baseline,
 )
+from sb3_adherence.envs.lane_change.recommenders import RULES
 from sb3_adherence.envs.lane_change.traffic import EGO, NO_BLOCK, TrafficBatch
 from sb3_adherence.human.driver import SimulatedHumans
 
@@ -99,6 +100,9 @@ class ScenarioBatch:
         # The baseline distributions at the observations, as the kernels (or the callable baseline) give them.
         self.baseline_probs = np.zeros((n, N_ACTIONS))
         self.ego_lanes = np.zeros(n, dtype=np.int64)
+        # The reference recommender's advice at the observations (config key reference_recommender), else None.
+        self.reference = None if config.reference_recommender is None else RULES[config.reference_recommender]
+        self.reference_actions = np.zeros(n, dtype=np.int64)
         # The last step: the outcome of what the humans executed, the reward terms (and their sum, last).
         self.outcome = np.zeros((n, 5), dtype=np.int64)  # applied, masked, refused, left allowed, right allowed
         self.costs = np.zeros((n, 2))
@@ -216,6 +220,9 @@ class ScenarioBatch:
         if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
             for scene in scenes:
                 self.baseline_probs[scene] = self.checked_baseline_probs(traffic.snapshot(scene))
+        if self.reference is not None:  # before an episode's end is reset: its terminal observation's advice
+            for scene in scenes:
+                self.reference_actions[scene] = self.reference(traffic.snapshot(scene), self.layout)
 
     def _observe_situation(self, rows: np.ndarray) -> None:
         """The situation's entries of the observations in ``rows`` (``logic.SITUATION_OBSERVATION_FIELDS``).
@@ -303,6 +310,8 @@ class ScenarioBatch:
             "crashed": traffic.crashed[index, EGO],
             **self.humans.step_columns(index),
         }
+        if self.reference is not None:
+            columns[NEXT_REFERENCE_ACTION] = self.reference_actions[index]
         if with_end is None:
             with_end = bool(self.terminated[index] or self.truncated[index])
         if with_end:

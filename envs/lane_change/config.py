@@ -23,6 +23,7 @@ from sb3_adherence.envs.lane_change.logic import (
     RewardWeights,
     RoadLayout,
 )
+from sb3_adherence.envs.lane_change.recommenders import RULES
 from sb3_adherence.human.compliance import check_finite, check_learning_rate
 
 MS_TO_KMH = 3.6  # [km/h] per m/s
@@ -44,7 +45,6 @@ _DEFAULT_FIXED_VEHICLES = (
     (240.0, 2, RIGHT_TURN),
     (230.0, 3, RIGHT_TURN),
 )
-
 
 # Upper bounds of the numeric keys, in the keys' units. Where a physical limit exists it is the bound; the
 # others are bounded so that the env's arithmetic stays finite (IDM raises speeds to the 4th power, rewards go
@@ -136,6 +136,8 @@ class LaneChangeConfig(Mapping):
     entrance_flood_probability: float = _key(0.0, "", "probability")
     entrance_flood_right_turn_probability: float = _key(0.1, "", "probability")
     situation_observation: bool = _key(False, "", "bool")
+    # A rule of recommenders.RULES whose advice at each returned observation the step info reports (a learner's input).
+    reference_recommender: str | None = _key(None, "", "recommender")
     # Ego and human
     theta: float = _key(0.5, "", "probability")
     # How theta depends on the situation or changes over episodes (see compliance.py for the models and why).
@@ -455,6 +457,10 @@ def _converted(key: str, value: Any, check: str, minimum: int | None, maximum: f
                 f"Config key 'baseline' is {value!r}: use one of {BASELINE_NAMES} or a callable "
                 "(TrafficSnapshot, RoadLayout) -> probabilities over (left, keep, right)."
             )
+        return value
+    if check == "recommender":
+        if value is not None and not (isinstance(value, str) and value in RULES):
+            raise ValueError(f"Config key {key!r} is {value!r}: use None or a rule's name, one of {sorted(RULES)}.")
         return value
     if check == "compliance":
         if not (isinstance(value, str) and value in COMPLIANCE_NAMES):

@@ -353,8 +353,12 @@ class AdherenceDQN(DQN):
             self.exploration_rate = max(self.exploration_final_eps, decayed)
             self.logger.record("rollout/exploration_rate", self.exploration_rate)
 
-    def _selecting_q_values(self, next_observations: PyTorchObs, next_q_values: th.Tensor) -> th.Tensor:
-        """``Q_select(x', .)``, which picks the next state's recommendation: the target network's, as in DQN."""
+    def _selecting_q_values(self, replay_data: AdherenceReplayBufferSamples, next_q_values: th.Tensor) -> th.Tensor:
+        """``Q_select(x', .)``, whose argmax is the next state's recommendation: the target network's, as in DQN.
+
+        :param replay_data: the minibatch
+        :param next_q_values: ``Q_target(x', .)`` of its next states
+        """
         return next_q_values
 
     def target_q_values(self, replay_data: AdherenceReplayBufferSamples, theta: float | None = None) -> th.Tensor:
@@ -367,7 +371,7 @@ class AdherenceDQN(DQN):
         theta = self.theta_hat if theta is None else theta
         with th.no_grad():
             next_q_values = self.next_target_q_values(replay_data)
-            selecting_q_values = self._selecting_q_values(replay_data.next_observations, next_q_values)
+            selecting_q_values = self._selecting_q_values(replay_data, next_q_values)
             baseline_values = baseline_next_q_values(next_q_values, replay_data, self.baseline_target)
             next_values = adherence_next_values(next_q_values, selecting_q_values, theta, baseline_values)
             return td_targets(replay_data, next_values, self.gamma)

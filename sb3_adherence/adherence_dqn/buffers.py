@@ -12,7 +12,12 @@ from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her import HerReplayBuffer
 
-from sb3_adherence.contract import AdherenceSteps, check_discrete_action_space, parse_step_infos
+from sb3_adherence.contract import (
+    AdherenceSteps,
+    check_discrete_action_space,
+    parse_reference_actions,
+    parse_step_infos,
+)
 
 
 class AdherenceReplayBufferSamples(NamedTuple):
@@ -36,6 +41,8 @@ class AdherenceReplayBufferSamples(NamedTuple):
     #: ``Q_target(x', .)``, when ``train()`` computed it for several minibatches at once (the target network does
     #: not change within ``train()``); None: not computed yet.
     next_target_q_values: th.Tensor | None = None
+    #: A reference recommender's advice at the next states (``next_reference_action``), where the buffer keeps it.
+    next_reference_actions: th.Tensor | None = None
 
 
 class AdherenceReplayBuffer(ReplayBuffer):
@@ -57,6 +64,8 @@ class AdherenceReplayBuffer(ReplayBuffer):
         separately and treat the task as infinite horizon task.
     :param require_baseline_probs: raise when a step's info lacks ``next_baseline_probs``
         (set by AdherenceDQN when ``baseline_target="expected"``)
+    :param require_reference_actions: keep each step's ``next_reference_action`` (and raise where it is missing),
+        for a learner that values following a reference recommender
     """
 
     def __init__(
@@ -69,6 +78,7 @@ class AdherenceReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         require_baseline_probs: bool = False,
+        require_reference_actions: bool = False,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError("AdherenceReplayBuffer does not support optimize_memory_usage=True: set it to False.")
@@ -88,6 +98,7 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.baseline_actions = np.zeros(shape, dtype=np.int64)
         self.next_baseline_actions = np.zeros(shape, dtype=np.int64)
         self.next_baseline_probs = np.zeros((*shape, self.n_actions), dtype=np.float32)
+        self.next_reference_actions = np.zeros(shape, dtype=np.int64) if require_reference_actions else None
         #: The adherence fields of the last ``add`` (AdherenceDQN's estimator reads them instead of parsing again).
         self.last_steps: AdherenceSteps | None = None
 
@@ -119,6 +130,8 @@ class AdherenceReplayBuffer(ReplayBuffer):
         self.baseline_actions[self.pos] = steps.baseline_actions
         self.next_baseline_actions[self.pos] = steps.next_baseline_actions
         self.next_baseline_probs[self.pos] = steps.next_baseline_probs
+        if self.next_reference_actions is not None:
+            self.next_reference_actions[self.pos] = parse_reference_actions(infos, self.n_actions)
         self.last_steps = steps
         super().add(obs, next_obs, action, reward, done, infos)
 
@@ -181,16 +194,17 @@ class AdherenceReplayBuffer(ReplayBuffer):
         """The transitions at ``flat_indices`` (see :meth:`_flat_indices`) as one minibatch of tensors."""
         # One array and one tensor per dtype, the fields column views of it: a tensor per field costs more.
         n_rows = len(flat_indices)
-        integers = np.empty((n_rows, 4), dtype=np.int64)
-        for column, field in enumerate(
-            (self.actions, self.executed_actions, self.baseline_actions, self.next_baseline_actions)
-        ):
+        integer_fields = [self.actions, self.executed_actions, self.baseline_actions, self.next_baseline_actions]
+        if self.next_reference_actions is not None:
+            integer_fields.append(self.next_reference_actions)
+        integers = np.empty((n_rows, len(integer_fields)), dtype=np.int64)
+        for column, field in enumerate(integer_fields):
             integers[:, column] = self._rows(field, flat_indices).reshape(-1)
         floats = np.empty((n_rows, 2 + self.n_actions), dtype=np.float32)
         floats[:, 0] = self._rows(self.dones, flat_indices) * (1 - self._rows(self.timeouts, flat_indices))
         floats[:, 1] = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
         floats[:, 2:] = self._rows(self.next_baseline_probs, flat_indices)
-        actions, executed, baseline, next_baseline = self.to_torch(integers, copy=False).split(1, dim=1)
+        actions, executed, baseline, next_baseline, *reference = self.to_torch(integers, copy=False).split(1, dim=1)
         dones, rewards, next_baseline_probs = self.to_torch(floats, copy=False).split([1, 1, self.n_actions], dim=1)
         return AdherenceReplayBufferSamples(
             observations=self._sample_observations(self.observations, flat_indices, env),
@@ -202,6 +216,7 @@ class AdherenceReplayBuffer(ReplayBuffer):
             baseline_actions=baseline,
             next_baseline_actions=next_baseline,
             next_baseline_probs=next_baseline_probs,
+            next_reference_actions=reference[0] if reference else None,
         )
 
 

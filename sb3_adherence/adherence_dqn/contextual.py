@@ -158,7 +158,7 @@ class ContextualAdherenceDQN(AdherenceDQN):
         with th.no_grad():
             next_q_values = self.next_target_q_values(replay_data)
             theta_table, baseline_probs = self.compliance_net.probabilities(replay_data.next_observations)
-            selecting_q_values = self._selecting_q_values(replay_data.next_observations, next_q_values)
+            selecting_q_values = self._selecting_q_values(replay_data, next_q_values)
             baseline_values = baseline_next_q_values(next_q_values, replay_data, self.baseline_target)
             next_values = contextual_next_values(
                 next_q_values, selecting_q_values, theta_table, baseline_probs, baseline_values
