@@ -304,7 +304,7 @@ def situation_table(results: list[dict[str, Any]], candidate: str, best_rule: st
     Descriptive: the mean over the episodes of a situation, pooled over a learner's runs (not a comparison across
     training seeds); with each destination's share of missed turns (a negative route term) and of crashes.
     """
-    methods = (best_rule, *LEARNED_METHODS, *PLANNER_METHODS)
+    methods = (best_rule, *LEARNED_METHODS, *VARIANT_METHODS, *PLANNER_METHODS)
     episodes = pd.DataFrame([
         {"method": result["spec"]["method"], "episode": index, "return": episode["return"],
          "missed turn": episode.get("route", 0.0) < 0, "crashed": bool(episode.get("crashed"))}
