@@ -208,7 +208,7 @@ class ScenarioBatch:
         self.advance(rows)
 
     def _observe(self, rows: np.ndarray, scenes: list[int], score: bool = False) -> None:
-        """Observations and baseline probabilities in ``rows`` (the scenes ``scenes``; ``score``: rewards too)."""
+        """Observations, baseline probabilities, the reference's advice in ``rows`` (``scenes``; ``score``: rewards)."""
         traffic = self.traffic
         k.observe_rows(
             traffic.x, traffic.y, traffic.speed, traffic.target_lane, traffic.active, traffic.crashed, rows,
@@ -217,12 +217,14 @@ class ScenarioBatch:
         )  # fmt: skip
         if self.config.situation_observation:
             self._observe_situation(rows)
-        if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
-            for scene in scenes:
-                self.baseline_probs[scene] = self.checked_baseline_probs(traffic.snapshot(scene))
-        if self.reference is not None:  # before an episode's end is reset: its terminal observation's advice
-            for scene in scenes:
-                self.reference_actions[scene] = self.reference(traffic.snapshot(scene), self.layout)
+        if self.baseline_kind >= 0 and self.reference is None:
+            return
+        for scene in scenes:
+            snapshot = traffic.snapshot(scene)
+            if self.baseline_kind < 0:  # a Python callable: checked (the kernel baselines are exact by construction)
+                self.baseline_probs[scene] = self.checked_baseline_probs(snapshot)
+            if self.reference is not None:  # before an episode's end is reset: its terminal observation's advice
+                self.reference_actions[scene] = self.reference(snapshot, self.layout)
 
     def _observe_situation(self, rows: np.ndarray) -> None:
         """The situation's entries of the observations in ``rows`` (``logic.SITUATION_OBSERVATION_FIELDS``).
