@@ -13,7 +13,7 @@ import re
 import pytest
 
 from benchmarks.paper_table import comparisons
-from benchmarks.runner import executors, stats
+from benchmarks.runner import executors, provenance, stats
 from benchmarks.runner.cache import cache_path, load_cached, store
 from benchmarks.runner.cli import add_run_arguments, run_and_report
 from benchmarks.runner.executors import run_all
@@ -162,3 +162,13 @@ def test_an_unreachable_ray_address_fails_at_once_with_what_to_do():
     # Port 1 of this machine: nothing listens there, so the connection is refused at once.
     with pytest.raises(ConnectionError, match="127.0.0.1:1.*no Ray cluster answers"):
         run_all([spec], "/nonexistent", 1, executor="ray", address="127.0.0.1:1", run_provenance=PROVENANCE)
+
+
+def test_a_run_started_in_another_checkout_records_whose_code_it_ran(tmp_path, monkeypatch):
+    """An editable install imports the env package from its own folder: the commit of a worktree would not be it."""
+    checkout = os.path.realpath(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert "not of this checkout" not in provenance.provenance()["commit"]  # the tests run this checkout's code
+    monkeypatch.setattr(provenance, "ROOT", str(tmp_path))  # as if started in a worktree at tmp_path
+    commit = provenance.provenance()["commit"]
+    for folder in ("sb3_adherence", "envs"):
+        assert f"(code of {os.path.join(checkout, folder)}, not of this checkout)" in commit

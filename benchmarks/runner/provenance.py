@@ -26,6 +26,7 @@ def provenance() -> dict[str, str]:
     # Changed results and docs do not change what a benchmark measures; changed code does.
     if git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!benchmarks/results", ":!*.md"):
         commit += "+dirty"
+    commit += "".join(f" (code of {folder}, not of this checkout)" for folder in _code_outside(ROOT))
     processor = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as cpuinfo:
@@ -39,6 +40,20 @@ def provenance() -> dict[str, str]:
         f"Python {platform.python_version()}, {_torch_kernels()}",
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
     }
+
+
+def _code_outside(checkout: str) -> list[str]:
+    """The folders outside ``checkout`` that the package's code was imported from.
+
+    An editable install maps ``sb3_adherence.envs`` to the folder it was installed from, so a benchmark started in
+    another checkout (a git worktree) runs that folder's env code while its commit names the worktree's.
+    """
+    import sb3_adherence
+    import sb3_adherence.envs
+
+    checkout = os.path.realpath(checkout)
+    folders = {os.path.dirname(os.path.realpath(module.__file__)) for module in (sb3_adherence, sb3_adherence.envs)}
+    return sorted(folder for folder in folders if os.path.commonpath([folder, checkout]) != checkout)
 
 
 def _torch_kernels() -> str:
