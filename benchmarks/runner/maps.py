@@ -171,7 +171,7 @@ def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ..
             column = len(budgets) if cell["split"] == "test" else budgets.index(cell["timesteps"])
             values[row, column] = cell["difference"].point
     limit = np.nanmax(np.abs(values)) if np.isfinite(values).any() else 1.0
-    figure, axis = plt.subplots(figsize=(1.4 * len(columns) + 2.5, 0.6 * len(thetas) + 2))
+    figure, axis = plt.subplots(figsize=(1.4 * len(columns) + 2.5, 0.75 * len(thetas) + 2))
     image = axis.imshow(values, cmap="RdBu", vmin=-limit, vmax=limit, aspect="auto")
     for cell in cells:
         if "difference" not in cell:
@@ -182,13 +182,15 @@ def plot_heatmap(path: str, cells: list[dict[str, Any]], thetas: tuple[float, ..
         value = cell["difference"].point
         color = "white" if abs(value) > 0.6 * limit else "black"  # readable on the dark ends of the colour map
         weight = "bold" if marked else "normal"
-        axis.text(column, row, f"{value:+.1f}{'*' if marked else ''}", ha="center", va="center", fontsize=9,
-                  fontweight=weight, color=color)  # fmt: skip
+        seeds = min(cell["n_a"], cell["n_b"])  # a CI from 2 seeds means little: the reader sees how many
+        axis.text(column, row, f"{value:+.1f}{'*' if marked else ''}\nn={seeds}", ha="center", va="center",
+                  fontsize=9, fontweight=weight, color=color)  # fmt: skip
     axis.set_xticks(range(len(columns)), columns)
     axis.set_yticks(range(len(thetas)), [f"{theta:g}" for theta in thetas])
     axis.set(xlabel="training steps (validation episodes; last column: test episodes)", ylabel="true theta")
     axis.set_title(
-        "IQM return, AdherenceDQN - Regular DQN\n(* and bold: 95% CI across seeds excludes 0; blank: < 2 seeds)"
+        "IQM return, AdherenceDQN - Regular DQN, n seeds per method\n"
+        "(* and bold: 95% CI across seeds excludes 0; blank: < 2 seeds)"
     )
     figure.colorbar(image, ax=axis, label="IQM return difference")
     figure.tight_layout()
