@@ -112,7 +112,7 @@ def test_non_discrete_action_space():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"n_steps": 3}, "one-step target"),
+        ({"n_steps": 0}, "n_steps must be"),
         ({"optimize_memory_usage": True}, "optimize_memory_usage"),
         ({"baseline_target": "mean"}, "baseline_target must be"),
         ({"theta_estimator": "naive"}, "theta_estimator must be"),

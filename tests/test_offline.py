@@ -301,7 +301,9 @@ def test_offline_training_fills_the_buffer_and_never_touches_the_env(drives):
     np.testing.assert_array_equal(buffer.executed_actions[:n, 0], drives.executed_actions)
     # Only true terminal states stop the bootstrap; a time-limit truncation does not.
     np.testing.assert_array_equal(buffer.dones[:n, 0], drives.terminated)
-    assert not buffer.timeouts[:n].any()
+    # An episode's last step that is not terminal is a time limit (so an n-step return stops there too).
+    episode_ends = np.append(np.diff(drives.episode_ids) != 0, True)
+    np.testing.assert_array_equal(buffer.timeouts[:n, 0], episode_ends & ~drives.terminated)
     np.random.seed(0)
     batch = buffer._get_samples(np.flatnonzero(drives.truncated))
     assert not batch.dones.any()

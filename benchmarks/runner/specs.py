@@ -155,6 +155,9 @@ METHODS: dict[str, Method] = {
     # Of the algorithm variants (benchmarks.algorithm_variants): double Q for both, exploration for AdherenceDQN.
     "regular_dqn_double": Method("Regular DQN (double Q)", "dqn", overrides=(("double_q", True),)),
     "adherence_dqn_double": Method("AdherenceDQN (double Q)", "adherence_dqn", overrides=(("double_q", True),)),
+    # N-step returns (docs/algorithm.md) for both: reward that reaches back three decisions in one update.
+    "regular_dqn_n_step": Method("Regular DQN (3-step returns)", "dqn", overrides=(("n_steps", 3),)),
+    "adherence_dqn_n_step": Method("AdherenceDQN (3-step returns)", "adherence_dqn", overrides=(("n_steps", 3),)),
     "adherence_dqn_informative_exploration": Method(
         "AdherenceDQN (informative exploration)", "adherence_dqn", overrides=(("exploration", "informative"),)
     ),

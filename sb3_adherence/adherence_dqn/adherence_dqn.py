@@ -35,7 +35,7 @@ from sb3_adherence.adherence_dqn.buffers import (
     AdherenceReplayBufferSamples,
     check_replay_buffer_class,
 )
-from sb3_adherence.adherence_dqn.checks import check_bool, check_net_arch
+from sb3_adherence.adherence_dqn.checks import check_bool, check_net_arch, check_positive_int
 from sb3_adherence.adherence_dqn.estimator import ComplianceEstimator
 from sb3_adherence.adherence_dqn.targets import (
     BASELINE_TARGETS,
@@ -81,7 +81,9 @@ class AdherenceDQN(DQN):
         ``HerReplayBuffer`` is not supported.
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
     :param optimize_memory_usage: Not supported by the adherence buffer; must be False.
-    :param n_steps: Must be 1: the adherence-aware target is a one-step target.
+    :param n_steps: When ``n_steps > 1``, the target sums the rewards of up to ``n_steps`` executed steps before
+        the adherence-mixed bootstrap (n-step returns, see :mod:`.targets`); the adherence buffer computes them
+        (``replay_buffer_kwargs`` get ``n_steps`` and ``gamma``, as SB3's DQN gives its NStepReplayBuffer).
     :param target_update_interval: update the target network every ``target_update_interval`` environment steps.
     :param exploration_fraction: fraction of entire training period over which the exploration rate is reduced
         (linear schedule, used when ``exploration_decay`` is None)
@@ -162,8 +164,7 @@ class AdherenceDQN(DQN):
             check_discrete_action_space(env.action_space)
         if replay_buffer_class is not None:
             check_replay_buffer_class(replay_buffer_class)
-        if n_steps != 1:
-            raise ValueError(f"AdherenceDQN uses a one-step target: n_steps must be 1, got {n_steps}.")
+        check_positive_int(n_steps, "n_steps")
         if check_bool(optimize_memory_usage, "optimize_memory_usage"):
             raise ValueError("AdherenceDQN does not support optimize_memory_usage=True: set it to False.")
         if baseline_target is not None and baseline_target not in BASELINE_TARGETS:
@@ -221,7 +222,12 @@ class AdherenceDQN(DQN):
             self.replay_buffer_class = AdherenceDictReplayBuffer if dict_observations else AdherenceReplayBuffer
         # Also reached by load(), with the buffer class stored in the file.
         check_replay_buffer_class(self.replay_buffer_class, self.observation_space)
-        super()._setup_model()
+        if self.n_steps > 1:
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": self.n_steps, "gamma": self.gamma}
+        with warnings.catch_warnings():
+            # SB3 warns that n_steps is ignored with a replay_buffer_class given: the line above passes it on.
+            warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored", category=UserWarning)
+            super()._setup_model()
 
     def set_parameters(
         self, load_path_or_dict: str | TensorDict, exact_match: bool = True, device: th.device | str = "auto"

@@ -12,6 +12,7 @@ from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her import HerReplayBuffer
 
+from sb3_adherence.adherence_dqn.checks import check_positive_int
 from sb3_adherence.contract import (
     AdherenceSteps,
     check_discrete_action_space,
@@ -36,7 +37,8 @@ class AdherenceReplayBufferSamples(NamedTuple):
     baseline_actions: th.Tensor
     next_baseline_actions: th.Tensor
     next_baseline_probs: th.Tensor
-    # Kept for the interface of SB3's ReplayBufferSamples (n-step returns are not used here).
+    #: ``gamma ** k`` of each row's bootstrap, k <= n the steps its return sums (n-step returns, as SB3's
+    #: ReplayBufferSamples); None for one-step returns (the model's gamma).
     discounts: th.Tensor | None = None
     #: ``Q_target(x', .)``, when ``train()`` computed it for several minibatches at once (the target network does
     #: not change within ``train()``); None: not computed yet.
@@ -66,6 +68,10 @@ class AdherenceReplayBuffer(ReplayBuffer):
         (set by AdherenceDQN when ``baseline_target="expected"``)
     :param require_reference_actions: keep each step's ``next_reference_action`` (and raise where it is missing),
         for a learner that values following a reference recommender
+    :param n_steps: the steps each sampled return sums (as SB3's NStepReplayBuffer): rewards of up to ``n_steps``
+        executed steps of one env, cut at an episode's end and at the newest step; the next-state fields
+        (observation, done, baseline choice) are those of the return's last step
+    :param gamma: the discount of the n-step return (the model's; used only when ``n_steps > 1``)
     """
 
     def __init__(
@@ -79,6 +85,8 @@ class AdherenceReplayBuffer(ReplayBuffer):
         handle_timeout_termination: bool = True,
         require_baseline_probs: bool = False,
         require_reference_actions: bool = False,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError("AdherenceReplayBuffer does not support optimize_memory_usage=True: set it to False.")
@@ -93,6 +101,10 @@ class AdherenceReplayBuffer(ReplayBuffer):
             handle_timeout_termination=handle_timeout_termination,
         )
         self.require_baseline_probs = require_baseline_probs
+        self.n_steps = check_positive_int(n_steps, "n_steps")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}.")
+        self.gamma = float(gamma)
         shape = (self.buffer_size, self.n_envs)
         self.executed_actions = np.zeros(shape, dtype=np.int64)
         self.baseline_actions = np.zeros(shape, dtype=np.int64)
@@ -194,30 +206,69 @@ class AdherenceReplayBuffer(ReplayBuffer):
         """The transitions at ``flat_indices`` (see :meth:`_flat_indices`) as one minibatch of tensors."""
         # One array and one tensor per dtype, the fields column views of it: a tensor per field costs more.
         n_rows = len(flat_indices)
-        integer_fields = [self.actions, self.executed_actions, self.baseline_actions, self.next_baseline_actions]
+        if self.n_steps > 1:
+            next_indices, rewards, discounts = self._n_step_returns(flat_indices, env)
+        else:
+            next_indices = flat_indices
+            rewards = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
+        current_fields = [self.actions, self.executed_actions, self.baseline_actions]
+        next_fields = [self.next_baseline_actions]
         if self.next_reference_actions is not None:
-            integer_fields.append(self.next_reference_actions)
-        integers = np.empty((n_rows, len(integer_fields)), dtype=np.int64)
-        for column, field in enumerate(integer_fields):
-            integers[:, column] = self._rows(field, flat_indices).reshape(-1)
-        floats = np.empty((n_rows, 2 + self.n_actions), dtype=np.float32)
-        floats[:, 0] = self._rows(self.dones, flat_indices) * (1 - self._rows(self.timeouts, flat_indices))
-        floats[:, 1] = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
-        floats[:, 2:] = self._rows(self.next_baseline_probs, flat_indices)
+            next_fields.append(self.next_reference_actions)
+        integers = np.empty((n_rows, len(current_fields) + len(next_fields)), dtype=np.int64)
+        for column, (field, indices) in enumerate(
+            [(field, flat_indices) for field in current_fields] + [(field, next_indices) for field in next_fields]
+        ):
+            integers[:, column] = self._rows(field, indices).reshape(-1)
+        float_widths = [1, 1, self.n_actions] + ([1] if self.n_steps > 1 else [])
+        floats = np.empty((n_rows, sum(float_widths)), dtype=np.float32)
+        floats[:, 0] = self._rows(self.dones, next_indices) * (1 - self._rows(self.timeouts, next_indices))
+        floats[:, 1] = rewards
+        floats[:, 2 : 2 + self.n_actions] = self._rows(self.next_baseline_probs, next_indices)
+        if self.n_steps > 1:
+            floats[:, -1] = discounts
         actions, executed, baseline, next_baseline, *reference = self.to_torch(integers, copy=False).split(1, dim=1)
-        dones, rewards, next_baseline_probs = self.to_torch(floats, copy=False).split([1, 1, self.n_actions], dim=1)
+        dones, rewards_tensor, next_baseline_probs, *discounts_tensor = self.to_torch(floats, copy=False).split(
+            float_widths, dim=1
+        )
         return AdherenceReplayBufferSamples(
             observations=self._sample_observations(self.observations, flat_indices, env),
             actions=actions,
-            next_observations=self._sample_observations(self.next_observations, flat_indices, env),
+            next_observations=self._sample_observations(self.next_observations, next_indices, env),
             dones=dones,
-            rewards=rewards,
+            rewards=rewards_tensor,
             executed_actions=executed,
             baseline_actions=baseline,
             next_baseline_actions=next_baseline,
             next_baseline_probs=next_baseline_probs,
+            discounts=discounts_tensor[0] if discounts_tensor else None,
             next_reference_actions=reference[0] if reference else None,
         )
+
+    def _n_step_returns(
+        self, flat_indices: np.ndarray, env: VecNormalize | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The n-step returns from the (step, env) pairs ``flat_indices``: ``sum_{k<m} gamma^k r_{t+k}``.
+
+        A return sums ``m <= n_steps`` steps of its env: it stops at the step that ends an episode (terminated or
+        truncated) and at the newest step, whose successor is older data once the buffer has wrapped.
+
+        :return: the flat indices of each return's last step (whose next-state fields the target uses), the
+            returns, and ``gamma ** m`` (the discount of the bootstrap)
+        """
+        steps, env_indices = np.divmod(flat_indices, self.n_envs)
+        offsets = np.arange(self.n_steps)
+        sequence_steps = (steps[:, None] + offsets) % self.buffer_size
+        sequences = (sequence_steps * self.n_envs + env_indices[:, None]).reshape(-1)
+        shape = sequence_steps.shape
+        ends = (self._rows(self.dones, sequences) > 0) | (self._rows(self.timeouts, sequences) > 0)
+        ends = ends.reshape(shape) | (sequence_steps == (self.pos - 1) % self.buffer_size)
+        ends[:, -1] = True
+        lengths = ends.argmax(axis=1) + 1
+        rewards = self._normalize_reward(self._rows(self.rewards, sequences).reshape(shape), env)
+        weights = np.where(offsets < lengths[:, None], self.gamma**offsets, 0.0)
+        last_indices = sequences.reshape(shape)[np.arange(len(flat_indices)), lengths - 1]
+        return last_indices, (rewards * weights).sum(axis=1), self.gamma**lengths
 
 
 class AdherenceDictReplayBuffer(AdherenceReplayBuffer, DictReplayBuffer):

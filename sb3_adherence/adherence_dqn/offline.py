@@ -148,12 +148,18 @@ def add_to_replay_buffer(dataset: OfflineDataset, replay_buffer: AdherenceReplay
     No recommendation was made in the recorded drives; each transition is stored with a recommendation equal to
     the human's own choice, the recommendation that changes nothing (and that the informative theta estimator
     would not count). Terminated steps are stored as done; truncated ones are not, so their target bootstraps.
+    Every episode's last step that is not terminated is stored as a time limit, so that an n-step return stops there.
 
     :param dataset: the recorded drives
     :param replay_buffer: the buffer (the model's ``replay_buffer``)
     :raises ValueError: if the dataset does not fit the buffer (nothing is added then)
     """
     n_envs, n_rows = replay_buffer.n_envs, len(dataset)
+    if n_envs > 1 and replay_buffer.n_steps > 1:
+        raise ValueError(
+            f"An n-step return (n_steps={replay_buffer.n_steps}) follows one env's column of the buffer, and a "
+            f"dataset is spread over n_envs={n_envs} columns row by row: train offline with a model of one env."
+        )
     if n_rows % n_envs:
         raise ValueError(
             f"The replay buffer has n_envs={n_envs} columns and the dataset {n_rows} transitions, not a multiple: "
@@ -188,7 +194,8 @@ def add_to_replay_buffer(dataset: OfflineDataset, replay_buffer: AdherenceReplay
     put(replay_buffer.actions, dataset.baseline_actions)
     put(replay_buffer.rewards, dataset.rewards)
     put(replay_buffer.dones, dataset.terminated)
-    put(replay_buffer.timeouts, np.zeros(n_rows))
+    episode_ends = np.append(np.diff(dataset.episode_ids) != 0, True)
+    put(replay_buffer.timeouts, episode_ends & ~dataset.terminated)
     put(replay_buffer.executed_actions, dataset.executed_actions)
     put(replay_buffer.baseline_actions, dataset.baseline_actions)
     put(replay_buffer.next_baseline_actions, dataset.next_baseline_actions)

@@ -9,6 +9,12 @@ on the EXECUTED action, and the value of the next state mixes the two things the
     B(x') = Q_target(x', b')                   baseline_target="sampled": the human's recorded next choice b'
           = sum_b p_b(b | x') * Q_target(x', b) baseline_target="expected": its expectation, lower variance
 
+With ``n_steps = n > 1`` (SB3's n-step returns), r is the discounted sum of the rewards of the next m <= n
+executed steps (cut at an episode's end), x' the state after them and gamma becomes gamma ** m. Those steps are the
+human's executed actions under the recommendations made when the data was collected, so theta enters only at
+x' and the return is the uncorrected one of Rainbow (Hessel et al. 2018): biased towards the collecting policy,
+in exchange for reward that reaches back m decisions in one update.
+
     loss = Huber(Q(x, executed), y) + alpha * mean(logsumexp_a Q(x, a) - Q(x, executed))   (alpha: CQL, offline)
 
 With a contextual compliance theta_hat(x, u) and the human's own distribution p_hat(b | x) (learnt by
@@ -72,8 +78,9 @@ def baseline_next_q_values(
 
 
 def td_targets(replay_data: AdherenceReplayBufferSamples, next_values: th.Tensor, gamma: float) -> th.Tensor:
-    """``r + gamma * (1 - done) * next_values``, shape (batch, 1)."""
-    return replay_data.rewards + (1 - replay_data.dones) * gamma * next_values
+    """``r + gamma * (1 - done) * next_values``, shape (batch, 1); with n-step returns, ``gamma ** m``."""
+    discounts = gamma if replay_data.discounts is None else replay_data.discounts
+    return replay_data.rewards + (1 - replay_data.dones) * discounts * next_values
 
 
 def adherence_next_values(
