@@ -86,6 +86,7 @@ def preset_specs(
     specs += rule_specs(preset_name, preset.budget, thetas, rules=preset.rules)
     return [spec for spec in specs if methods is None or spec.method in methods]
 
+
 # ---------------------------------------------------------------------------------------------------- reports
 
 
