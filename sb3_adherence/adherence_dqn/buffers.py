@@ -211,14 +211,17 @@ class AdherenceReplayBuffer(ReplayBuffer):
         else:
             next_indices = flat_indices
             rewards = self._normalize_reward(self._rows(self.rewards, flat_indices).reshape(-1, 1), env)[:, 0]
-        current_fields = [self.actions, self.executed_actions, self.baseline_actions]
-        next_fields = [self.next_baseline_actions]
+        # Each field with the step it is read at: the decision's, or (next-state fields) the return's last.
+        integer_fields = [
+            (self.actions, flat_indices),
+            (self.executed_actions, flat_indices),
+            (self.baseline_actions, flat_indices),
+            (self.next_baseline_actions, next_indices),
+        ]
         if self.next_reference_actions is not None:
-            next_fields.append(self.next_reference_actions)
-        integers = np.empty((n_rows, len(current_fields) + len(next_fields)), dtype=np.int64)
-        for column, (field, indices) in enumerate(
-            [(field, flat_indices) for field in current_fields] + [(field, next_indices) for field in next_fields]
-        ):
+            integer_fields.append((self.next_reference_actions, next_indices))
+        integers = np.empty((n_rows, len(integer_fields)), dtype=np.int64)
+        for column, (field, indices) in enumerate(integer_fields):
             integers[:, column] = self._rows(field, indices).reshape(-1)
         float_widths = [1, 1, self.n_actions] + ([1] if self.n_steps > 1 else [])
         floats = np.empty((n_rows, sum(float_widths)), dtype=np.float32)
