@@ -12,20 +12,24 @@ set):
   the scenario check's ones;
 - ``paper_scenario``: the same design on ``LaneChange-v0`` (zoo set ``tuned``, 40k steps): the same table for the
   existing scenario, as found;
+- ``situations_replication``: the ``situations`` map at theta 0.1 (where AdherenceDQN came out above every rule)
+  on training seeds 900-909 and test episodes 18_000_000+, with the rules against AdherenceDQN at theta 0.1;
 - ``tiny``: every kind of run, a few hundred steps each, for the test suite.
 
 At theta in {0.1, 0.2, 0.3, 0.5, 1.0}: 10 training seeds of AdherenceDQN (theta estimated online) and Regular DQN,
 the scenario's budget with learning-curve points on validation episodes; the driver alone (one run); every rule,
-one run at each theta on the same episodes. The report says, per scenario: AdherenceDQN at theta 0.5 minus each
-rule (IQM and mean difference, 95% CI across training seeds); every method's IQM return per theta; AdherenceDQN -
-Regular DQN and P(AdherenceDQN > Regular DQN) per theta and budget.
+one run at each theta on the same episodes. The report says, per scenario: AdherenceDQN at its rule theta (0.5 unless
+said) minus each rule (IQM and mean difference, 95% CI across training seeds); every method's IQM return per theta;
+AdherenceDQN - Regular DQN and P(AdherenceDQN > Regular DQN) per theta and budget.
 
     python -m benchmarks.scenario_map --scenarios situations --thetas 0.5 --seeds 5   # the must-show first
     python -m benchmarks.scenario_map --output                                       # both scenarios, committed
+    python -m benchmarks.scenario_map --scenarios situations_replication --output    # theta 0.1 on fresh seeds
     python -m benchmarks.scenario_map --executor ray --address auto                  # as Ray tasks on a cluster
 
 Runs are cached as they finish (resumable); every call reports on all the cached runs of its report's scenarios
-(``scenario_map``: ``situations`` and ``paper_scenario``; ``scenario_map_tiny``: ``tiny``). A scenario whose env
+(``scenario_map``: ``situations`` and ``paper_scenario``; ``scenario_map_replication``: ``situations_replication``;
+``scenario_map_tiny``: ``tiny``). A scenario whose env
 is not registered or whose zoo files are missing is named as such in the report and cannot be run.
 
 Outputs: ``<report>_runs.csv`` (the tidy per-run rows of ``adherence_map_runs.csv`` with a ``scenario`` column
@@ -102,8 +106,21 @@ SCENARIOS: dict[str, MapPreset] = {
     # Every kind of run, a few hundred steps each (gradient steps from step 50), for the test suite.
     "tiny": MapPreset(TINY_BUDGET, (PAPER_THETA,), 2, (), ()),
 }
+#: The situations map's theta 0.1 cell (AdherenceDQN above every rule there) again, on training seeds and episodes
+#: that no result used (not the 800-809 and 16_000_000+ kept for a setting chosen at theta 0.5): claims replicate.
+SCENARIOS["situations_replication"] = dataclasses.replace(
+    SCENARIOS["situations"],
+    budget=_budget(SCENARIOS["situations"].budget, 18_000_000, 19_000_000),
+    thetas=(0.1,),
+    first_seed=900,
+    rule_theta=0.1,
+)
 #: Each report (its file prefix) and the scenarios it shows.
-REPORTS = {"scenario_map": ("situations", "paper_scenario"), "scenario_map_tiny": ("tiny",)}
+REPORTS = {
+    "scenario_map": ("situations", "paper_scenario"),
+    "scenario_map_replication": ("situations_replication",),
+    "scenario_map_tiny": ("tiny",),
+}
 
 
 def cache_preset(scenario: str) -> str:
@@ -164,7 +181,7 @@ def runs_table(results: list[dict[str, Any]], scenarios: tuple[str, ...]) -> Any
 
 
 def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) -> str:
-    """Markdown: where each AdherenceDQN run's test return minus ``rule``'s comes from, at theta 0.5.
+    """Markdown: where each AdherenceDQN run's test return minus ``rule``'s comes from, at the scenario's rule theta.
 
     Each episode's difference summed over a part of the test episodes and divided by all of them, so that the parts
     add up to the run's difference: the episodes in which either crashed (a crash ends the episode and costs the
@@ -173,10 +190,10 @@ def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) 
     """
     import pandas as pd
 
-    budget = SCENARIOS[scenario].budget
-    own = {inputs_fingerprint(spec) for spec in scenario_specs(scenario, (PAPER_THETA,), methods=(METHOD_A, rule))}
+    budget, theta = SCENARIOS[scenario].budget, SCENARIOS[scenario].rule_theta
+    own = {inputs_fingerprint(spec) for spec in scenario_specs(scenario, (theta,), methods=(METHOD_A, rule))}
     episodes = {(r["spec"]["method"], r["spec"]["seed"]): pd.DataFrame(r["test"])
-                for r in results if r["inputs"] in own and r["spec"]["theta"] == PAPER_THETA}  # fmt: skip
+                for r in results if r["inputs"] in own and r["spec"]["theta"] == theta}  # fmt: skip
     rule_episodes = next((frame for (method, _), frame in episodes.items() if method == rule), None)
     runs = sorted((seed, frame) for (method, seed), frame in episodes.items() if method == METHOD_A)
     if rule_episodes is None or not runs:
@@ -203,9 +220,9 @@ def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) 
 
 
 def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[dict[str, Any]]) -> list[str]:
-    """Markdown of one scenario (and its figures): the rules against AdherenceDQN at theta 0.5, the map, A - B."""
+    """Markdown of one scenario (and its figures): the rules against AdherenceDQN at its rule theta, the map, A - B."""
     preset = SCENARIOS[scenario]
-    budget = preset.budget
+    budget, rule_theta = preset.budget, preset.rule_theta
     lines = [
         f"## Scenario `{scenario}`: {budget.env_id}, zoo set `{budget.zoo_set}`",
         "",
@@ -229,15 +246,15 @@ def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[di
         "",
         runs_present_table(runs),
         "",
-        f"### AdherenceDQN at theta {PAPER_THETA:g} minus each rule that needs no learning (test episodes)",
+        f"### AdherenceDQN at theta {rule_theta:g} minus each rule that needs no learning (test episodes)",
         "",
         "Each rule's test return (its one run), and AdherenceDQN's per-run test returns minus it: the IQM and the "
         "mean of the differences, each with a 95% CI across AdherenceDQN's training seeds (n).",
         "",
-        minus_each_rule_table(runs, METHOD_A, PAPER_THETA),
+        minus_each_rule_table(runs, METHOD_A, rule_theta),
         "",
     ]
-    if best := best_rule(runs, PAPER_THETA):
+    if best := best_rule(runs, rule_theta):
         lines += [
             f"Where each run's difference from the best rule ({best[0]}) comes from: the sum over a part of the test "
             "episodes divided by all of them (the parts add up to the difference): the episodes in which either "

@@ -66,6 +66,26 @@ def test_the_situations_scenario_runs_its_env_with_every_rule_and_the_two_scenar
     assert methods == {"baseline", "adherence_dqn", "regular_dqn", *situations.rules}
 
 
+def test_the_replication_is_the_situations_map_at_theta_0_1_on_seeds_and_episodes_no_result_used():
+    replication, situations = scenario_map.SCENARIOS["situations_replication"], scenario_map.SCENARIOS["situations"]
+    fresh = {"test_seed_start": 18_000_000, "validation_seed_start": 19_000_000}
+    assert replication.budget == dataclasses.replace(situations.budget, **fresh)
+    assert (replication.thetas, replication.rule_theta, replication.n_seeds) == ((0.1,), 0.1, 10)
+    assert replication.rules == situations.rules and situations.rule_theta == 0.5
+    earlier = [*earlier_specs(), *(spec for name in ("situations", "paper_scenario")
+                                   for spec in scenario_map.scenario_specs(name))]  # fmt: skip
+    seeds = tuple(range(selection.SEEDS[0], selection.SEEDS[0] + 10))  # more than any selection ran
+    earlier += [spec for name, budget in selection.BUDGETS.items() for spec in selection.all_specs(name, budget, seeds)]
+    reserved_seeds, reserved_episodes = range(800, 810), range(16_000_000, 18_000_000)  # for a setting chosen at 0.5
+    specs = scenario_map.scenario_specs("situations_replication")
+    trained = {spec.seed for spec in specs if spec.definition.algo is not None}
+    earlier_trained = {spec.seed for spec in earlier if spec.definition.algo is not None}
+    assert len(trained) == 10 and not trained & (earlier_trained | set(reserved_seeds))
+    used = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in earlier}))
+    assert not episode_seeds(replication.budget) & (used | set(reserved_episodes))
+    assert {spec.method for spec in specs} == {"baseline", "adherence_dqn", "regular_dqn", *replication.rules}
+
+
 def test_a_scenario_that_cannot_run_here_says_why(monkeypatch):
     missing = dataclasses.replace(scenario_map.SCENARIOS["tiny"].budget, zoo_set="no_such_set")
     monkeypatch.setitem(scenario_map.SCENARIOS, "tiny", MapPreset(missing, (0.5,), 2, (), ()))

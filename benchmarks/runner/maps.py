@@ -26,6 +26,7 @@ from benchmarks.runner.rule_comparison import (
 )
 from benchmarks.runner.specs import (
     METHODS,
+    PAPER_THETA,
     RULE_METHODS,
     Budget,
     RunSpec,
@@ -52,6 +53,7 @@ class MapPreset:
     :param first_seed: the training seeds are ``first_seed .. first_seed + n_seeds - 1``
     :param rules: the recommenders that need no learning run at every theta (names of
         :data:`~benchmarks.runner.specs.RULE_METHODS` and :data:`~benchmarks.runner.specs.SITUATION_RULE_METHODS`)
+    :param rule_theta: the theta at which a report sets AdherenceDQN against each rule
     """
 
     budget: Budget
@@ -61,6 +63,7 @@ class MapPreset:
     prior_thetas: tuple[float, ...]
     first_seed: int = 0
     rules: tuple[str, ...] = RULE_METHODS
+    rule_theta: float = PAPER_THETA
 
 
 def preset_specs(
