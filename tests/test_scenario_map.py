@@ -125,6 +125,10 @@ def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adher
     rows = [line.strip("|").split("|") for line in sources.splitlines() if line.startswith("| ") and "seed" not in line]
     assert len(rows) == 2  # AdherenceDQN's two seeds; the parts add up to each run's difference (to rounding)
     assert all(abs(float(row[1]) - float(row[2]) - float(row[3])) <= 0.011 for row in rows)
+    shares = report.split("### The test episodes' share of the uncertainty")[1].split("##")[0]
+    rows = [line.strip("|").split("|") for line in shares.splitlines() if line.startswith("| 0.5 ")]
+    assert [row[2].strip() for row in rows] == ["AdherenceDQN (estimated theta)", "Regular DQN"]
+    assert all(row[4].split("[")[0] == row[6].split("[")[0] for row in rows)  # one point, two CIs
     assert (tmp_path / "scenario_map_tiny_curves.png").stat().st_size > 0
 
     scenario_map.main(map_arguments(tmp_path, "--estimate-only"))  # from the cache: nothing redone

@@ -12,7 +12,9 @@ Test episodes are never counted as independent samples: they are evaluations of 
 - :func:`performance_profile`: fraction of runs above each threshold, with CIs;
 - :func:`iqm_curve`: IQM learning curve with pointwise bootstrap bands;
 - :func:`sample_efficiency`: the steps A needs to reach B's final IQM, with a CI;
-- :func:`area_under_curve`: each run's mean return over its learning curve (normalized area).
+- :func:`area_under_curve`: each run's mean return over its learning curve (normalized area);
+- :func:`minus_reference_over_episodes`: runs minus a reference scored on the same episodes, with a CI that
+  resamples the episodes as well as the runs.
 
 This module serves the benchmarks only (it needs the ``bench`` extra): users of the algorithms never need it.
 """
@@ -272,6 +274,47 @@ def area_under_curve(steps: np.ndarray, curves: np.ndarray) -> np.ndarray:
     """Each run's area under its learning curve divided by the step range: its mean score over the budget."""
     steps = np.asarray(steps, dtype=float)
     return np.trapezoid(np.asarray(curves, dtype=float), steps, axis=1) / (steps[-1] - steps[0])
+
+
+def minus_reference_over_episodes(
+    run_episodes: np.ndarray,
+    reference_episodes: np.ndarray,
+    statistic: str = "iqm",
+    seed: int = SEED,
+    reps: int | None = None,
+) -> Estimate:
+    """IQM (or mean) over runs of each run's mean score minus a reference's, the episodes resampled too.
+
+    Every run and the reference (a rule: one deterministic run) are scored on the same episodes, so which episodes
+    were drawn moves all the runs' differences together, and :func:`aggregate`'s CI across runs does not see it.
+    Each bootstrap replication here draws the episodes with replacement (the same for every run and the reference)
+    and, independently, the runs: the two-way bootstrap of a crossed design, which, if anything, overstates the
+    variance (McCullagh 2000, "Resampling and exchangeable arrays"). Percentile interval.
+
+    :param run_episodes: (runs, episodes) score of each run on each episode
+    :param reference_episodes: (episodes,) the reference's score on the same episodes, in the same order
+    """
+    run_episodes = np.asarray(run_episodes, dtype=float)
+    reference_episodes = np.asarray(reference_episodes, dtype=float)
+    if run_episodes.ndim != 2 or reference_episodes.shape != run_episodes.shape[1:]:
+        raise ValueError(
+            f"Run scores of shape {np.shape(run_episodes)} against reference scores of shape "
+            f"{np.shape(reference_episodes)}: give (runs, episodes) and (episodes,), the same episodes in each."
+        )
+    if statistic not in AGGREGATES:
+        raise ValueError(f"Unknown statistic {statistic!r}: use one of {sorted(AGGREGATES)}.")
+    differences = run_episodes - reference_episodes
+    aggregate_fn, reps = AGGREGATES[statistic], reps or REPS
+    n_runs, n_episodes = differences.shape
+    rng = np.random.default_rng(seed)
+    # Each replication's per-run means over its episode draw: the draw as counts, so one product for all of them.
+    counts = rng.multinomial(n_episodes, np.full(n_episodes, 1.0 / n_episodes), size=reps)
+    run_means = counts @ differences.T / n_episodes  # (reps, runs)
+    drawn_runs = rng.integers(n_runs, size=(reps, n_runs))
+    # rliable's aggregates take (runs, tasks).
+    replicates = [aggregate_fn(means[runs, None]) for means, runs in zip(run_means, drawn_runs, strict=True)]
+    low, high = np.quantile(replicates, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2])
+    return Estimate(float(aggregate_fn(differences.mean(axis=1)[:, None])), float(low), float(high), n=n_runs)
 
 
 # ---------------------------------------------------------------------------------------------------- tidy tables
