@@ -13,7 +13,8 @@ set):
 - ``paper_scenario``: the same design on ``LaneChange-v0`` (zoo set ``tuned``, 40k steps): the same table for the
   existing scenario, as found;
 - ``situations_replication``: the ``situations`` map at theta 0.1 (where AdherenceDQN came out above every rule)
-  on training seeds 900-909 and test episodes 18_000_000+, with the rules against AdherenceDQN at theta 0.1;
+  on training seeds 900-909 and 2000 test episodes at 18_000_000+, with the rules against AdherenceDQN at
+  theta 0.1;
 - ``tiny``: every kind of run, a few hundred steps each, for the test suite.
 
 At theta in {0.1, 0.2, 0.3, 0.5, 1.0}: 10 training seeds of AdherenceDQN (theta estimated online) and Regular DQN,
@@ -83,11 +84,12 @@ from benchmarks.runner.tables import tidy_table
 THETAS = (0.1, 0.2, 0.3, 0.5, 1.0)
 
 
-def _budget(base: Budget, test_seed_start: int, validation_seed_start: int) -> Budget:
-    """``base`` (its steps, zoo set and curve points) with 300 test episodes and the scenario's own episode seeds."""
+def _budget(base: Budget, test_seed_start: int, validation_seed_start: int, n_test_episodes: int = 300) -> Budget:
+    """``base`` (its steps, zoo set and curve points) with its own test episodes and episode seeds."""
     return dataclasses.replace(
-        base, n_test_episodes=300, test_seed_start=test_seed_start, validation_seed_start=validation_seed_start
-    )
+        base, n_test_episodes=n_test_episodes, test_seed_start=test_seed_start,
+        validation_seed_start=validation_seed_start,
+    )  # fmt: skip
 
 
 #: Training seeds and episodes that no earlier result used (training seeds 0-4, 100-109, 200-204, 300-304 and
@@ -108,9 +110,10 @@ SCENARIOS: dict[str, MapPreset] = {
 }
 #: The situations map's theta 0.1 cell (AdherenceDQN above every rule there) again, on training seeds and episodes
 #: that no result used (not the 800-809 and 16_000_000+ kept for a setting chosen at theta 0.5): claims replicate.
+#: 2000 test episodes: on 300 the episodes drawn moved the differences from a rule by a standard error of 1.2-1.8.
 SCENARIOS["situations_replication"] = dataclasses.replace(
     SCENARIOS["situations"],
-    budget=_budget(SCENARIOS["situations"].budget, 18_000_000, 19_000_000),
+    budget=_budget(SCENARIOS["situations"].budget, 18_000_000, 19_000_000, n_test_episodes=2000),
     thetas=(0.1,),
     first_seed=900,
     rule_theta=0.1,

@@ -68,7 +68,7 @@ def test_the_situations_scenario_runs_its_env_with_every_rule_and_the_two_scenar
 
 def test_the_replication_is_the_situations_map_at_theta_0_1_on_seeds_and_episodes_no_result_used():
     replication, situations = scenario_map.SCENARIOS["situations_replication"], scenario_map.SCENARIOS["situations"]
-    fresh = {"test_seed_start": 18_000_000, "validation_seed_start": 19_000_000}
+    fresh = {"test_seed_start": 18_000_000, "validation_seed_start": 19_000_000, "n_test_episodes": 2000}
     assert replication.budget == dataclasses.replace(situations.budget, **fresh)
     assert (replication.thetas, replication.rule_theta, replication.n_seeds) == ((0.1,), 0.1, 10)
     assert replication.rules == situations.rules and situations.rule_theta == 0.5
