@@ -223,10 +223,10 @@ def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) 
 
 
 def seeds_and_episodes_table(results: list[dict[str, Any]], scenario: str, runs: Any) -> str:
-    """Markdown: both DQNs minus the best rule at each theta, with two CIs.
+    """Markdown: both DQNs minus the best rule, and AdherenceDQN - Regular DQN, at each theta, with two CIs.
 
     The CI across training seeds, and next to it the one that resamples the test episodes too
-    (:func:`~benchmarks.runner.stats.minus_reference_over_episodes`).
+    (:func:`~benchmarks.runner.stats.difference_over_episodes`).
     """
     import numpy as np
     import pandas as pd
@@ -238,17 +238,21 @@ def seeds_and_episodes_table(results: list[dict[str, Any]], scenario: str, runs:
     for theta in SCENARIOS[scenario].thetas:
         if (best := best_rule(runs, theta)) is None:
             continue
-        rule_episodes = np.array(test[(best[0], theta, 0)])
+        episodes = {best[0]: np.array([test[(best[0], theta, 0)]])}
         for method in (METHOD_A, METHOD_B):
             seeds = sorted(seed for (name, at, seed) in test if name == method and at == theta)
-            if len(seeds) < 2:
-                continue
-            episodes = np.array([test[(method, theta, seed)] for seed in seeds])
-            row = {"theta": f"{theta:g}", "best rule": best[0], "method": METHODS[method].label, "n": len(seeds)}
-            for label, estimate in (
-                ("across seeds", stats.aggregate(episodes.mean(axis=1) - best[1])),
-                ("across seeds and episodes", stats.minus_reference_over_episodes(episodes, rule_episodes)),
-            ):
+            if len(seeds) >= 2:
+                episodes[method] = np.array([test[(method, theta, seed)] for seed in seeds])
+        pairs = [(method, best[0]) for method in (METHOD_A, METHOD_B) if method in episodes]
+        for a, b in pairs + ([(METHOD_A, METHOD_B)] if len(pairs) == 2 else []):
+            against_rule = b == best[0]
+            means_a, means_b = episodes[a].mean(axis=1), episodes[b].mean(axis=1)
+            # The CIs across seeds of the map's other tables: a rule's score is a constant of the bootstrap.
+            across_seeds = stats.aggregate(means_a - means_b[0]) if against_rule else stats.difference(means_a, means_b)
+            both = stats.difference_over_episodes(episodes[a], episodes[b])
+            name_b = b if against_rule else METHODS[b].label
+            row = {"theta": f"{theta:g}", "difference": f"{METHODS[a].label} - {name_b}", "n": both.n}
+            for label, estimate in (("across seeds", across_seeds), ("across seeds and episodes", both)):
                 row |= {f"IQM difference [CI {label}]": estimate.format(),
                         f"excludes 0 ({label})": "yes" if estimate.excludes(0.0) else "no"}  # fmt: skip
             rows.append(row)
@@ -321,13 +325,13 @@ def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[di
     lines += [line.replace("## ", "### ", 1) for line in rules_section(runs, present, budgets[-1])]
     lines += [
         "",
-        "### The test episodes' share of the uncertainty: both DQNs minus the best rule, two CIs",
+        "### The test episodes' share of the uncertainty: the learners against the best rule and each other, two CIs",
         "",
         "Every run and the rule are scored on the same test episodes, so the episodes drawn move all the runs' "
-        "differences together, which a CI across training seeds does not see. The second CI resamples the test "
-        "episodes (the same for every run and the rule) as well as the seeds: the two-way bootstrap of a crossed "
-        "design, conservative if anything. A difference that only the first CI separates from 0 may not hold on "
-        "other episodes.",
+        "scores together, which a CI across training seeds does not see. The second CI resamples the test "
+        "episodes (the same for every run and the rule) as well as each method's seeds: the two-way bootstrap of "
+        "a crossed design, conservative if anything. A difference that only the first CI separates from 0 may not "
+        "hold on other episodes.",
         "",
         seeds_and_episodes_table(results, scenario, runs),
     ]

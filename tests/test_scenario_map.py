@@ -127,8 +127,10 @@ def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adher
     assert all(abs(float(row[1]) - float(row[2]) - float(row[3])) <= 0.011 for row in rows)
     shares = report.split("### The test episodes' share of the uncertainty")[1].split("##")[0]
     rows = [line.strip("|").split("|") for line in shares.splitlines() if line.startswith("| 0.5 ")]
-    assert [row[2].strip() for row in rows] == ["AdherenceDQN (estimated theta)", "Regular DQN"]
-    assert all(row[4].split("[")[0] == row[6].split("[")[0] for row in rows)  # one point, two CIs
+    best = report.split("Where each run's difference from the best rule (")[1].split(")")[0]
+    assert [row[1].strip() for row in rows] == [f"AdherenceDQN (estimated theta) - {best}", f"Regular DQN - {best}",
+                                                "AdherenceDQN (estimated theta) - Regular DQN"]  # fmt: skip
+    assert all(row[3].split("[")[0] == row[5].split("[")[0] for row in rows)  # one point, two CIs
     assert (tmp_path / "scenario_map_tiny_curves.png").stat().st_size > 0
 
     scenario_map.main(map_arguments(tmp_path, "--estimate-only"))  # from the cache: nothing redone

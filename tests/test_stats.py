@@ -193,28 +193,42 @@ def test_pooled_improvement_reads_each_theta_of_the_tidy_table_as_a_task():
     assert stats.pooled_improvement(runs[runs["seed"] == 0], "a", "b", (0.1,)) is None  # one seed: no CI
 
 
-def test_minus_a_reference_over_episodes_widens_the_ci_by_the_episodes_shared_spread():
+def test_a_difference_over_episodes_widens_the_ci_by_the_episodes_shared_spread():
     rng = np.random.default_rng(3)
-    # Five identical runs: no spread across runs, so the CI is the episodes' alone: about +-1.96 SD / sqrt(episodes).
+    # Five identical runs against a zero rule: no spread across runs, so the CI is the episodes' alone, about
+    # +-1.96 SD / sqrt(episodes).
     shared = rng.normal(1.0, 10.0, 400)
-    identical = stats.minus_reference_over_episodes(np.tile(shared, (5, 1)), np.zeros(400))
-    assert identical.point == pytest.approx(stats.iqm(np.full(5, shared.mean())))
+    identical = stats.difference_over_episodes(np.tile(shared, (5, 1)), np.zeros((1, 400)))
+    assert identical.point == pytest.approx(shared.mean()) and identical.n == 5  # a single-run B: A's count
     expected_half_width = scipy.stats.norm.ppf(0.975) * shared.std(ddof=1) / np.sqrt(400)
     # 2000 replications: the percentile bounds' own error is a few per cent of the half-width.
     assert (identical.high - identical.low) / 2 == pytest.approx(expected_half_width, rel=0.1)
-    assert identical.low < shared.mean() < identical.high
     # Spread across runs and across episodes: wider than the CI across runs alone, which ignores the episodes.
     runs = rng.normal(0.0, 1.0, (10, 1)) + shared[:300] + rng.normal(0.0, 1.0, (10, 300))
-    reference = rng.normal(0.0, 1.0, 300)
-    both = stats.minus_reference_over_episodes(runs, reference, statistic="mean")
-    across_runs = stats.aggregate((runs - reference).mean(axis=1), statistic="mean")
+    rule = rng.normal(0.0, 1.0, (1, 300))
+    both = stats.difference_over_episodes(runs, rule, statistic="mean")
+    across_runs = stats.aggregate((runs - rule).mean(axis=1), statistic="mean")
     assert both.point == pytest.approx(across_runs.point)
     # Expected ratio of the widths: sqrt(SE episodes^2 + SE runs^2) / SE runs = sqrt(0.58^2 + 0.32^2) / 0.32, about 2.
     assert both.high - both.low > 1.5 * (across_runs.high - across_runs.low)
 
 
-def test_minus_a_reference_over_episodes_refuses_scores_of_other_episodes():
-    with pytest.raises(ValueError, match=r"give \(runs, episodes\) and \(episodes,\)"):
-        stats.minus_reference_over_episodes(np.zeros((3, 10)), np.zeros(9))
+def test_a_difference_over_episodes_of_two_methods_cancels_what_the_episodes_do_to_both():
+    rng = np.random.default_rng(4)
+    shared = rng.normal(0.0, 10.0, 300)  # every run of both methods gains or loses the same on an episode
+    runs_a = rng.normal(2.0, 1.0, (10, 1)) + shared + rng.normal(0.0, 1.0, (10, 300))
+    runs_b = rng.normal(0.0, 1.0, (8, 1)) + shared + rng.normal(0.0, 1.0, (8, 300))
+    both = stats.difference_over_episodes(runs_a, runs_b)
+    across_runs = stats.difference(runs_a.mean(axis=1), runs_b.mean(axis=1))
+    assert both.point == pytest.approx(across_runs.point) and both.n == 8
+    # The shared part cancels: the same width as resampling the runs alone, up to the bootstraps' own error.
+    assert (both.high - both.low) / (across_runs.high - across_runs.low) == pytest.approx(1.0, abs=0.25)
+
+
+def test_a_difference_over_episodes_refuses_scores_of_other_episodes():
+    with pytest.raises(ValueError, match=r"give each as \(runs, episodes\)"):
+        stats.difference_over_episodes(np.zeros((3, 10)), np.zeros((1, 9)))
+    with pytest.raises(ValueError, match=r"give each as \(runs, episodes\)"):
+        stats.difference_over_episodes(np.zeros((3, 10)), np.zeros(10))
     with pytest.raises(ValueError, match="Unknown statistic"):
-        stats.minus_reference_over_episodes(np.zeros((3, 10)), np.zeros(10), statistic="median")
+        stats.difference_over_episodes(np.zeros((3, 10)), np.zeros((1, 10)), statistic="median")

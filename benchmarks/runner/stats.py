@@ -13,8 +13,8 @@ Test episodes are never counted as independent samples: they are evaluations of 
 - :func:`iqm_curve`: IQM learning curve with pointwise bootstrap bands;
 - :func:`sample_efficiency`: the steps A needs to reach B's final IQM, with a CI;
 - :func:`area_under_curve`: each run's mean return over its learning curve (normalized area);
-- :func:`minus_reference_over_episodes`: runs minus a reference scored on the same episodes, with a CI that
-  resamples the episodes as well as the runs.
+- :func:`difference_over_episodes`: A - B (or a rule) scored on the same episodes, with a CI that resamples the
+  episodes as well as the runs.
 
 This module serves the benchmarks only (it needs the ``bench`` extra): users of the algorithms never need it.
 """
@@ -276,45 +276,49 @@ def area_under_curve(steps: np.ndarray, curves: np.ndarray) -> np.ndarray:
     return np.trapezoid(np.asarray(curves, dtype=float), steps, axis=1) / (steps[-1] - steps[0])
 
 
-def minus_reference_over_episodes(
-    run_episodes: np.ndarray,
-    reference_episodes: np.ndarray,
+def difference_over_episodes(
+    episodes_a: np.ndarray,
+    episodes_b: np.ndarray,
     statistic: str = "iqm",
     seed: int = SEED,
     reps: int | None = None,
 ) -> Estimate:
-    """IQM (or mean) over runs of each run's mean score minus a reference's, the episodes resampled too.
+    """``statistic(A) - statistic(B)`` of the runs' mean scores, with a CI that resamples the episodes too.
 
-    Every run and the reference (a rule: one deterministic run) are scored on the same episodes, so which episodes
-    were drawn moves all the runs' differences together, and :func:`aggregate`'s CI across runs does not see it.
-    Each bootstrap replication here draws the episodes with replacement (the same for every run and the reference)
-    and, independently, the runs: the two-way bootstrap of a crossed design, which, if anything, overstates the
-    variance (McCullagh 2000, "Resampling and exchangeable arrays"). Percentile interval.
+    Both methods' runs are scored on the same episodes (B may be a rule: one deterministic run), so which episodes
+    were drawn moves all the runs' scores together, and the CIs across runs (:func:`difference`, :func:`aggregate`)
+    do not see it. Each bootstrap replication here draws the episodes with replacement (the same for every run of
+    both) and, independently, each method's runs: the two-way bootstrap of a crossed design, which, if anything,
+    overstates the variance (McCullagh 2000, "Resampling and exchangeable arrays"). Percentile interval.
 
-    :param run_episodes: (runs, episodes) score of each run on each episode
-    :param reference_episodes: (episodes,) the reference's score on the same episodes, in the same order
+    :param episodes_a: (runs, episodes) score of each run of A on each episode
+    :param episodes_b: (runs, episodes) the same for B, the same episodes in the same order
+    :return: n is the smaller of the two run counts; against a single run (a rule), A's
     """
-    run_episodes = np.asarray(run_episodes, dtype=float)
-    reference_episodes = np.asarray(reference_episodes, dtype=float)
-    if run_episodes.ndim != 2 or reference_episodes.shape != run_episodes.shape[1:]:
+    episodes_a, episodes_b = np.asarray(episodes_a, dtype=float), np.asarray(episodes_b, dtype=float)
+    if episodes_a.ndim != 2 or episodes_b.ndim != 2 or episodes_a.shape[1] != episodes_b.shape[1]:
         raise ValueError(
-            f"Run scores of shape {np.shape(run_episodes)} against reference scores of shape "
-            f"{np.shape(reference_episodes)}: give (runs, episodes) and (episodes,), the same episodes in each."
+            f"Scores of shapes {episodes_a.shape} (A) and {episodes_b.shape} (B): give each as (runs, episodes), "
+            "the same episodes in each."
         )
     if statistic not in AGGREGATES:
         raise ValueError(f"Unknown statistic {statistic!r}: use one of {sorted(AGGREGATES)}.")
-    differences = run_episodes - reference_episodes
     aggregate_fn, reps = AGGREGATES[statistic], reps or REPS
-    n_runs, n_episodes = differences.shape
+    n_episodes = episodes_a.shape[1]
     rng = np.random.default_rng(seed)
     # Each replication's per-run means over its episode draw: the draw as counts, so one product for all of them.
-    counts = rng.multinomial(n_episodes, np.full(n_episodes, 1.0 / n_episodes), size=reps)
-    run_means = counts @ differences.T / n_episodes  # (reps, runs)
-    drawn_runs = rng.integers(n_runs, size=(reps, n_runs))
-    # rliable's aggregates take (runs, tasks).
-    replicates = [aggregate_fn(means[runs, None]) for means, runs in zip(run_means, drawn_runs, strict=True)]
+    counts = rng.multinomial(n_episodes, np.full(n_episodes, 1.0 / n_episodes), size=reps) / n_episodes
+    statistics = []
+    for episodes in (episodes_a, episodes_b):
+        means = counts @ episodes.T  # (reps, runs)
+        drawn = np.take_along_axis(means, rng.integers(len(episodes), size=means.shape), axis=1)
+        # rliable's aggregates take (runs, tasks).
+        statistics.append([aggregate_fn(row[:, None]) for row in drawn])
+    replicates = np.subtract(*statistics)
     low, high = np.quantile(replicates, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2])
-    return Estimate(float(aggregate_fn(differences.mean(axis=1)[:, None])), float(low), float(high), n=n_runs)
+    point = aggregate_fn(episodes_a.mean(axis=1)[:, None]) - aggregate_fn(episodes_b.mean(axis=1)[:, None])
+    counts_ab = sorted((len(episodes_a), len(episodes_b)))
+    return Estimate(float(point), float(low), float(high), n=counts_ab[0] if counts_ab[0] > 1 else counts_ab[1])
 
 
 # ---------------------------------------------------------------------------------------------------- tidy tables
