@@ -41,6 +41,7 @@ from benchmarks.runner.maps import (
     compliance_estimate_table,
     difference_cells,
     difference_table,
+    episodes_share_section,
     method_table,
     plot_heatmap,
     plot_learning_curves,
@@ -147,6 +148,7 @@ def write_report(
             "",
         ]
     lines += [*rules_section(runs, present_thetas, budgets[-1]), ""]
+    lines += [*episodes_share_section(results, map_specs(preset_name), present_thetas, runs), ""]
     efficiency = {theta: e for theta in present_thetas if (e := sample_efficiency_cell(runs, theta)) is not None}
     lines += [
         "## Sample efficiency (validation curves)",

@@ -58,6 +58,7 @@ from benchmarks.runner.maps import (
     compliance_estimate_table,
     difference_cells,
     difference_table,
+    episodes_share_section,
     method_table,
     plot_heatmap,
     plot_learning_curves,
@@ -222,43 +223,6 @@ def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) 
     return stats.markdown_table(table.assign(**{part: table[part].map("{:+.2f}".format) for part in parts}))
 
 
-def seeds_and_episodes_table(results: list[dict[str, Any]], scenario: str, runs: Any) -> str:
-    """Markdown: both DQNs minus the best rule, and AdherenceDQN - Regular DQN, at each theta, with two CIs.
-
-    The CI across training seeds, and next to it the one that resamples the test episodes too
-    (:func:`~benchmarks.runner.stats.difference_over_episodes`).
-    """
-    import numpy as np
-    import pandas as pd
-
-    own = {inputs_fingerprint(spec) for spec in scenario_specs(scenario)}
-    test = {(r["spec"]["method"], r["spec"]["theta"], r["spec"]["seed"]): [e["return"] for e in r["test"]]
-            for r in results if r["inputs"] in own}  # fmt: skip
-    rows = []
-    for theta in SCENARIOS[scenario].thetas:
-        if (best := best_rule(runs, theta)) is None:
-            continue
-        episodes = {best[0]: np.array([test[(best[0], theta, 0)]])}
-        for method in (METHOD_A, METHOD_B):
-            seeds = sorted(seed for (name, at, seed) in test if name == method and at == theta)
-            if len(seeds) >= 2:
-                episodes[method] = np.array([test[(method, theta, seed)] for seed in seeds])
-        pairs = [(method, best[0]) for method in (METHOD_A, METHOD_B) if method in episodes]
-        for a, b in pairs + ([(METHOD_A, METHOD_B)] if len(pairs) == 2 else []):
-            against_rule = b == best[0]
-            means_a, means_b = episodes[a].mean(axis=1), episodes[b].mean(axis=1)
-            # The CIs across seeds of the map's other tables: a rule's score is a constant of the bootstrap.
-            across_seeds = stats.aggregate(means_a - means_b[0]) if against_rule else stats.difference(means_a, means_b)
-            both = stats.difference_over_episodes(episodes[a], episodes[b])
-            name_b = b if against_rule else METHODS[b].label
-            row = {"theta": f"{theta:g}", "difference": f"{METHODS[a].label} - {name_b}", "n": both.n}
-            for label, estimate in (("across seeds", across_seeds), ("across seeds and episodes", both)):
-                row |= {f"IQM difference [CI {label}]": estimate.format(),
-                        f"excludes 0 ({label})": "yes" if estimate.excludes(0.0) else "no"}  # fmt: skip
-            rows.append(row)
-    return stats.markdown_table(pd.DataFrame(rows)) if rows else "No trained run next to a rule yet."
-
-
 def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[dict[str, Any]]) -> list[str]:
     """Markdown of one scenario (and its figures): the rules against AdherenceDQN at its rule theta, the map, A - B."""
     preset = SCENARIOS[scenario]
@@ -323,18 +287,8 @@ def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[di
     # The adherence map's section, one level down, at every theta with runs (the rules need no trained run).
     present = tuple(theta for theta in preset.thetas if theta in set(runs["theta"]))
     lines += [line.replace("## ", "### ", 1) for line in rules_section(runs, present, budgets[-1])]
-    lines += [
-        "",
-        "### The test episodes' share of the uncertainty: the learners against the best rule and each other, two CIs",
-        "",
-        "Every run and the rule are scored on the same test episodes, so the episodes drawn move all the runs' "
-        "scores together, which a CI across training seeds does not see. The second CI resamples the test "
-        "episodes (the same for every run and the rule) as well as each method's seeds: the two-way bootstrap of "
-        "a crossed design, conservative if anything. A difference that only the first CI separates from 0 may not "
-        "hold on other episodes.",
-        "",
-        seeds_and_episodes_table(results, scenario, runs),
-    ]
+    share = episodes_share_section(results, scenario_specs(scenario), preset.thetas, runs)
+    lines += ["", *(line.replace("## ", "### ", 1) for line in share)]
     lines += ["", "### Compliance estimate along training (IQM [95% CI] across seeds)", "",
               compliance_estimate_table(runs), ""]  # fmt: skip
     prefix = os.path.join(output_dir, f"scenario_map_{scenario}")

@@ -50,6 +50,8 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
     summary = (tmp_path / "adherence_map_tiny.md").read_text()
     assert "IQM return difference" in summary and "Sample efficiency" in summary
     assert "AdherenceDQN - best rule" in summary and "Rule: constant_left" in summary
+    share = summary.split("## The test episodes' share of the uncertainty")[1].split("##")[0]
+    assert sum(line.startswith(("| 0.3 ", "| 1 ")) for line in share.splitlines()) == 2 * 3  # 2 thetas x 3 pairs
     for figure in ("heatmap", "sample_efficiency", "profiles", "curves"):
         assert (tmp_path / f"adherence_map_tiny_{figure}.png").stat().st_size > 0
 

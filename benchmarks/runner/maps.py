@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.runner import stats
+from benchmarks.runner.cache import inputs_fingerprint
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.plots import plot_iqm_curve, pyplot
 from benchmarks.runner.rule_comparison import (
@@ -160,6 +161,56 @@ def rules_section(runs: Any, thetas: tuple[float, ...], final_budget: int) -> li
         "Every rule's test return:",
         "",
         rules_table(runs, thetas),
+    ]
+
+
+def episodes_share_section(
+    results: list[dict[str, Any]], specs: list[RunSpec], thetas: tuple[float, ...], runs: Any
+) -> list[str]:
+    """Both DQNs minus the best rule, and AdherenceDQN - Regular DQN, at each theta (test episodes), with two CIs.
+
+    The CI across training seeds, and next to it the one that resamples the test episodes too
+    (:func:`~benchmarks.runner.stats.difference_over_episodes`).
+
+    :param results: the cached results, of which those of ``specs`` are read (their per-episode returns)
+    """
+    import pandas as pd
+
+    own = {inputs_fingerprint(spec) for spec in specs}
+    test = {(r["spec"]["method"], r["spec"]["theta"], r["spec"]["seed"]): [e["return"] for e in r["test"]]
+            for r in results if r["inputs"] in own}  # fmt: skip
+    rows = []
+    for theta in thetas:
+        if (best := best_rule(runs, theta)) is None:
+            continue
+        episodes = {best[0]: np.array([test[(best[0], theta, 0)]])}
+        for method in (METHOD_A, METHOD_B):
+            seeds = sorted(seed for (name, at, seed) in test if name == method and at == theta)
+            if len(seeds) >= 2:
+                episodes[method] = np.array([test[(method, theta, seed)] for seed in seeds])
+        pairs = [(method, best[0]) for method in (METHOD_A, METHOD_B) if method in episodes]
+        for a, b in pairs + ([(METHOD_A, METHOD_B)] if len(pairs) == 2 else []):
+            against_rule = b == best[0]
+            means_a, means_b = episodes[a].mean(axis=1), episodes[b].mean(axis=1)
+            # The CIs across seeds of the map's other tables: a rule's score is a constant of the bootstrap.
+            across_seeds = stats.aggregate(means_a - means_b[0]) if against_rule else stats.difference(means_a, means_b)
+            both = stats.difference_over_episodes(episodes[a], episodes[b])
+            name_b = b if against_rule else METHODS[b].label
+            row = {"theta": f"{theta:g}", "difference": f"{METHODS[a].label} - {name_b}", "n": both.n}
+            for label, estimate in (("across seeds", across_seeds), ("across seeds and episodes", both)):
+                row |= {f"IQM difference [CI {label}]": estimate.format(),
+                        f"excludes 0 ({label})": "yes" if estimate.excludes(0.0) else "no"}  # fmt: skip
+            rows.append(row)
+    return [
+        "## The test episodes' share of the uncertainty: the learners against the best rule and each other, two CIs",
+        "",
+        "Every run and the rule are scored on the same test episodes, so the episodes drawn move all the runs' "
+        "scores together, which a CI across training seeds does not see. The second CI resamples the test "
+        "episodes (the same for every run and the rule) as well as each method's seeds: the two-way bootstrap of "
+        "a crossed design, conservative if anything. A difference that only the first CI separates from 0 may not "
+        "hold on other episodes.",
+        "",
+        stats.markdown_table(pd.DataFrame(rows)) if rows else "No trained run next to a rule yet.",
     ]
 
 
