@@ -9,6 +9,7 @@ from rliable import metrics
 from benchmarks.runner import stats
 
 REPS = 500  # enough for 95% CIs of these sizes; fixed bootstrap seed
+WIDTH_REPS = 2000  # where CI widths are compared with what theory says: the bootstrap's own error a few per cent
 
 
 def normal_runs(mean: float, n: int, seed: int, scale: float = 0.5) -> np.ndarray:
@@ -198,16 +199,15 @@ def test_a_difference_over_episodes_widens_the_ci_by_the_episodes_shared_spread(
     # Five identical runs against a zero rule: no spread across runs, so the CI is the episodes' alone, about
     # +-1.96 SD / sqrt(episodes).
     shared = rng.normal(1.0, 10.0, 400)
-    identical = stats.difference_over_episodes(np.tile(shared, (5, 1)), np.zeros((1, 400)))
+    identical = stats.difference_over_episodes(np.tile(shared, (5, 1)), np.zeros((1, 400)), reps=WIDTH_REPS)
     assert identical.point == pytest.approx(shared.mean()) and identical.n == 5  # a single-run B: A's count
     expected_half_width = scipy.stats.norm.ppf(0.975) * shared.std(ddof=1) / np.sqrt(400)
-    # 2000 replications: the percentile bounds' own error is a few per cent of the half-width.
     assert (identical.high - identical.low) / 2 == pytest.approx(expected_half_width, rel=0.1)
     # Spread across runs and across episodes: wider than the CI across runs alone, which ignores the episodes.
     runs = rng.normal(0.0, 1.0, (10, 1)) + shared[:300] + rng.normal(0.0, 1.0, (10, 300))
     rule = rng.normal(0.0, 1.0, (1, 300))
-    both = stats.difference_over_episodes(runs, rule, statistic="mean")
-    across_runs = stats.aggregate((runs - rule).mean(axis=1), statistic="mean")
+    both = stats.difference_over_episodes(runs, rule, statistic="mean", reps=WIDTH_REPS)
+    across_runs = stats.aggregate((runs - rule).mean(axis=1), statistic="mean", reps=WIDTH_REPS)
     assert both.point == pytest.approx(across_runs.point)
     # Expected ratio of the widths: sqrt(SE episodes^2 + SE runs^2) / SE runs = sqrt(0.58^2 + 0.32^2) / 0.32, about 2.
     assert both.high - both.low > 1.5 * (across_runs.high - across_runs.low)
@@ -218,8 +218,8 @@ def test_a_difference_over_episodes_of_two_methods_cancels_what_the_episodes_do_
     shared = rng.normal(0.0, 10.0, 300)  # every run of both methods gains or loses the same on an episode
     runs_a = rng.normal(2.0, 1.0, (10, 1)) + shared + rng.normal(0.0, 1.0, (10, 300))
     runs_b = rng.normal(0.0, 1.0, (8, 1)) + shared + rng.normal(0.0, 1.0, (8, 300))
-    both = stats.difference_over_episodes(runs_a, runs_b)
-    across_runs = stats.difference(runs_a.mean(axis=1), runs_b.mean(axis=1))
+    both = stats.difference_over_episodes(runs_a, runs_b, reps=WIDTH_REPS)
+    across_runs = stats.difference(runs_a.mean(axis=1), runs_b.mean(axis=1), reps=WIDTH_REPS)
     assert both.point == pytest.approx(across_runs.point) and both.n == 8
     # The shared part cancels: the same width as resampling the runs alone, up to the bootstraps' own error.
     assert (both.high - both.low) / (across_runs.high - across_runs.low) == pytest.approx(1.0, abs=0.25)
