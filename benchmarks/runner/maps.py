@@ -21,6 +21,7 @@ from benchmarks.runner.rule_comparison import (
     against_best_rule_columns,
     best_rule,
     best_rule_text,
+    excludes_zero,
     minus_rule,
     rule_scores,
     rules_table,
@@ -193,13 +194,13 @@ def episodes_share_section(
             against_rule = b == best[0]
             means_a, means_b = episodes[a].mean(axis=1), episodes[b].mean(axis=1)
             # The CIs across seeds of the map's other tables: a rule's score is a constant of the bootstrap.
-            across_seeds = stats.aggregate(means_a - means_b[0]) if against_rule else stats.difference(means_a, means_b)
+            across_seeds = minus_rule(means_a, means_b[0]) if against_rule else stats.difference(means_a, means_b)
             both = stats.difference_over_episodes(episodes[a], episodes[b])
             name_b = b if against_rule else METHODS[b].label
             row = {"theta": f"{theta:g}", "difference": f"{METHODS[a].label} - {name_b}", "n": both.n}
             for label, estimate in (("across seeds", across_seeds), ("across seeds and episodes", both)):
                 row |= {f"IQM difference [CI {label}]": estimate.format(),
-                        f"excludes 0 ({label})": "yes" if estimate.excludes(0.0) else "no"}  # fmt: skip
+                        f"excludes 0 ({label})": excludes_zero(estimate)}  # fmt: skip
             rows.append(row)
     return [
         "## The test episodes' share of the uncertainty: the learners against the best rule and each other, two CIs",

@@ -53,7 +53,7 @@ def best_rule_text(best: tuple[str, float]) -> str:
 def against_best_rule(label: str, scores: np.ndarray, best: tuple[str, float]) -> str:
     """A report line: a learned method's return minus the best rule's, and whether its CI includes 0."""
     difference = minus_rule(scores, best[1])
-    verdict = {"yes": "; CI excludes 0", "no": "; CI includes 0", "": ""}[_excludes_zero(difference)]
+    verdict = {"yes": "; CI excludes 0", "no": "; CI includes 0", "": ""}[excludes_zero(difference)]
     return (
         f"{label} - best rule {best_rule_text(best)}: return IQM difference {difference.format()} "
         f"(n = {difference.n} training seeds{verdict})"
@@ -87,7 +87,7 @@ def rules_metric_table(runs: Any, theta: float, metrics: dict[str, str]) -> str:
 def against_best_rule_columns(label: str, scores: np.ndarray, best: tuple[str, float]) -> dict[str, str]:
     """Table columns: a learned method's return minus the best rule's, and whether its CI excludes 0."""
     difference = minus_rule(scores, best[1])
-    return {f"{label} - best rule": difference.format(), f"{label}: CI excludes 0": _excludes_zero(difference)}
+    return {f"{label} - best rule": difference.format(), f"{label}: CI excludes 0": excludes_zero(difference)}
 
 
 def minus_each_rule_table(runs: Any, method: str, theta: float, split: str = "test") -> str:
@@ -101,11 +101,11 @@ def minus_each_rule_table(runs: Any, method: str, theta: float, split: str = "te
         for statistic, name in (("iqm", "IQM"), ("mean", "mean")):
             difference = minus_rule(scores, rule_return, statistic) if len(scores) else None
             row[f"{name} difference"] = difference.format() if difference else "n/a"
-            row[f"{name}: CI excludes 0"] = _excludes_zero(difference) if difference else ""
+            row[f"{name}: CI excludes 0"] = excludes_zero(difference) if difference else ""
         rows.append({**row, "n": stats.n_runs(scores)})
     return stats.markdown_table(pd.DataFrame(rows)) if rows else "No rule run yet."
 
 
-def _excludes_zero(difference: stats.Estimate) -> str:
+def excludes_zero(difference: stats.Estimate) -> str:
     """Whether the CI of ``difference`` excludes 0 (``yes``/``no``; empty for a single run, which has no CI)."""
     return "" if difference.n < 2 else ("yes" if difference.excludes(0.0) else "no")
