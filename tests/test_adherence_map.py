@@ -25,13 +25,15 @@ def test_tiny_map_fills_in_over_two_calls_and_writes_its_reports(tmp_path):
     run_map(tmp_path, "--thetas", "0.3", "--seeds", "1", "--methods", "regular_dqn", "adherence_dqn")
     cache = tmp_path / "runs" / "tiny"
     first = {name: os.path.getmtime(cache / name) for name in os.listdir(cache)}
-    assert sorted(first) == ["adherence_dqn_theta0.3_seed0.json", "regular_dqn_theta0.3_seed0.json"]
+    assert sorted(first) == ["adherence_dqn_theta0.3_seed0.json", "adherence_dqn_theta0.3_seed0.zip",
+                             "regular_dqn_theta0.3_seed0.json", "regular_dqn_theta0.3_seed0.zip"]  # with its model
 
     result = run_map(tmp_path)  # the rest; the first session's runs are reused, not redone
     assert {name: os.path.getmtime(cache / name) for name in first} == first
     # baseline + 2 DQNs x 2 thetas x 2 seeds + paper hyperparameters (2 x 2 seeds) + initial_theta 0.9 (2 seeds)
-    # + one run of each rule at each theta
-    assert len(os.listdir(cache)) == 1 + 8 + 4 + 2 + 2 * len(RULE_METHODS)
+    # + one run of each rule at each theta; each trained run with its model
+    trained = 8 + 4 + 2
+    assert len(os.listdir(cache)) == 1 + 2 * trained + 2 * len(RULE_METHODS)
     assert "full map (" in result.stdout and "h wall on 2 otherwise idle cores" in result.stdout
 
     runs = pd.read_csv(tmp_path / "adherence_map_tiny_runs.csv")

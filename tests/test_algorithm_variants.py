@@ -77,8 +77,9 @@ def test_tiny_stage_runs_every_variant_end_to_end_and_reports_from_its_cache(tmp
     assert result.returncode == 0, result.stderr[-3000:]
     cache = tmp_path / "runs" / "algorithm_variants_tiny"
     made = {name: os.path.getmtime(cache / name) for name in os.listdir(cache)}
-    # 5 methods (regular_dqn shared by two pairs), 2 seeds; the driver alone once; each rule at theta 0.3
-    assert len(made) == 5 * 2 + 1 + len(RULE_METHODS)
+    # 5 methods (regular_dqn shared by two pairs), 2 seeds, each with its model; the driver alone once; each rule
+    # at theta 0.3
+    assert len(made) == 2 * 5 * 2 + 1 + len(RULE_METHODS)
 
     runs = pd.read_csv(tmp_path / "algorithm_variants_tiny_runs.csv")
     assert set(runs["method"]) == {"baseline", *RULE_METHODS} | {m for pair in algorithm_variants.PAIRS.values()

@@ -52,8 +52,8 @@ def test_paper_table_smoke_preset_trains_every_method_and_resumes(tmp_path):
     assert validation.groupby(["method", "seed"])["timesteps"].nunique().eq(2).all()
 
     cached = sorted(os.listdir(tmp_path / "runs" / "smoke"))
-    # baseline + 4 methods x 2 seeds + one run of each rule; the sweep at theta 0.5 reuses them
-    assert len(cached) == 9 + len(RULE_METHODS)
+    # baseline + 4 methods x 2 seeds (each with its model) + one run of each rule; the sweep at theta 0.5 reuses them
+    assert len(cached) == 1 + 2 * 8 + len(RULE_METHODS)
     # A second call finds every run in the cache and redoes none of them.
     before = {name: os.path.getmtime(tmp_path / "runs" / "smoke" / name) for name in cached}
     run_smoke(tmp_path)
@@ -65,7 +65,7 @@ def test_paper_table_smoke_preset_runs_as_ray_tasks(tmp_path):
     run_smoke(tmp_path, "--executor", "ray", "--workers", "2", "--no-sweep")
     runs = pd.read_csv(tmp_path / "paper_table_smoke_runs.csv")
     assert set(runs["method"]) == {"baseline", *TRAINED, *RULE_METHODS}
-    assert len(os.listdir(tmp_path / "runs" / "smoke")) == 9 + len(RULE_METHODS)
+    assert len(os.listdir(tmp_path / "runs" / "smoke")) == 1 + 2 * 8 + len(RULE_METHODS)  # models from Ray tasks too
     assert (tmp_path / "paper_table_smoke.md").stat().st_size > 0
 
 

@@ -42,5 +42,5 @@ def test_tiny_benchmark_runs_every_driver_method_and_seed(tmp_path):
     assert "IQM return difference" in summary and "mean |theta_hat - theta|" in summary
     assert summary.count("AdherenceDQN (contextual theta) - best rule") == 3
     assert "| Rule: constant_left | 1 |" in summary
-    # Each driver has its own cached runs.
-    assert len(os.listdir(tmp_path / "runs" / "dynamic_compliance_tiny")) == 1 + 3 * 3 * 2 + 3 * len(RULE_METHODS)
+    # Each driver has its own cached runs; the trained ones with their models.
+    assert len(os.listdir(tmp_path / "runs" / "dynamic_compliance_tiny")) == 1 + 2 * 3 * 3 * 2 + 3 * len(RULE_METHODS)

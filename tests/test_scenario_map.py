@@ -105,7 +105,8 @@ def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adher
     assert result.returncode == 0, result.stderr[-3000:]
     cache = tmp_path / "runs" / "scenario_map_tiny"
     made = {name: os.path.getmtime(cache / name) for name in os.listdir(cache)}
-    assert len(made) == 1 + 2 * 2 + len(RULE_METHODS)  # the driver alone, 2 DQNs x 2 seeds, each rule at theta 0.5
+    # the driver alone, 2 DQNs x 2 seeds (each with its model), each rule at theta 0.5
+    assert len(made) == 1 + 2 * 2 * 2 + len(RULE_METHODS)
 
     runs = pd.read_csv(tmp_path / "scenario_map_tiny_runs.csv")
     assert list(runs.columns[:6]) == ["scenario", "theta", "method", "seed", "timesteps", "split"]

@@ -65,8 +65,11 @@ def test_tiny_preset_runs_every_stage_writes_the_tables_and_resumes(tmp_path):
     assert set(transfer[transfer["method"].isin(RULE_METHODS)]["theta"]) == {0.2, 0.5}
     assert (tmp_path / "structural_edge_tiny.png").stat().st_size > 0
     cached = sorted(os.listdir(tmp_path / "runs" / "structural_edge_tiny"))
-    # baseline, transfer + scratch, offline, fine-tuned, each rule at the new theta and at 0.5
-    assert len(cached) == 1 + 2 * (2 + 2) + 2 * 2 + 2 + 2 * len(RULE_METHODS)
+    # baseline, transfer + scratch, offline, fine-tuned, each rule at the new theta and at 0.5; the runs from
+    # scratch (two learners, two seeds) keep their models beside them
+    assert len(cached) == 1 + 2 * (2 + 2) + 2 * 2 + 2 + 2 * len(RULE_METHODS) + 2 * 2
+    assert {name for name in cached if name.endswith(".zip")} == {
+        f"{method}_theta0.2_seed{seed}.zip" for method in ("regular_dqn", "adherence_dqn") for seed in (0, 1)}
     before = {name: os.path.getmtime(tmp_path / "runs" / "structural_edge_tiny" / name) for name in cached}
     run_tiny(tmp_path)
     assert before == {name: os.path.getmtime(tmp_path / "runs" / "structural_edge_tiny" / name) for name in cached}

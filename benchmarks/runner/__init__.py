@@ -3,6 +3,7 @@
 - :mod:`~benchmarks.runner.specs`: what a run is (:class:`~benchmarks.runner.specs.RunSpec`) and the methods;
 - :mod:`~benchmarks.runner.models`: the env and model factory and :func:`~benchmarks.runner.models.run`;
 - :mod:`~benchmarks.runner.cache`: the cache key and loading/storing cached results;
+- :mod:`~benchmarks.runner.saved_models`: the trained models kept beside the results, and more episodes of them;
 - :mod:`~benchmarks.runner.executors`: running the missing runs in local processes or as Ray tasks;
 - :mod:`~sb3_adherence.envs.lane_change.recommenders` (in the library, for the study's advice too): the recommenders
   that need no learning (constant and scripted advice);

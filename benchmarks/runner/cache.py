@@ -1,5 +1,8 @@
 """The run cache: a run's result is kept in ``<cache dir>/runs/<preset>/<run name>.json`` under a key of its inputs.
 
+A trained run's model is kept next to it, ``<run name>.zip`` (SB3's ``save``; ``AdherenceDQN.load`` or ``DQN.load``
+reads it, :func:`~benchmarks.runner.models.load_trained_model` finds it for a spec).
+
 A file that cannot be used (not a JSON object, or a result with a missing entry or an episode without a finite
 return) never reaches a report: :func:`load_cached` raises :class:`UnusableCacheFile` naming it, and the caller
 redoes the run (:func:`~benchmarks.runner.executors.run_all`, which replaces the file) or stops (a report-only
@@ -60,6 +63,18 @@ def inputs_fingerprint(spec: RunSpec) -> str:
 def cache_path(spec: RunSpec, cache_dir: str) -> str:
     """Where the result of ``spec`` is cached."""
     return os.path.join(cache_dir, "runs", spec.preset, f"{spec.name}.json")
+
+
+def model_path(spec: RunSpec, cache_dir: str) -> str:
+    """Where the trained model of ``spec``'s cached run is kept (SB3's zip)."""
+    return cache_path(spec, cache_dir).removesuffix(".json") + ".zip"
+
+
+def _write_atomically(path: str, write: Any, mode: str) -> None:
+    """Write ``path`` by ``write(file)`` into a temporary file renamed over it: never a half-written file."""
+    with open(path + ".tmp", mode) as file:
+        write(file)
+    os.replace(path + ".tmp", path)
 
 
 def _episodes_problem(where: str, episodes: Any) -> str | None:
@@ -144,11 +159,16 @@ def load_all(specs: list[RunSpec], cache_dir: str) -> tuple[list[dict[str, Any]]
 
 
 def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance: dict[str, str]) -> dict[str, Any]:
-    """Cache a finished run with the commit, command, machine and date that made it (a killed call loses none)."""
+    """Cache a finished run with the commit, command, machine and date that made it (a killed call loses none).
+
+    A result's ``model_zip`` (the trained model's bytes) goes to :func:`model_path`, written before the result, so
+    that a cached result's model is its own; the result returned and cached is without it.
+    """
     result = {**result, "inputs": inputs_fingerprint(spec), **{key: run_provenance[key] for key in PROVENANCE_KEYS}}
+    model_zip = result.pop("model_zip", None)
     path = cache_path(spec, cache_dir)
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path + ".tmp", "w") as file:
-        json.dump(result, file)
-    os.replace(path + ".tmp", path)  # no half-written result
+    if model_zip is not None:
+        _write_atomically(model_path(spec, cache_dir), lambda file: file.write(model_zip), "wb")
+    _write_atomically(path, lambda file: json.dump(result, file), "w")
     return result

@@ -431,8 +431,12 @@ def run(spec: RunSpec) -> dict[str, Any]:
 
     :return: the spec, the per-episode metrics on the test episodes (``test``) and at each learning-curve point
         on the validation episodes (``curve``), theta_hat, the number of gradient steps, and the wall and CPU
-        seconds taken (in all and in training; CPU time does not depend on how busy the machine is)
+        seconds taken (in all and in training; CPU time does not depend on how busy the machine is); for a trained
+        method also ``model_zip``, the model that played the test episodes as the bytes of SB3's ``save``
+        (:func:`~benchmarks.runner.cache.store` writes them next to the result,
+        :func:`~benchmarks.runner.saved_models.load_trained_model` reads them)
     """
+    from benchmarks.runner.saved_models import saved_model  # which imports this module
     from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
 
     budget, method = spec.budget, spec.definition
@@ -469,6 +473,7 @@ def run(spec: RunSpec) -> dict[str, Any]:
         n_updates=int(model._n_updates),
         train_seconds=train_seconds,
         train_cpu_seconds=train_cpu_seconds,
+        model_zip=saved_model(model),
     )
     if method.default_rule is not None:
         record["rule_default"] = rule_default_evaluations(model, spec, env_kwargs)
