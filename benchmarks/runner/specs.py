@@ -158,6 +158,10 @@ METHODS: dict[str, Method] = {
     # N-step returns (docs/algorithm.md) for both: reward that reaches back three decisions in one update.
     "regular_dqn_n_step": Method("Regular DQN (3-step returns)", "dqn", overrides=(("n_steps", 3),)),
     "adherence_dqn_n_step": Method("AdherenceDQN (3-step returns)", "adherence_dqn", overrides=(("n_steps", 3),)),
+    # Batches of 256 transitions, not 64: a quarter of the gradient's variance at the same learning rate (situations).
+    "regular_dqn_batch_256": Method("Regular DQN (batches of 256)", "dqn", overrides=(("batch_size", 256),)),
+    "adherence_dqn_batch_256": Method("AdherenceDQN (batches of 256)", "adherence_dqn",
+                                      overrides=(("batch_size", 256),)),
     "adherence_dqn_informative_exploration": Method(
         "AdherenceDQN (informative exploration)", "adherence_dqn", overrides=(("exploration", "informative"),)
     ),
