@@ -33,8 +33,10 @@ from benchmarks.runner.paths import RESULTS
 from benchmarks.runner.provenance import provenance
 from benchmarks.runner.specs import RunSpec
 
-#: What differs between two runs of the same code and inputs: the times taken, and where and when they ran.
-NOT_COMPARED = frozenset(("seconds", "cpu_seconds", "train_seconds", "train_cpu_seconds", "inputs", *PROVENANCE_KEYS))
+#: What differs between two runs of the same code and inputs: the times taken, where and when they ran, and the
+#: saved model's hash (SB3's zip holds the time of writing and the machine).
+NOT_COMPARED = frozenset(("seconds", "cpu_seconds", "train_seconds", "train_cpu_seconds", "inputs", "model_sha256",
+                          *PROVENANCE_KEYS))  # fmt: skip
 #: Why a run redone on another CPU need not reproduce (measured: docs/performance.md, "Reproducing the run cache").
 MACHINE_NOTE = (
     "torch's CPU kernels are chosen by the CPU's instruction set, and a float rounded otherwise "

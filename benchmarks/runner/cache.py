@@ -1,7 +1,7 @@
 """The run cache: a run's result is kept in ``<cache dir>/runs/<preset>/<run name>.json`` under a key of its inputs.
 
 A trained run's model is kept next to it, ``<run name>.zip`` (SB3's ``save``; ``AdherenceDQN.load`` or ``DQN.load``
-reads it, :func:`~benchmarks.runner.models.load_trained_model` finds it for a spec).
+reads it, :func:`~benchmarks.runner.saved_models.load_trained_model` finds it for a spec).
 
 A file that cannot be used (not a JSON object, or a result with a missing entry or an episode without a finite
 return) never reaches a report: :func:`load_cached` raises :class:`UnusableCacheFile` naming it, and the caller
@@ -15,7 +15,8 @@ import hashlib
 import json
 import math
 import os
-from typing import Any
+from collections.abc import Callable
+from typing import IO, Any
 
 from benchmarks.runner.paths import ROOT
 from benchmarks.runner.specs import ENV_ID, RunSpec
@@ -66,12 +67,17 @@ def cache_path(spec: RunSpec, cache_dir: str) -> str:
 
 
 def model_path(spec: RunSpec, cache_dir: str) -> str:
-    """Where the trained model of ``spec``'s cached run is kept (SB3's zip)."""
+    """Where the trained model of ``spec``'s cached run is kept (SB3's zip; its sha256 is in the result)."""
     return cache_path(spec, cache_dir).removesuffix(".json") + ".zip"
 
 
-def _write_atomically(path: str, write: Any, mode: str) -> None:
-    """Write ``path`` by ``write(file)`` into a temporary file renamed over it: never a half-written file."""
+def _write_atomically(path: str, write: Callable[[IO[Any]], object], mode: str) -> None:
+    """Write ``path`` by ``write(file)`` into a temporary file renamed over it: never a half-written file.
+
+    :param path: the file
+    :param write: writes the content to the open file
+    :param mode: the mode to open the temporary file with (``"w"`` or ``"wb"``)
+    """
     with open(path + ".tmp", mode) as file:
         write(file)
     os.replace(path + ".tmp", path)
@@ -161,14 +167,17 @@ def load_all(specs: list[RunSpec], cache_dir: str) -> tuple[list[dict[str, Any]]
 def store(spec: RunSpec, result: dict[str, Any], cache_dir: str, run_provenance: dict[str, str]) -> dict[str, Any]:
     """Cache a finished run with the commit, command, machine and date that made it (a killed call loses none).
 
-    A result's ``model_zip`` (the trained model's bytes) goes to :func:`model_path`, written before the result, so
-    that a cached result's model is its own; the result returned and cached is without it.
+    A result's ``model_zip`` (the trained model's bytes) goes to :func:`model_path` and its sha256 into the result
+    (``model_sha256``), which ties the file to this result; a result without one leaves no older model beside it.
     """
     result = {**result, "inputs": inputs_fingerprint(spec), **{key: run_provenance[key] for key in PROVENANCE_KEYS}}
-    model_zip = result.pop("model_zip", None)
+    model_zip, model_file = result.pop("model_zip", None), model_path(spec, cache_dir)
     path = cache_path(spec, cache_dir)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     if model_zip is not None:
-        _write_atomically(model_path(spec, cache_dir), lambda file: file.write(model_zip), "wb")
+        result["model_sha256"] = hashlib.sha256(model_zip).hexdigest()
+        _write_atomically(model_file, lambda file: file.write(model_zip), "wb")
+    elif os.path.exists(model_file):
+        os.remove(model_file)
     _write_atomically(path, lambda file: json.dump(result, file), "w")
     return result
