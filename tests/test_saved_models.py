@@ -5,6 +5,7 @@ import json
 import os
 from dataclasses import replace
 
+import pandas as pd
 import pytest
 from stable_baselines3 import DQN
 
@@ -46,10 +47,16 @@ def test_the_saved_model_plays_the_run_s_test_episodes_again(tmp_path, spec, alg
     assert type(model) is algorithm and model.num_timesteps == result["n_timesteps"]
     if algorithm is AdherenceDQN:
         assert model.theta_hat == result["theta_hat"]
-    assert rescored_episodes(spec, str(tmp_path), spec.budget.test_seeds) == result["test"]
+    assert_same_episodes(rescored_episodes(spec, str(tmp_path), spec.budget.test_seeds), result["test"])
     # More episodes than the run played: the first ones are the run's.
     more = rescored_episodes(spec, str(tmp_path), range(spec.budget.test_seeds[0], spec.budget.test_seeds[0] + 5))
-    assert len(more) == 5 and more[: len(result["test"])] == result["test"]
+    assert len(more) == 5
+    assert_same_episodes(more[: len(result["test"])], result["test"])
+
+
+def assert_same_episodes(episodes, expected):
+    """Equal to the bit, a crashed episode's NaN travel time equal to NaN."""
+    pd.testing.assert_frame_equal(pd.DataFrame(episodes), pd.DataFrame(expected), check_exact=True)
 
 
 def test_a_model_is_found_only_beside_its_own_result(tmp_path):
