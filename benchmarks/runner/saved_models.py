@@ -57,11 +57,11 @@ def load_trained_model(spec: RunSpec, cache_dir: str) -> BaseAlgorithm:
     if not os.path.exists(model_file):
         raise FileNotFoundError(f"{result_file}'s model {model_file} is missing: restore it, or {redo}.")
     with open(model_file, "rb") as file:
-        digest = hashlib.sha256(file.read()).hexdigest()
-    if digest != result["model_sha256"]:
+        model_zip = file.read()
+    if hashlib.sha256(model_zip).hexdigest() != result["model_sha256"]:
         raise ValueError(f"{model_file} is not the model of {result_file} (another sha256): restore it, or {redo}.")
     kwargs, _, _ = algorithm_kwargs(spec)
-    return algorithm_class(spec.definition.algo, kwargs).load(model_file, device="cpu")
+    return algorithm_class(spec.definition.algo, kwargs).load(io.BytesIO(model_zip), device="cpu")  # the bytes checked
 
 
 def rescored_episodes(spec: RunSpec, cache_dir: str, seeds: Iterable[int]) -> list[dict[str, float]]:
