@@ -184,6 +184,23 @@ def runs_table(results: list[dict[str, Any]], scenarios: tuple[str, ...]) -> Any
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
+def _rule_theta_episodes(results: list[dict[str, Any]], scenario: str, rule: str) -> tuple[Any, list[tuple[int, Any]]]:
+    """``rule``'s test episodes and each AdherenceDQN run's (seed, episodes) at the scenario's rule theta (frames)."""
+    import pandas as pd
+
+    theta = SCENARIOS[scenario].rule_theta
+    own = {inputs_fingerprint(spec) for spec in scenario_specs(scenario, (theta,), methods=(METHOD_A, rule))}
+    episodes = {(r["spec"]["method"], r["spec"]["seed"]): pd.DataFrame(r["test"])
+                for r in results if r["inputs"] in own and r["spec"]["theta"] == theta}  # fmt: skip
+    rule_episodes = next((frame for (method, _), frame in episodes.items() if method == rule), None)
+    return rule_episodes, sorted((seed, frame) for (method, seed), frame in episodes.items() if method == METHOD_A)
+
+
+def _signed(table: Any, parts: Any) -> str:
+    """Markdown of ``table`` with its ``parts`` columns as signed numbers."""
+    return stats.markdown_table(table.assign(**{part: table[part].map("{:+.2f}".format) for part in parts}))
+
+
 def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) -> str:
     """Markdown: where each AdherenceDQN run's test return minus ``rule``'s comes from, at the scenario's rule theta.
 
@@ -194,17 +211,12 @@ def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) 
     """
     import pandas as pd
 
-    budget, theta = SCENARIOS[scenario].budget, SCENARIOS[scenario].rule_theta
-    own = {inputs_fingerprint(spec) for spec in scenario_specs(scenario, (theta,), methods=(METHOD_A, rule))}
-    episodes = {(r["spec"]["method"], r["spec"]["seed"]): pd.DataFrame(r["test"])
-                for r in results if r["inputs"] in own and r["spec"]["theta"] == theta}  # fmt: skip
-    rule_episodes = next((frame for (method, _), frame in episodes.items() if method == rule), None)
-    runs = sorted((seed, frame) for (method, seed), frame in episodes.items() if method == METHOD_A)
+    rule_episodes, runs = _rule_theta_episodes(results, scenario, rule)
     if rule_episodes is None or not runs:
         return "No run yet."
     situations = None
-    if budget.env_id == selection.SITUATIONS_ENV_ID:
-        situations = selection.episode_situations({}, len(rule_episodes), budget.test_seed_start)
+    if SCENARIOS[scenario].budget.env_id == selection.SITUATIONS_ENV_ID:
+        situations = selection.episode_situations({}, len(rule_episodes), SCENARIOS[scenario].budget.test_seed_start)
         situations = situations["destination"].str.replace("straight on", "straight") + " from lane " + \
             situations["start lane"].astype(str)
     rows = []
@@ -219,8 +231,27 @@ def difference_sources(results: list[dict[str, Any]], scenario: str, rule: str) 
             row |= (difference.groupby(situations).sum() / len(difference)).to_dict()
         rows.append(row)
     table = pd.DataFrame(rows)
-    parts = table.columns.drop(["training seed", "crashes (AdherenceDQN / rule)"])
-    return stats.markdown_table(table.assign(**{part: table[part].map("{:+.2f}".format) for part in parts}))
+    return _signed(table, table.columns.drop(["training seed", "crashes (AdherenceDQN / rule)"]))
+
+
+def difference_by_term(results: list[dict[str, Any]], scenario: str, rule: str) -> str:
+    """Markdown: each AdherenceDQN run's test return minus ``rule``'s, split by reward term (the terms add up to it).
+
+    The mean over the test episodes of each term's difference, at the scenario's rule theta; the terms an env does
+    not record are left out. Descriptive: one set of episodes, a row per training seed.
+    """
+    import pandas as pd
+
+    from sb3_adherence.envs.lane_change.logic import REWARD_TERMS
+
+    rule_episodes, runs = _rule_theta_episodes(results, scenario, rule)
+    if rule_episodes is None or not runs:
+        return "No run yet."
+    # The paper's terms (a crash's penalty in "safety") and the situations' missed-turn detour ("route").
+    terms = [term for term in (*REWARD_TERMS, "route") if term in rule_episodes]
+    table = pd.DataFrame([{"training seed": seed, "difference": (frame["return"] - rule_episodes["return"]).mean(),
+                           **(frame[terms] - rule_episodes[terms]).mean().to_dict()} for seed, frame in runs])
+    return _signed(table, ["difference", *terms])
 
 
 def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[dict[str, Any]]) -> list[str]:
@@ -259,14 +290,22 @@ def scenario_section(output_dir: str, scenario: str, runs: Any, results: list[di
         "",
     ]
     if best := best_rule(runs, rule_theta):
+        situations = budget.env_id == selection.SITUATIONS_ENV_ID
         lines += [
             f"Where each run's difference from the best rule ({best[0]}) comes from: the sum over a part of the test "
             "episodes divided by all of them (the parts add up to the difference): the episodes in which either "
             "crashed and the others"
-            + (", and the ego's destination and start lane" if budget.env_id == selection.SITUATIONS_ENV_ID else "")
+            + (", and the ego's destination and start lane" if situations else "")
             + ". Descriptive: one set of episodes.",
             "",
             difference_sources(results, scenario, best[0]),
+            "",
+            "The same differences split by reward term (means over the test episodes; the terms add up to the "
+            "difference; a crash's penalty is in safety"
+            + (", a missed turn's detour in route" if situations else "")
+            + "):",
+            "",
+            difference_by_term(results, scenario, best[0]),
             "",
         ]
     lines += [

@@ -99,6 +99,12 @@ def map_arguments(results_dir, *extra):
     return ["--scenarios", "tiny", "--results-dir", str(results_dir), "--bootstrap-reps", "100", *extra]
 
 
+def table_rows(markdown: str) -> list[list[str]]:
+    """The cells of a markdown table's body rows (not its header) in ``markdown``."""
+    lines = markdown.splitlines()
+    return [line.strip("|").split("|") for line in lines if line.startswith("| ") and "seed" not in line]
+
+
 def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adherence_dqn(tmp_path, capsys):
     command = [sys.executable, "-m", "benchmarks.scenario_map", *map_arguments(tmp_path, "--workers", "1")]
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=BENCHMARK_TIMEOUT_S)
@@ -123,9 +129,15 @@ def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adher
     assert "| IQM difference | IQM: CI excludes 0 | mean difference | mean: CI excludes 0 | n |" in must_show
     assert "P(A > B)" in report and "| Rule: constant_left | 0.5 | 1 |" in report
     sources = report.split("Where each run's difference from the best rule")[1].split("###")[0]
-    rows = [line.strip("|").split("|") for line in sources.splitlines() if line.startswith("| ") and "seed" not in line]
+    parts, terms = sources.split("split by reward term")
+    rows = table_rows(parts)
     assert len(rows) == 2  # AdherenceDQN's two seeds; the parts add up to each run's difference (to rounding)
     assert all(abs(float(row[1]) - float(row[2]) - float(row[3])) <= 0.011 for row in rows)
+    header = next(line for line in terms.splitlines() if line.startswith("| training seed"))
+    assert header == "| training seed | difference | speed | lane_change | safety | missed_lane_change |"  # no route
+    term_rows = table_rows(terms)
+    assert [row[:2] for row in term_rows] == [row[:2] for row in rows]  # the same runs and differences
+    assert all(abs(float(row[1]) - sum(float(value) for value in row[2:])) <= 0.03 for row in term_rows)
     shares = report.split("### The test episodes' share of the uncertainty")[1].split("##")[0]
     rows = [line.strip("|").split("|") for line in shares.splitlines() if line.startswith("| 0.5 ")]
     best = report.split("Where each run's difference from the best rule (")[1].split(")")[0]
