@@ -241,12 +241,12 @@ def candidate_of(result: dict[str, Any]) -> str:
     """The candidate whose env config a run used."""
     config = result["spec"].get("env_config", {})
     for name, candidate in CANDIDATES.items():
-        if all(_same(config.get(key), value) for key, value in candidate.items()):
+        if all(same_value(config.get(key), value) for key, value in candidate.items()):
             return name
     raise ValueError(f"A run with env config {config} is of no candidate of {sorted(CANDIDATES)}.")
 
 
-def _same(stored: Any, value: Any) -> bool:
+def same_value(stored: Any, value: Any) -> bool:
     """Whether a JSON-stored config value (tuples come back as lists) is ``value``."""
     return list(stored) == list(value) if isinstance(value, tuple) else stored == value
 
