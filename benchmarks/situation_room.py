@@ -107,7 +107,9 @@ def room_table(results: list[dict[str, Any]]) -> pd.DataFrame:
             if PLANNER in returns[candidate]:
                 room = stats.difference_over_episodes(returns[candidate][PLANNER][None, :],
                                                       returns[candidate][best][None, :], statistic="mean")
-                row |= {"planner": f"{returns[candidate][PLANNER].mean():.2f}", "room": room.format(),
+                # One run each: the CI is over the episodes alone (Estimate.format shows none for one run).
+                row |= {"planner": f"{returns[candidate][PLANNER].mean():.2f}",
+                        "room": f"{room.point:+.2f} [{room.low:+.2f}, {room.high:+.2f}]",
                         "room low": room.low, "room point": room.point}  # fmt: skip
         rows.append(row)
     return pd.DataFrame(rows)
