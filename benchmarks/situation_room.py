@@ -30,7 +30,6 @@ import pandas as pd
 from benchmarks import scenario_selection as selection
 from benchmarks.runner import stats
 from benchmarks.runner.cli import add_run_arguments, run_and_report
-from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown, write_report
 from benchmarks.runner.specs import METHODS, PAPER_THETA, Budget, RunSpec
 
@@ -170,7 +169,11 @@ def main(argv: list[str] | None = None) -> None:
     specs, to_run = room_specs(args.preset), room_specs(args.preset, args.candidates)
 
     def timing(results: list[dict[str, Any]], missing: list[RunSpec]) -> str:
-        return estimate_text(results, specs, missing, args.workers, "screen")
+        # Nothing trains, and a planner's episode costs a hundred times a rule's: the measured time, per kind.
+        planner = sum(result["cpu_seconds"] for result in results if result["spec"]["method"] == PLANNER)
+        total = sum(result["cpu_seconds"] for result in results)
+        return (f"The {len(results)} runs took {total / 60:.0f} CPU-minutes, the planner's {planner / 60:.0f} of "
+                f"them; {len(missing)} of the screen's {len(specs)} runs missing.")
 
     def write(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], text: str) -> str:
         return report(output_dir, results, run_provenance, args.preset, text)
