@@ -237,13 +237,13 @@ def all_specs(
     return untrained + sorted((spec for spec in specs if spec.definition.algo), key=lambda spec: spec.seed)
 
 
-def candidate_of(result: dict[str, Any]) -> str:
-    """The candidate whose env config a run used."""
+def candidate_of(result: dict[str, Any], candidates: dict[str, dict[str, Any]] = CANDIDATES) -> str:
+    """The candidate of ``candidates`` whose env config a run used: the same keys, each with the same value."""
     config = result["spec"].get("env_config", {})
-    for name, candidate in CANDIDATES.items():
-        if all(same_value(config.get(key), value) for key, value in candidate.items()):
+    for name, candidate in candidates.items():
+        if set(config) == set(candidate) and all(same_value(config[key], value) for key, value in candidate.items()):
             return name
-    raise ValueError(f"A run with env config {config} is of no candidate of {sorted(CANDIDATES)}.")
+    raise ValueError(f"A run with env config {config} is of no candidate of {sorted(candidates)}.")
 
 
 def same_value(stored: Any, value: Any) -> bool:
@@ -344,8 +344,6 @@ def headroom_text(results: list[dict[str, Any]], candidate: str, best_rule: str)
     the difference estimates a lower bound of what the scenario leaves to a recommender beyond that rule; both are
     deterministic given the episode seeds, so the uncertainty is over episodes (a paired t interval).
     """
-    from scipy import stats as scipy_stats
-
     own = [result for result in results
            if candidate_of(result) == candidate and result["spec"]["method"] in (best_rule, *PLANNER_METHODS)]
     returns = {result["spec"]["method"]: np.array([episode["return"] for episode in result["test"]]) for result in own}
@@ -355,12 +353,11 @@ def headroom_text(results: list[dict[str, Any]], candidate: str, best_rule: str)
     for planner in PLANNER_METHODS:
         if planner in returns and best_rule in returns:
             difference = returns[planner] - returns[best_rule]
-            low, high = scipy_stats.t.interval(0.95, len(difference) - 1, difference.mean(),
-                                               scipy_stats.sem(difference))  # fmt: skip
+            gain = stats.paired_difference(returns[planner], returns[best_rule])
             # A crash ends the episode: where it is cheaper than driving on, part of a gain can be crashes.
             only_planner = crashed[planner] & ~crashed[best_rule]
-            lines.append(f"- {METHODS[planner].label} minus {best_rule}: **{difference.mean():+.2f}** "
-                         f"[{low:+.2f}, {high:+.2f}] (mean over {len(difference)} selection episodes, 95% paired t "
+            lines.append(f"- {METHODS[planner].label} minus {best_rule}: **{gain.point:+.2f}** "
+                         f"[{gain.low:+.2f}, {gain.high:+.2f}] (mean over {gain.n} selection episodes, 95% paired t "
                          f"interval; equal in {np.mean(difference == 0):.0%} of them); crashed in "
                          f"{crashed[planner].sum()} (the rule in {crashed[best_rule].sum()}), and the "
                          f"{only_planner.sum()} where only the planner crashed make "

@@ -7,9 +7,9 @@ This screen measures that room in other settings of the situation keys, with no 
 alone, every constant and scripted rule and the careful rollout planner on the destination's outer lane
 (:data:`PLANNER`, one step of policy improvement over that rule), on :data:`N_EPISODES` validation episodes that no
 other benchmark uses (seeds :data:`ROOM_SEED_START`+). Its room: the planner's mean return minus the best rule's,
-with a 95 % CI over the episodes (both are one deterministic run; :func:`~benchmarks.runner.stats.
-difference_over_episodes`). Where another rule is best, the planner improves on a rule that is not the best, so its
-room there is a lower bound.
+with a 95 % paired t interval over the episodes (both are one deterministic run;
+:func:`~benchmarks.runner.stats.paired_difference`, as the selection's headroom). Where another rule is best, the
+planner improves on a rule that is not the best, so its room there is a lower bound.
 
 The rule of the screen, fixed before its runs: :data:`SCREEN_RULE`.
 
@@ -33,10 +33,13 @@ from benchmarks.runner.cli import add_run_arguments, run_and_report
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown, write_report
 from benchmarks.runner.specs import METHODS, PAPER_THETA, Budget, RunSpec
 
-#: The planner whose gain over the best rule is the room (its rule is situations_crash's best).
+#: The planner whose gain over the best rule is the room, and the rule it improves on (situations_crash's best).
 PLANNER = "careful_rollout_destination_outer_lane_ttc"
-UNTRAINED = ("baseline", *selection.ALL_RULES, PLANNER)
+PLANNER_RULE = METHODS[PLANNER].recommender
 CONSTANTS = ("constant_left", "constant_keep", "constant_right")
+#: What the best rule is the best of (as in the selection): the driver alone and every rule, not the planner.
+RULES = ("baseline", *selection.ALL_RULES)
+UNTRAINED = (*RULES, PLANNER)
 #: Validation seeds of no other benchmark (the selection's are 2,000,000+ and 2,100,000+, the detour exploration's
 #: 2,500,000+).
 ROOM_SEED_START = 2_600_000
@@ -63,62 +66,74 @@ _CURVE_SEED_START = ROOM_SEED_START + 100_000
 BUDGETS = {
     "full": Budget("situations_norm", 0, N_EPISODES, 1, curve_timesteps=(), test_seed_start=ROOM_SEED_START,
                    validation_seed_start=_CURVE_SEED_START, env_id=selection.SITUATIONS_ENV_ID),
-    "tiny": Budget("situations_norm", 0, 1, 1, curve_timesteps=(), test_seed_start=ROOM_SEED_START,
+    "tiny": Budget("situations_norm", 0, 2, 1, curve_timesteps=(), test_seed_start=ROOM_SEED_START,
                    validation_seed_start=_CURVE_SEED_START, env_id=selection.SITUATIONS_ENV_ID),
 }  # fmt: skip
 
 
-def room_specs(preset: str, candidates: Any = CANDIDATES) -> list[RunSpec]:
-    """One run of each untrained method in each of ``candidates`` (the planner's last: it costs the most)."""
+def room_specs(preset: str, candidates: tuple[str, ...] = tuple(CANDIDATES)) -> list[RunSpec]:
+    """One run of each untrained method in each of ``candidates`` (the planner's last: it costs the most).
+
+    :param preset: a key of :data:`BUDGETS`
+    :param candidates: keys of :data:`CANDIDATES`
+    """
     budget, cache_preset = BUDGETS[preset], "situation_room" if preset == "full" else f"situation_room_{preset}"
     return [selection.CandidateRun(cache_preset, method, PAPER_THETA, 0, budget, METHODS[method],
                                    tuple(CANDIDATES[candidate].items()), candidate)
             for method in UNTRAINED for candidate in candidates]  # fmt: skip
 
 
-def candidate_name(result: dict[str, Any]) -> str:
-    """The candidate of :data:`CANDIDATES` whose env config a run used."""
-    config = result["spec"]["env_config"]
-    names = [name for name, candidate in CANDIDATES.items() if set(config) == set(candidate)
-             and all(selection.same_value(config[key], candidate[key]) for key in config)]  # fmt: skip
-    if len(names) != 1:
-        raise ValueError(f"A run with env config {config} is of no candidate of {sorted(CANDIDATES)}.")
-    return names[0]
+def _room_text(room: stats.Estimate) -> str:
+    """``point [low, high]`` of a room, signed (Estimate.format shows no CI for one run, and these are one each)."""
+    return f"{room.point:+.2f} [{room.low:+.2f}, {room.high:+.2f}]"
 
 
 def room_table(results: list[dict[str, Any]]) -> pd.DataFrame:
-    """Per candidate with runs: the best rule, the planner's return and its room with the CI over episodes."""
+    """Per candidate with runs: the best rule and constant, the planner, its room and its gain over its own rule.
+
+    The best rule is the best of :data:`RULES`, never the planner. The room
+    is the planner minus the best rule (:func:`~benchmarks.runner.stats.paired_difference`); where the planner's
+    own rule is not the best, it improves on another rule, so the room is a lower bound, and its gain over its own
+    rule is shown too.
+
+    :param results: cached runs of :data:`CANDIDATES`
+    """
     returns: dict[str, dict[str, np.ndarray]] = {}
     for result in results:
-        returns.setdefault(candidate_name(result), {})[result["spec"]["method"]] = np.array(
+        returns.setdefault(selection.candidate_of(result, CANDIDATES), {})[result["spec"]["method"]] = np.array(
             [episode["return"] for episode in result["test"]])
     rows = []
     for candidate in (name for name in CANDIDATES if name in returns):
-        rules = {method: scores.mean() for method, scores in returns[candidate].items() if method != PLANNER}
-        row: dict[str, Any] = {"candidate": candidate, "changes": CHANGES[candidate] or "(the reference)"}
+        own = returns[candidate]
+        rules = {method: scores.mean() for method, scores in own.items() if method in RULES}
+        changes = ", ".join(f"{key} {value}" for key, value in CHANGES[candidate].items())
+        row: dict[str, Any] = {"candidate": candidate, "changes": changes or "(the reference)"}
         if rules:
             best = max(rules, key=rules.get)
-            constants = [method for method in CONSTANTS if method in rules]
             row["best rule"] = f"{best} ({rules[best]:.2f})"
-            if constants:
+            if constants := [method for method in CONSTANTS if method in rules]:
                 constant = max(constants, key=rules.get)
                 row["best constant"] = f"{constant} ({rules[constant]:.2f})"
-            if PLANNER in returns[candidate]:
-                room = stats.difference_over_episodes(returns[candidate][PLANNER][None, :],
-                                                      returns[candidate][best][None, :], statistic="mean")
-                # One run each: the CI is over the episodes alone (Estimate.format shows none for one run).
-                row |= {"planner": f"{returns[candidate][PLANNER].mean():.2f}",
-                        "room": f"{room.point:+.2f} [{room.low:+.2f}, {room.high:+.2f}]",
+            if PLANNER in own:
+                room = stats.paired_difference(own[PLANNER], own[best])
+                row |= {"planner": f"{own[PLANNER].mean():.2f}", "room": _room_text(room),
                         "room low": room.low, "room point": room.point}  # fmt: skip
+                if best != PLANNER_RULE and PLANNER_RULE in own:
+                    gain = stats.paired_difference(own[PLANNER], own[PLANNER_RULE])
+                    row["planner over its own rule (the room a lower bound)"] = _room_text(gain)
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def screen_verdict(table: pd.DataFrame) -> str:
-    """What :data:`SCREEN_RULE` says of ``table``'s candidates."""
-    if "room low" not in table or "situations_crash" not in set(table["candidate"]) or table["room low"].isna().all():
-        return "The rule cannot be applied yet: it needs the planner's runs, situations_crash's among them."
-    reference = float(table.loc[table["candidate"] == "situations_crash", "room point"].iloc[0])
+    """What :data:`SCREEN_RULE` says of ``table``'s candidates (columns candidate, room low, room point).
+
+    :param table: :func:`room_table`'s
+    """
+    reference = table.loc[table["candidate"] == "situations_crash", "room point"] if "room point" in table else ()
+    if len(reference) == 0 or np.isnan(reference.iloc[0]):
+        return "The rule cannot be applied yet: it needs situations_crash's planner and rule runs."
+    reference = float(reference.iloc[0])
     passed = table[(table["candidate"] != "situations_crash") & (table["room low"] > reference)]
     if passed.empty:
         return (f"By the rule: no candidate's lower bound is above situations_crash's room ({reference:+.2f}): none "
@@ -130,23 +145,31 @@ def screen_verdict(table: pd.DataFrame) -> str:
 
 def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], preset: str,
            timing: str) -> str:  # fmt: skip
-    """Write the markdown report of ``preset`` and return it."""
+    """Write the markdown report of ``preset`` and return it.
+
+    :param output_dir: where the report goes
+    :param results: the cached runs of the screen
+    :param run_provenance: the commit, command and machine of this call
+    :param preset: a key of :data:`BUDGETS`
+    :param timing: the sentence on the runs' time
+    """
     table = room_table(results)
-    rules = pd.DataFrame([{"candidate": candidate_name(result), "method": result["spec"]["method"],
+    means = pd.DataFrame([{"candidate": selection.candidate_of(result, CANDIDATES), "method": result["spec"]["method"],
                            "return": np.mean([episode["return"] for episode in result["test"]])}
                           for result in results])  # fmt: skip
-    every = rules.pivot_table("return", "method", "candidate").reindex(columns=[c for c in CANDIDATES
-                                                                                 if c in set(rules["candidate"])])
+    present = [candidate for candidate in CANDIDATES if candidate in set(means["candidate"])]
+    every = means.pivot_table("return", "method", "candidate")[present].map("{:.2f}".format).reset_index()
     budget = BUDGETS[preset]
     text = "\n\n".join([
         "# Room above the best rule in settings of LaneChangeSituations-v0 (validation episodes, no training)",
-        f"Theta {PAPER_THETA}; {budget.n_test_episodes} validation episodes (seeds {budget.test_seed_start}+); "
-        f"the room is {METHODS[PLANNER].label} minus the best rule, mean over the episodes with a 95% CI that "
-        "resamples them (one deterministic run each).",
+        f"Theta {PAPER_THETA}; {budget.n_test_episodes} validation episodes (seeds {budget.test_seed_start}+, the "
+        f"same seeds in every candidate, whose traffic differs); the room is the planner `{PLANNER}` minus the best "
+        "rule (the best of the driver alone and the rules): the mean over the episodes with a 95% paired t "
+        "interval (one deterministic run each).",
         f"Rule of the screen (fixed before the runs): {SCREEN_RULE}",
         "## Room per candidate\n\n"
         + stats.markdown_table(table.drop(columns=[c for c in ("room low", "room point") if c in table])),
-        "## Every untrained method's mean return\n\n" + stats.markdown_table(every.round(2).reset_index()),
+        "## Every untrained method's mean return\n\n" + stats.markdown_table(every),
         "## Verdict\n\n" + screen_verdict(table),
         timing,
         provenance_markdown(run_provenance),
@@ -163,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--preset", choices=sorted(BUDGETS), default="full")
     parser.add_argument("--candidates", nargs="+", choices=list(CANDIDATES), default=list(CANDIDATES),
                         help="run only these (the report covers every cached run)")  # fmt: skip
-    parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
+    parser.add_argument("--estimate-only", action="store_true", help="run nothing: report on the cached runs")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     specs, to_run = room_specs(args.preset), room_specs(args.preset, args.candidates)

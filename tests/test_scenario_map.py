@@ -100,9 +100,8 @@ def map_arguments(results_dir, *extra):
 
 
 def table_rows(markdown: str) -> list[list[str]]:
-    """The cells of a markdown table's body rows (not its header) in ``markdown``."""
-    lines = markdown.splitlines()
-    return [line.strip("|").split("|") for line in lines if line.startswith("| ") and "seed" not in line]
+    """The cells of the body rows of the one markdown table in ``markdown`` (its header and rule left out)."""
+    return [line.strip("|").split("|") for line in [line for line in markdown.splitlines() if line.startswith("|")][2:]]
 
 
 def test_tiny_scenario_map_runs_every_method_and_reports_the_rules_against_adherence_dqn(tmp_path, capsys):

@@ -2,6 +2,7 @@
 
 import os
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -40,11 +41,16 @@ def test_the_screen_passes_only_a_lower_bound_above_the_reference_room_and_the_l
     assert "**busy**" in verdict(rooms(situations_crash=(0.0, 3.0), busy=(3.1, 9.0)))
     assert "**dense**" in verdict(rooms(situations_crash=(0.0, 3.0), busy=(3.1, 9.0), dense=(4.0, 5.0)))
     assert "cannot be applied" in verdict(rooms(busy=(3.1, 9.0)))  # no reference run yet
+    assert "cannot be applied" in verdict(rooms(situations_crash=(np.nan, np.nan), busy=(3.1, 9.0)))  # its rules only
 
 
-def test_a_run_of_another_setting_is_refused_by_name():
+def test_a_run_is_of_the_candidate_with_its_very_keys_and_another_setting_is_refused_by_name():
+    one_turn_lane = {"spec": {"env_config": {key: list(value) if isinstance(value, tuple) else value  # as JSON has it
+                                             for key, value in situation_room.CANDIDATES["one_turn_lane"].items()}}}
+    # situations_crash's keys all match too: only the same set of keys tells them apart.
+    assert selection.candidate_of(one_turn_lane, situation_room.CANDIDATES) == "one_turn_lane"
     with pytest.raises(ValueError, match="no candidate of"):
-        situation_room.candidate_name({"spec": {"env_config": {"crash_penalty": 1.0}}})
+        selection.candidate_of({"spec": {"env_config": {"crash_penalty": 1.0}}}, situation_room.CANDIDATES)
 
 
 def test_tiny_screen_runs_every_untrained_method_and_reports_the_room_from_the_cache(tmp_path, capsys):

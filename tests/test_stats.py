@@ -232,3 +232,25 @@ def test_a_difference_over_episodes_refuses_scores_of_other_episodes():
         stats.difference_over_episodes(np.zeros((3, 10)), np.zeros(10))
     with pytest.raises(ValueError, match="Unknown statistic"):
         stats.difference_over_episodes(np.zeros((3, 10)), np.zeros((1, 10)), statistic="median")
+
+
+def test_a_paired_difference_keeps_the_pairing_and_covers_the_true_gain_at_its_level():
+    rng = np.random.default_rng(3)
+    shared = rng.normal(-70.0, 30.0, size=(400, 60))  # what each episode does to both recommenders
+    gains = rng.normal(2.0, 4.0, size=(400, 60))
+    intervals = [stats.paired_difference(shared[i] + gains[i], shared[i]) for i in range(len(shared))]
+    covered = np.mean([interval.low <= 2.0 <= interval.high for interval in intervals])
+    # 400 draws of a 95 % interval: within 3 binomial standard errors (0.011) of 0.95.
+    assert covered == pytest.approx(0.95, abs=0.033)
+    # The episodes' own spread (30) cancels: the intervals are as wide as the gains' spread (4) makes them.
+    assert np.median([interval.high - interval.low for interval in intervals]) < 3.0
+    assert intervals[0].n == 60
+
+
+def test_a_paired_difference_without_spread_is_its_point_and_refuses_unpaired_returns():
+    same = stats.paired_difference(np.arange(5.0) + 1.5, np.arange(5.0))
+    assert (same.point, same.low, same.high) == (1.5, 1.5, 1.5)
+    with pytest.raises(ValueError, match="the same episodes for both"):
+        stats.paired_difference(np.zeros(5), np.zeros(4))
+    with pytest.raises(ValueError, match="at least two episodes"):
+        stats.paired_difference(np.zeros(1), np.zeros(1))

@@ -15,6 +15,8 @@ Test episodes are never counted as independent samples: they are evaluations of 
 - :func:`area_under_curve`: each run's mean return over its learning curve (normalized area);
 - :func:`difference_over_episodes`: A - B (or a rule) scored on the same episodes, with a CI that resamples the
   episodes as well as the runs.
+- :func:`paired_difference`: two untrained recommenders (one deterministic run each) on the same episodes, mean
+  difference with a paired t interval over the episodes.
 
 This module serves the benchmarks only (it needs the ``bench`` extra): users of the algorithms never need it.
 """
@@ -319,6 +321,30 @@ def difference_over_episodes(
     point = aggregate_fn(episodes_a.mean(axis=1)[:, None]) - aggregate_fn(episodes_b.mean(axis=1)[:, None])
     counts_ab = sorted((len(episodes_a), len(episodes_b)))
     return Estimate(float(point), float(low), float(high), n=counts_ab[0] if counts_ab[0] > 1 else counts_ab[1])
+
+
+def paired_difference(returns_a: np.ndarray, returns_b: np.ndarray) -> Estimate:
+    """Mean of ``A - B`` over the same episodes, with a 95 % paired t interval: for methods without training.
+
+    Neither has a training seed (a rule, a planner on the true simulator), so the uncertainty is over the episodes
+    alone, which the pairing keeps: both played each episode.
+
+    :param returns_a: A's return in each episode
+    :param returns_b: B's, the same episodes in the same order
+    :return: n is the number of episodes
+    """
+    from scipy import stats as scipy_stats
+
+    returns_a, returns_b = np.asarray(returns_a, dtype=float), np.asarray(returns_b, dtype=float)
+    if returns_a.ndim != 1 or returns_a.shape != returns_b.shape or len(returns_a) < 2:
+        raise ValueError(f"Returns of shapes {returns_a.shape} and {returns_b.shape}: give one return per episode, "
+                         "at least two episodes, the same episodes for both.")  # fmt: skip
+    difference = returns_a - returns_b
+    spread = scipy_stats.sem(difference)
+    if spread == 0:  # the same difference in every episode (often 0: the planner kept to its rule): no spread
+        return Estimate(float(difference.mean()), float(difference.mean()), float(difference.mean()), n=len(difference))
+    low, high = scipy_stats.t.interval(CONFIDENCE, len(difference) - 1, difference.mean(), spread)
+    return Estimate(float(difference.mean()), float(low), float(high), n=len(difference))
 
 
 # ---------------------------------------------------------------------------------------------------- tidy tables
