@@ -84,17 +84,16 @@ def room_specs(preset: str, candidates: tuple[str, ...] = tuple(CANDIDATES)) -> 
 
 
 def _room_text(room: stats.Estimate) -> str:
-    """``point [low, high]`` of a room, signed (Estimate.format shows no CI for one run, and these are one each)."""
+    """``point [low, high]`` of a room, signed as the reports write differences (Estimate.format is unsigned)."""
     return f"{room.point:+.2f} [{room.low:+.2f}, {room.high:+.2f}]"
 
 
 def room_table(results: list[dict[str, Any]]) -> pd.DataFrame:
     """Per candidate with runs: the best rule and constant, the planner, its room and its gain over its own rule.
 
-    The best rule is the best of :data:`RULES`, never the planner. The room
-    is the planner minus the best rule (:func:`~benchmarks.runner.stats.paired_difference`); where the planner's
-    own rule is not the best, it improves on another rule, so the room is a lower bound, and its gain over its own
-    rule is shown too.
+    The best rule is the best of :data:`RULES`, never the planner. The room is the planner minus the best rule
+    (:func:`~benchmarks.runner.stats.paired_difference`); where the planner's own rule is not the best, it improves
+    on another rule, so the room is a lower bound, and its gain over its own rule is shown too.
 
     :param results: cached runs of :data:`CANDIDATES`
     """
