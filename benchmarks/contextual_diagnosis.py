@@ -32,7 +32,8 @@ from benchmarks.runner import stats
 from benchmarks.runner.cache import UnusableCacheFile, load_all, load_cached
 from benchmarks.runner.cli import count
 from benchmarks.runner.dynamic_runs import CONTEXTUAL, PRESETS, dynamic_specs
-from benchmarks.runner.models import DriverDistribution, build_model, greedy_policy, make_env
+from benchmarks.runner.envs import make_env
+from benchmarks.runner.models import DriverDistribution, build_model, greedy_policy
 from benchmarks.runner.paths import RESULTS
 from benchmarks.runner.provenance import provenance, provenance_markdown, write_report
 from benchmarks.runner.specs import RULE_METHODS, RunSpec

@@ -11,7 +11,8 @@ import pytest
 from benchmarks import paper_table
 from benchmarks import scenario_selection as selection
 from benchmarks.runner.cache import cache_path, inputs_fingerprint
-from benchmarks.runner.models import build_model, make_training_env, run, zoo_file
+from benchmarks.runner.envs import make_training_env
+from benchmarks.runner.models import build_model, run, zoo_file
 from benchmarks.runner.paths import ROOT
 from benchmarks.runner.specs import METHODS, PAPER_THETA, TINY_OVERRIDES, Budget, RunSpec
 from sb3_adherence.envs.lane_change.vector import LaneChangeSB3VecEnv
@@ -119,7 +120,7 @@ def test_normalize_trains_on_rewards_scaled_by_the_return_and_is_scored_on_raw_r
 
 
 def test_normalize_is_read_as_rl_zoo_reads_it_and_nonsense_is_refused(tmp_path: Path) -> None:
-    from benchmarks.runner.models import normalized_training_env
+    from benchmarks.runner.envs import normalized_training_env
     from sb3_adherence.zoo_config import read_zoo_normalize
 
     path = tmp_path / "adherence_dqn.yml"
@@ -142,7 +143,8 @@ def test_normalize_is_read_as_rl_zoo_reads_it_and_nonsense_is_refused(tmp_path: 
 def test_keep_best_ends_with_the_weights_of_the_best_curve_point() -> None:
     import numpy as np
 
-    from benchmarks.runner.models import greedy_episodes, learn_with_curve, make_env
+    from benchmarks.runner.envs import make_env
+    from benchmarks.runner.models import greedy_episodes, learn_with_curve
 
     fast = fast_spec("adherence_dqn")
     budget = replace(fast.budget, n_timesteps=600, n_validation_episodes=3, keep_best=True,

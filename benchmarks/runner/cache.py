@@ -53,6 +53,7 @@ def inputs_fingerprint(spec: RunSpec) -> str:
               ("rollout_standard_errors", spec.definition.rollout_standard_errors),
               ("default_rule", spec.definition.default_rule), ("keep_best", spec.budget.keep_best),
               ("method_env_config", spec.definition.env_config),
+              ("route_potential", spec.definition.route_potential),
               ("env_id", spec.budget.env_id if spec.budget.env_id != ENV_ID else None)) if value}  # fmt: skip
     digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:

@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.runner.models import algorithm_kwargs, curve_point, make_env, spec_record
+from benchmarks.runner.envs import make_env
+from benchmarks.runner.models import algorithm_kwargs, curve_point, spec_record
 from benchmarks.runner.specs import RunSpec
 from benchmarks.structural_edge.stages import DRIVE_SEED_START, driver_value, evaluate
 

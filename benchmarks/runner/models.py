@@ -11,6 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from benchmarks.runner.envs import make_env, training_env
 from benchmarks.runner.paths import ROOT
 from benchmarks.runner.specs import ENV_ID, RunSpec
 from sb3_adherence.adherence_dqn.offline import RESET_BASELINE_PROBS
@@ -21,13 +22,7 @@ from sb3_adherence.contract import (
     RECOMMENDED_ACTION,
 )
 from sb3_adherence.evaluation import run_driver_alone, run_episodes
-from sb3_adherence.zoo_config import read_zoo_hyperparameters, read_zoo_n_envs, read_zoo_normalize
-
-#: The vector entry point of the envs that have a native vector env (LaneChange-v0, LaneChangeSituations-v0).
-NATIVE_VECTOR_ENTRY_POINT = "sb3_adherence.envs.lane_change.vector:LaneChangeVectorEnv"
-#: Compliance models whose human changes during training (``config["compliance"]``): one env only, so that the test
-#: episodes meet the human where training left it.
-CHANGING_HUMANS = ("drift", "trust")
+from sb3_adherence.zoo_config import read_zoo_hyperparameters
 
 
 def zoo_file(zoo_set: str, algo: str) -> str:
@@ -44,83 +39,6 @@ def zoo_hyperparameters(zoo_set: str, algo: str, env_id: str = ENV_ID) -> tuple[
     # Each file is checked against the arguments of its own algorithm (a dqn.yml with an AdherenceDQN key fails).
     algo_class = DQN if algo == "dqn" else AdherenceDQN
     return read_zoo_hyperparameters(zoo_file(zoo_set, algo), env_id, algo_class)
-
-
-def make_env(theta: float, env_kwargs: dict[str, Any], env_id: str = ENV_ID) -> gym.Env:
-    """The benchmark's env (``env_id``) at true compliance ``theta``."""
-    import sb3_adherence  # noqa: F401  (registers the project's envs)
-
-    return gym.make(env_id, **{**env_kwargs, "theta": theta})
-
-
-def make_training_env(theta: float, env_kwargs: dict[str, Any], env_id: str, n_envs: int, seed: int) -> Any:
-    """The env a run trains on: ``n_envs`` 1: :func:`make_env`; more: the env's native vector env.
-
-    The native vector env (:func:`~sb3_adherence.envs.lane_change.vector.make_sb3_vec_env`) steps its ``n_envs``
-    scenes in one call; sub-env ``i`` is reset with ``seed + i``, as SB3 seeds the envs of a ``DummyVecEnv``. The zoo
-    file's hyperparameters are used as written; on N envs SB3 reads them so: ``train_freq`` counts vector steps (N
-    transitions each), ``gradient_steps: -1`` is as many gradient steps as transitions collected (one per
-    transition, as with one env); ``n_timesteps``, ``learning_starts``, ``buffer_size`` and the exploration schedule
-    count transitions, and ``target_update_interval`` transitions rounded down to a multiple of N (the target
-    network is updated every ``target_update_interval // N`` vector steps). Evaluation stays on single envs.
-
-    :param theta: the true compliance
-    :param env_kwargs: the zoo file's env kwargs (with the spec's env config)
-    :param env_id: the registered env
-    :param n_envs: the zoo file's ``n_envs``
-    :param seed: the run's seed
-    :return: a gymnasium env (one env) or an SB3 ``VecEnv``
-    :raises ValueError: ``n_envs > 1`` where ``env_id`` has no native vector env, or with a human that changes
-        during training (``compliance`` drift or trust)
-    """
-    if n_envs == 1:
-        return make_env(theta, env_kwargs, env_id)
-    import sb3_adherence  # noqa: F401  (registers the project's envs)
-    from sb3_adherence.envs.lane_change.vector import make_sb3_vec_env
-
-    registration = gym.spec(env_id)
-    if registration.vector_entry_point != NATIVE_VECTOR_ENTRY_POINT:
-        raise ValueError(
-            f"n_envs is {n_envs}, but {env_id} has no native vector env (only the envs registered with "
-            f"vector_entry_point={NATIVE_VECTOR_ENTRY_POINT!r} have): write n_envs: 1 (or leave it out) in the "
-            "zoo file of this env's runs."
-        )
-    venv = make_sb3_vec_env(n_envs, seed=seed, **{**registration.kwargs, **env_kwargs, "theta": theta})
-    compliance = venv.get_attr("config", [0])[0].compliance
-    if compliance in CHANGING_HUMANS:
-        venv.close()
-        raise ValueError(
-            f"n_envs is {n_envs} with compliance {compliance!r}: the test episodes meet that human where training "
-            "left it, and N envs train N humans; use a zoo file without n_envs for this env config."
-        )
-    return venv
-
-
-def normalized_training_env(env: Any, normalize: dict[str, Any]) -> Any:
-    """The training env in ``VecNormalize``, as rl-zoo wraps it for a zoo file's ``normalize`` (rewards only).
-
-    The learner then trains on rewards divided by the running scale of its discounted return (clipped), which
-    SB3's off-policy algorithms apply when they sample the replay buffer; the evaluations (learning curves, test
-    episodes) score raw returns on their own envs. A single env gets SB3's own wrapping first (``Monitor``,
-    ``DummyVecEnv``).
-
-    :param env: the env of :func:`make_training_env`
-    :param normalize: VecNormalize's kwargs (:func:`~sb3_adherence.zoo_config.read_zoo_normalize`)
-    :raises ValueError: the observations would be normalized (``norm_obs`` is not False): the runner evaluates the
-        model on raw observations
-    """
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
-
-    if normalize.get("norm_obs", True):
-        raise ValueError(
-            f"normalize is {normalize}: the benchmarks evaluate a model on raw observations, so only rewards can be "
-            'normalized: write normalize: "dict(norm_obs=False, norm_reward=True)" in the zoo file.'
-        )
-    if not isinstance(env, VecEnv):
-        single = env
-        env = DummyVecEnv([lambda: Monitor(single)])
-    return VecNormalize(env, **normalize)
 
 
 def with_env_config(env_kwargs: dict[str, Any], env_config: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
@@ -181,7 +99,7 @@ def algorithm_kwargs(spec: RunSpec) -> tuple[dict[str, Any], dict[str, Any], int
 def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any], int]:
     """The method's untrained model at the spec's theta and seed, with the zoo file's hyperparameters.
 
-    It trains on the zoo file's ``n_envs`` envs (:func:`make_training_env`; one where the file has no ``n_envs``).
+    It trains on :func:`~benchmarks.runner.envs.training_env` (the zoo file's ``n_envs`` envs).
 
     :param extra_kwargs: algorithm kwargs applied after the zoo file's, the budget's and the method's overrides
     :return: (model, env kwargs, training steps of the budget)
@@ -205,12 +123,7 @@ def build_model(spec: RunSpec, **extra_kwargs: Any) -> tuple[Any, dict[str, Any]
         if method.initial_theta is not None:
             kwargs["initial_theta"] = method.initial_theta
     algorithm = algorithm_class(method.algo, kwargs)
-    n_envs = read_zoo_n_envs(zoo_file(spec.zoo_set, method.algo), spec.budget.env_id)
-    env = make_training_env(spec.theta, env_kwargs, spec.budget.env_id, n_envs, spec.seed)
-    normalize = read_zoo_normalize(zoo_file(spec.zoo_set, method.algo), spec.budget.env_id)
-    if normalize is not None:
-        # The return whose scale divides the rewards is discounted as the learner's (rl-zoo's rule), overrides too.
-        env = normalized_training_env(env, {**normalize, "gamma": kwargs.get("gamma", normalize.get("gamma", 0.99))})
+    env = training_env(spec, zoo_file(spec.zoo_set, method.algo), env_kwargs, kwargs.get("gamma", 0.99))
     model = algorithm("MlpPolicy", env, seed=spec.seed, device="cpu", **kwargs)
     return model, env_kwargs, n_timesteps
 
@@ -220,7 +133,7 @@ def final_evaluation_env(model: Any, theta: float, env_kwargs: dict[str, Any], e
 
     The test episodes meet the human where training left it (a drifting driver's clock goes on; for the other
     drivers a seeded reset makes this the same as a fresh env, which is what a vector env's run gets: see
-    :func:`make_training_env`).
+    :func:`~benchmarks.runner.envs.make_training_env`).
 
     :param model: the trained model
     :param theta: the compliance of its (last) training env

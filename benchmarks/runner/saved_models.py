@@ -15,7 +15,8 @@ from collections.abc import Iterable
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from benchmarks.runner.cache import cache_path, load_cached, model_path
-from benchmarks.runner.models import CHANGING_HUMANS, algorithm_kwargs, greedy_episodes, make_env
+from benchmarks.runner.envs import CHANGING_HUMANS, make_env
+from benchmarks.runner.models import algorithm_kwargs, greedy_episodes
 from benchmarks.runner.specs import RunSpec
 from benchmarks.variants import algorithm_class
 
@@ -72,7 +73,7 @@ def rescored_episodes(spec: RunSpec, cache_dir: str, seeds: Iterable[int]) -> li
     :param spec: the run (see :func:`load_trained_model`)
     :param cache_dir: the run cache's folder
     :param seeds: the episodes' reset seeds
-    :raises ValueError: the run's human changes during training (:data:`~benchmarks.runner.models.CHANGING_HUMANS`):
+    :raises ValueError: the run's human changes during training (:data:`~benchmarks.runner.envs.CHANGING_HUMANS`):
         its test episodes met the human where training left it, which a fresh env cannot give again
     """
     _, env_kwargs, _ = algorithm_kwargs(spec)

@@ -91,6 +91,9 @@ class Method:
         model's own advice; in the cache key only where set
     :param env_config: (key, value) pairs of the env's ``config`` that this method's runs add to the spec's (e.g. a
         key the algorithm reads from the step infos); in the cache key only where set
+    :param route_potential: train on rewards with the missed-turn detour's potential-based shaping
+        (:class:`~sb3_adherence.envs.lane_change.shaping.RoutePotentialShaping`; LaneChangeSituations-v0 only); the
+        evaluations score the env's own reward; in the cache key only where set
     """
 
     label: str
@@ -104,6 +107,7 @@ class Method:
     rollout_standard_errors: float = field(default=0.0, repr=False)
     default_rule: str | None = field(default=None, repr=False)
     env_config: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
+    route_potential: bool = field(default=False, repr=False)
 
 
 #: The recommenders that need no learning (the keys of
@@ -162,6 +166,9 @@ METHODS: dict[str, Method] = {
     "regular_dqn_batch_256": Method("Regular DQN (batches of 256)", "dqn", overrides=(("batch_size", 256),)),
     "adherence_dqn_batch_256": Method("AdherenceDQN (batches of 256)", "adherence_dqn",
                                       overrides=(("batch_size", 256),)),
+    # The missed-turn detour's potential-based shaping (situations): a change toward the destination pays at once.
+    "regular_dqn_route_potential": Method("Regular DQN (route potential)", "dqn", route_potential=True),
+    "adherence_dqn_route_potential": Method("AdherenceDQN (route potential)", "adherence_dqn", route_potential=True),
     "adherence_dqn_informative_exploration": Method(
         "AdherenceDQN (informative exploration)", "adherence_dqn", overrides=(("exploration", "informative"),)
     ),

@@ -1,0 +1,87 @@
+"""The missed-turn detour's potential-based shaping (envs/lane_change/shaping.py) and the runner's methods using it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sb3_adherence.envs.lane_change.kinematics import OBS_EGO_LANE
+from sb3_adherence.envs.lane_change.logic import RIGHT_TURN, STRAIGHT
+from sb3_adherence.envs.lane_change.shaping import OBS_EGO_DESTINATION, RoutePotentialShaping
+from sb3_adherence.envs.lane_change.vector import make_sb3_vec_env
+
+GAMMA = 0.95
+
+
+def situations_vec_env(n_envs: int = 4, **config) -> RoutePotentialShaping:
+    venv = make_sb3_vec_env(n_envs, seed=11, scenario="situations", config=config or None, theta=0.5)
+    return RoutePotentialShaping(venv, gamma=GAMMA)
+
+
+def test_the_potential_is_the_detour_per_change_still_to_make():
+    shaped = situations_vec_env(1)
+    observations = np.zeros((8, shaped.observation_space.shape[0]), dtype=np.float32)
+    for row, (lane, destination) in enumerate((lane, destination) for destination in (STRAIGHT, RIGHT_TURN)
+                                              for lane in range(4)):  # fmt: skip
+        observations[row, OBS_EGO_LANE], observations[row, OBS_EGO_DESTINATION] = lane / 3, destination
+    # The situations' detour is 90 and the most changes a drive needs is 2 (lane 0 to lane 2, lane 3 to lane 1).
+    np.testing.assert_allclose(shaped.potentials(observations), [0, 0, -45, -90, -90, -45, 0, 0])
+
+
+@pytest.mark.parametrize("time_limit_s", [120.0, 6.0])
+def test_the_added_rewards_of_a_drive_telescope_to_its_potentials(time_limit_s):
+    # Shaped and plain envs of the same seeds, the same random actions: per drive, the discounted sum of the added
+    # rewards is gamma**T phi(last) - phi(first), phi(last) = 0 where the drive ended (stop line or crash).
+    n_envs, rng = 4, np.random.default_rng(0)
+    shaped, plain = situations_vec_env(n_envs, time_limit_s=time_limit_s), make_sb3_vec_env(
+        n_envs, seed=11, scenario="situations", config={"time_limit_s": time_limit_s}, theta=0.5)
+    observations = shaped.reset()
+    np.testing.assert_array_equal(observations, plain.reset())
+    first = shaped.potentials(observations)
+    added, steps, checked = np.zeros(n_envs), np.zeros(n_envs, dtype=int), {"ended": 0, "cut": 0}
+    while min(checked.values()) < 3 and steps.sum() < 20_000:
+        actions = rng.integers(3, size=n_envs)
+        shaped.step_async(actions)
+        plain.step_async(actions)
+        observations, shaped_rewards, dones, infos = shaped.step_wait()
+        _, rewards, _, _ = plain.step_wait()
+        added += GAMMA**steps * (shaped_rewards - rewards)
+        steps += 1
+        for i in np.flatnonzero(dones):
+            cut = infos[i]["TimeLimit.truncated"]
+            last = shaped.potentials(infos[i]["terminal_observation"][None])[0] if cut else 0.0
+            assert added[i] == pytest.approx(GAMMA ** steps[i] * last - first[i], abs=1e-3)
+            checked["cut" if cut else "ended"] += 1
+            added[i], steps[i], first[i] = 0.0, 0, shaped.potentials(observations[i][None])[0]
+    expected = {"cut"} if time_limit_s < 10 else {"ended"}
+    assert {kind for kind, count in checked.items() if count >= 3} >= expected
+
+
+def test_shaping_refuses_an_env_without_a_destination_or_a_detour():
+    with pytest.raises(ValueError, match="situation_observation False and missed_route_penalty 0"):
+        RoutePotentialShaping(make_sb3_vec_env(1, seed=0, theta=0.5), gamma=GAMMA)
+    with pytest.raises(ValueError, match="missed_route_penalty 0.0"):
+        situations_vec_env(1, missed_route_penalty=0.0)
+    with pytest.raises(ValueError, match="gamma is 1.5"):
+        RoutePotentialShaping(make_sb3_vec_env(1, seed=0, scenario="situations", theta=0.5), gamma=1.5)
+
+
+def test_a_route_potential_method_trains_shaped_in_its_own_cache_key():
+    from benchmarks import scenario_selection as selection
+    from benchmarks.runner import models
+    from benchmarks.runner.cache import inputs_fingerprint
+    from benchmarks.runner.specs import METHODS
+
+    learned = ("adherence_dqn", "adherence_dqn_route_potential")
+    specs = {spec.method: spec for spec in selection.candidate_specs("tiny", selection.BUDGETS["tiny"],
+                                                                     "situations_crash", (0,), learned)}
+    model, _, _ = models.build_model(specs["adherence_dqn_route_potential"])
+    wrappers, env = [], model.get_env()
+    while hasattr(env, "venv"):
+        wrappers.append(type(env).__name__)
+        env = env.venv
+    assert "RoutePotentialShaping" in wrappers
+    plain, _, _ = models.build_model(specs["adherence_dqn"])
+    assert "RoutePotentialShaping" not in type(plain.get_env()).__name__
+    assert inputs_fingerprint(specs["adherence_dqn"]) != inputs_fingerprint(specs["adherence_dqn_route_potential"])
+    assert METHODS["adherence_dqn_route_potential"].route_potential and not METHODS["adherence_dqn"].route_potential
