@@ -130,6 +130,25 @@ def test_vector_env_replays_single_envs_of_the_situations():
     assert sb3.reset().shape == (2, len(FIELDS))
 
 
+def test_slow_vehicles_are_the_first_random_ones_at_their_speed_and_change_nothing_else():
+    slow = {**SHORT, "slow_vehicles_count": 2, "slow_vehicle_speed_kmh": 18.0}
+    envs = [gym.make("LaneChangeSituations-v0", config=config) for config in (SHORT, slow)]
+    for env in envs:
+        env.reset(seed=5)
+    traffics = [env.unwrapped.traffic.batch for env in envs]
+    first_random = 1 + len(envs[1].unwrapped.config.fixed_vehicles)  # slot 0 is the ego
+    cruise = [traffic.cruise_speed[0] for traffic in traffics]
+    np.testing.assert_allclose(cruise[1][first_random:first_random + 2], 18.0 / 3.6)
+    changed = np.flatnonzero(cruise[0] != cruise[1])
+    np.testing.assert_array_equal(changed, [first_random, first_random + 1])
+    for name in ("x", "target_lane", "destination", "active"):
+        np.testing.assert_array_equal(getattr(traffics[0], name), getattr(traffics[1], name))
+    # The slow ones keep to their speed (IDM's free road): after the short episode they are no faster.
+    for _ in range(10):
+        envs[1].step(KEEP)
+    assert traffics[1].speed[0, first_random:first_random + 2].max() <= 18.0 / 3.6 + 1e-6
+
+
 def test_bad_situation_keys_are_named():
     for config, message in (
         ({"ego_start_lanes": (0, 7)}, "ego_start_lanes entry 7"),
@@ -137,6 +156,8 @@ def test_bad_situation_keys_are_named():
         ({"blocked_zone": (250.0, 260.0)}, "blocked_zone"),
         ({"blocked_lane_probability": 0.5}, "max_vehicles"),
         ({"missed_route_penalty": -1.0}, "missed_route_penalty"),
+        ({"slow_vehicles_count": 7}, "slow_vehicles_count \\(7\\) counts slow vehicles among the random ones"),
+        ({"slow_vehicle_speed_kmh": 0.0}, "slow_vehicle_speed_kmh"),
     ):
         with pytest.raises(ValueError, match=message):
             LaneChangeConfig.from_dict(config)

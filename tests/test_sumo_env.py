@@ -8,7 +8,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_adherence  # noqa: F401  (registers the envs)
 from sb3_adherence.contract import parse_step_infos
-from sb3_adherence.envs.lane_change.config import COMPLIANCE_NAMES
+from sb3_adherence.envs.lane_change.config_checks import COMPLIANCE_NAMES
 from sb3_adherence.envs.lane_change.logic import KEEP, OBSERVATION_SIZE
 from sb3_adherence.envs.sumo import town06
 

@@ -112,8 +112,10 @@ class TrafficBatch:
                     destination = RIGHT_TURN if rng.random() < cfg.freeway_right_turn_probability else STRAIGHT
                     placed.append((x, lane, destination))
                     break
-        for x, lane, destination in placed:
-            cruise = limit * float(rng.uniform(*CRUISE_SPEED_RANGE))
+        slow = range(len(cfg.fixed_vehicles), len(cfg.fixed_vehicles) + cfg.slow_vehicles_count)
+        for index, (x, lane, destination) in enumerate(placed):
+            cruise = limit * float(rng.uniform(*CRUISE_SPEED_RANGE))  # drawn for the slow ones too: the same stream
+            cruise = cfg.slow_vehicle_speed_kmh * KMH if index in slow else cruise
             vehicles.append((x, lane, destination, TRAFFIC_START_SPEED_FACTOR * cruise, cruise))
         vehicles += [self._entrance_vehicle(scene, float(x)) for x in cfg.initial_entrance_positions]
         vehicles += [(x, lane, destination, 0.0, 0.0) for x, lane, destination in block]
