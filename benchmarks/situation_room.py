@@ -53,7 +53,7 @@ CHANGES: dict[str, dict[str, Any]] = {
     "one_turn_lane": {"right_turn_lanes": 1},
     # Twice the freeway's random vehicles: fewer gaps, so when to ask for a change matters more.
     "dense": {"random_vehicles_count": 12, "max_vehicles": 31},
-    # Added in session 42, judged by the same rule: two of the six random vehicles are 20 km/h trucks. The outer
+    # Added in session 42, judged by the same rule: two of the six random vehicles drive at 20 km/h. The outer
     # lane the best rule keeps to may hold one for 200 m, and passing it needs a gap in another lane of the
     # destination: what a rule that ignores the traffic cannot see, and what the learners gain on it (speed).
     "slow_vehicles": {"slow_vehicles_count": 2},

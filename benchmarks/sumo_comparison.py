@@ -29,6 +29,7 @@ import numpy as np
 
 from benchmarks.runner import stats
 from benchmarks.runner.cli import add_run_arguments, count, run_and_report
+from benchmarks.runner.envs import make_env
 from benchmarks.runner.estimates import estimate_text
 from benchmarks.runner.models import (
     build_model,
@@ -36,7 +37,6 @@ from benchmarks.runner.models import (
     final_evaluation_env,
     greedy_episodes,
     learn_with_curve,
-    make_env,
     spec_record,
     with_env_config,
     zoo_hyperparameters,

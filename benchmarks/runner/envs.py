@@ -108,7 +108,8 @@ def training_env(spec: RunSpec, zoo_path: str, env_kwargs: dict[str, Any], gamma
     :param spec: the run
     :param zoo_path: its zoo file
     :param env_kwargs: the zoo file's env kwargs with the run's env config
-    :param gamma: the learner's discount factor (of the shaping and of the normalized return)
+    :param gamma: the learner's discount factor (of the shaping and of the normalized return; SB3's 0.99 where the
+        zoo file sets none, as VecNormalize's own gamma no longer stands in for it)
     """
     env_id = spec.budget.env_id
     env = make_training_env(spec.theta, env_kwargs, env_id, read_zoo_n_envs(zoo_path, env_id), spec.seed)

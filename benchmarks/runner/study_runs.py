@@ -70,13 +70,8 @@ class StudyRunSpec(RunSpec):
         """Train (the two learners) and evaluate against the fitted person on the validation and test episodes."""
         import torch as th
 
-        from benchmarks.runner.models import (
-            algorithm_kwargs,
-            greedy_episodes,
-            learn_with_curve,
-            make_env,
-            spec_record,
-        )
+        from benchmarks.runner.envs import make_env
+        from benchmarks.runner.models import algorithm_kwargs, greedy_episodes, learn_with_curve, spec_record
         from sb3_adherence import AdherenceDQN
         from sb3_adherence.envs.lane_change.logic import KEEP
         from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy

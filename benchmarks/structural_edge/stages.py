@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3 import DQN
 
+from benchmarks.runner.envs import make_env
 from benchmarks.runner.models import (
     DriverDistribution,
     algorithm_kwargs,
@@ -21,7 +22,6 @@ from benchmarks.runner.models import (
     final_evaluation_env,
     greedy_policy,
     learn_with_curve,
-    make_env,
     spec_record,
 )
 from benchmarks.runner.specs import Method, RunSpec

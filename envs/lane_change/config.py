@@ -303,7 +303,8 @@ class LaneChangeConfig(Mapping):
         if self.slow_vehicles_count > self.random_vehicles_count:
             raise ValueError(
                 f"slow_vehicles_count ({self.slow_vehicles_count}) counts slow vehicles among the random ones, but "
-                f"random_vehicles_count is {self.random_vehicles_count}: raise random_vehicles_count or lower it."
+                f"random_vehicles_count is {self.random_vehicles_count}: raise random_vehicles_count or lower "
+                "slow_vehicles_count."
             )
         self._check_situations(solid_start)
         for position in self.initial_entrance_positions:

@@ -48,6 +48,8 @@ INAPPLICABLE = {
             "traffic_give_up_time_s",
             "gap_search_speed_factor",
             "initial_entrance_positions",
+            "slow_vehicles_count",
+            "slow_vehicle_speed_kmh",
         ),
         "SUMO's car-following and lane-change models drive the traffic",
     ),
