@@ -27,15 +27,7 @@ The rule of choice, fixed before any run: :data:`CHOICE_RULE`.
     python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 2 --candidates situations  # gamma 0.99
     python -m benchmarks.scenario_selection --preset long_data_horizon --seeds 2 --candidates situations  # both
     python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 5 --candidates situations_crash \
-        --methods adherence_dqn_double   # a learner variant (double Q), run only where named
-    python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 5 --candidates situations_crash \
-        --methods adherence_dqn_ttc_target   # AdherenceDQN valuing the best rule's advice, improving on it
-    python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 5 --candidates situations_crash \
-        --methods adherence_dqn_n_step   # AdherenceDQN with 3-step returns
-    python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 5 --candidates situations_crash \
-        --methods adherence_dqn_batch_256   # AdherenceDQN with batches of 256
-    python -m benchmarks.scenario_selection --preset long_norm_horizon --seeds 5 --candidates situations_crash \
-        --methods adherence_dqn_route_potential   # AdherenceDQN with the detour's potential-based shaping
+        --methods adherence_dqn_double   # a learner variant (VARIANT_METHODS, docs/situations.md), only where named
     python -m benchmarks.scenario_selection --preset tiny   # a few hundred steps, for the tests
 
 Outputs: ``scenario_selection<suffix>.md`` and the tidy per-run table ``scenario_selection<suffix>_runs.csv``.
@@ -76,11 +68,12 @@ LEARNED_METHODS = ("adherence_dqn", "regular_dqn")
 #: The learners whose runs also score their model over the best rule (``Method.default_rule``): run on request only.
 RULE_DEFAULT_METHODS = ("adherence_dqn_ttc_default", "regular_dqn_ttc_default")
 #: Learner variants (algorithm changes), shown with the learners: run on request only. Double Q, 3-step returns,
-#: batches of 256 and the route potential for both learners; the value of following the best rule for AdherenceDQN
-#: (its next recommendation is the rule's).
+#: batches of 256 and the route potential for both learners; for AdherenceDQN the value of following the best rule
+#: (its next recommendation is the rule's) and the best rule's 1 s check on its own recommendations.
 VARIANT_METHODS = ("adherence_dqn_double", "regular_dqn_double", "adherence_dqn_ttc_target", "adherence_dqn_n_step",
                    "regular_dqn_n_step", "adherence_dqn_batch_256", "regular_dqn_batch_256",
-                   "adherence_dqn_route_potential", "regular_dqn_route_potential")  # fmt: skip
+                   "adherence_dqn_route_potential", "regular_dqn_route_potential",
+                   "adherence_dqn_ttc_shield")  # fmt: skip
 #: The methods a preset runs only where named (``--methods``); their cached runs are always reported.
 ON_REQUEST_METHODS = RULE_DEFAULT_METHODS + VARIANT_METHODS
 ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS

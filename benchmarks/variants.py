@@ -1,7 +1,8 @@
 """The algorithm variants tried by ``benchmarks.algorithm_variants``, which its pre-registered selection did not choose.
 
 - :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``), informative exploration
-  (``exploration="informative"``) and the value of following a reference rule (``next_recommendation="reference"``);
+  (``exploration="informative"``), the value of following a reference rule (``next_recommendation="reference"``)
+  and a time-to-collision shield on its recommendations (``shield_time_to_collision``);
 - :class:`DoubleDQN`: SB3's DQN with the double-Q target, the regular-DQN counterpart of ``double_q``;
 - :func:`algorithm_class`: the class a benchmark method's overrides name.
 
@@ -40,10 +41,15 @@ from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
 from sb3_adherence.adherence_dqn.checks import check_bool
 from sb3_adherence.adherence_dqn.targets import gradient_step
 from sb3_adherence.contract import AdherenceSteps
+from sb3_adherence.envs.lane_change.kinematics import OBS_EGO_SPEED, OBS_FIRST_KEY_VEHICLE, VEHICLE_LENGTH
+from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT
+from sb3_adherence.envs.lane_change.recommenders import closing_within
 
 EXPLORATIONS = ("uniform", "informative")
 #: What the target's next recommendation is: the greedy one (DQN's) or the reference rule's.
 NEXT_RECOMMENDATIONS = ("greedy", "reference")
+#: The keyword arguments of AdherenceDQNVariant that AdherenceDQN does not have.
+VARIANT_OPTIONS = frozenset({"double_q", "exploration", "next_recommendation", "shield_time_to_collision"})
 
 
 class AdherenceDQNVariant(AdherenceDQN):
@@ -62,6 +68,10 @@ class AdherenceDQNVariant(AdherenceDQN):
         ``"reference"``, the advice of a reference rule there, which every step's info must then carry
         (``next_reference_action``; LaneChangeEnv's config key ``reference_recommender``): Q is then the value of
         following that rule from the next state on (see the module docstring); not with ``double_q``
+    :param shield_time_to_collision: above 0, no recommendation (greedy, exploratory or in the warm-up) is a change
+        toward a leader the ego would reach within this many seconds: such a change becomes keep before the env
+        sees it (the rule ``destination_outer_lane_ttc``'s check at 1 s, read from the observation's key vehicles:
+        LaneChange-v0's observation, whose env config must be readable as ``env.get_attr("config")``)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     :param kwargs: the keyword arguments of :class:`~sb3_adherence.AdherenceDQN`
     """
@@ -74,6 +84,7 @@ class AdherenceDQNVariant(AdherenceDQN):
         double_q: bool = False,
         exploration: str = "uniform",
         next_recommendation: str = "greedy",
+        shield_time_to_collision: float = 0.0,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
@@ -96,8 +107,45 @@ class AdherenceDQNVariant(AdherenceDQN):
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_reference_actions": True}
         # The human's own choice at each env's current observation, -1 where unknown (informative exploration).
         self._next_baseline_actions: np.ndarray | None = None
+        if not (np.isfinite(shield_time_to_collision) and shield_time_to_collision >= 0):
+            raise ValueError(f"shield_time_to_collision is {shield_time_to_collision!r}: give seconds >= 0 (0: none).")
+        self.shield_time_to_collision = float(shield_time_to_collision)
+        # The observation's scales [m, m/s] (LaneChange-v0's config), read once: the shield needs them in metres.
+        self._shield_scales: tuple[float, float] | None = None
+        if self.shield_time_to_collision > 0:
+            config = self.env.get_attr("config", [0])[0]
+            self._shield_scales = (config.virtual_distance, config.speed_limit)
         if _init_setup_model:
             self._setup_model()
+
+    def shielded(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """``actions`` with each change toward a leader within :attr:`shield_time_to_collision` replaced by keep.
+
+        :param observations: LaneChange-v0 observations, one row per action
+        :param actions: recommendations (0 left, 1 keep, 2 right)
+        """
+        if self._shield_scales is None:
+            return actions
+        virtual_distance, speed_limit = self._shield_scales
+        rows = np.asarray(observations).reshape(len(actions), -1)
+        ego_speed = rows[:, OBS_EGO_SPEED] * speed_limit
+        shown = np.array(actions)
+        for action, leader in ((LEFT, 1), (RIGHT, 3)):  # the rows of KEY_VEHICLE_NAMES: left and right leaders
+            first = OBS_FIRST_KEY_VEHICLE + 3 * leader
+            gap = rows[:, first] * virtual_distance - VEHICLE_LENGTH
+            closing = ego_speed - rows[:, first + 1] * speed_limit
+            shown[(shown == action) & closing_within(gap, closing, self.shield_time_to_collision)] = KEEP
+        return shown
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> tuple[np.ndarray, Any]:  # fmt: skip
+        """DQN's prediction (epsilon-greedy unless ``deterministic``), through :meth:`shielded`."""
+        actions, state = super().predict(observation, state, episode_start, deterministic)
+        if self._shield_scales is None:
+            return actions, state
+        single = np.ndim(actions) == 0
+        shown = self.shielded(observation, np.atleast_1d(actions))
+        return (shown[0] if single else shown), state
 
     def _excluded_save_params(self) -> list[str]:
         # Belongs to the env's current step, not to the model.
@@ -126,6 +174,13 @@ class AdherenceDQNVariant(AdherenceDQN):
         self._next_baseline_actions = np.where(dones, -1, steps.next_baseline_actions)
 
     def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        actions, _ = self._explored_action(learning_starts, action_noise, n_envs)
+        actions = self.shielded(self._last_obs, actions)  # the warm-up's random actions too
+        return actions, actions
+
+    def _explored_action(
         self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
         if self.exploration == "uniform" or self._next_baseline_actions is None:
@@ -191,7 +246,7 @@ def algorithm_class(algo: str, kwargs: dict[str, Any]) -> type[DQN]:
         raise ValueError(f"algo must be 'dqn' or 'adherence_dqn', got {algo!r}.")
     compliance_model = kwargs.pop("compliance_model", "constant")
     net_kwargs = kwargs.pop("compliance_model_kwargs", None)
-    variant_options = sorted({"double_q", "exploration", "next_recommendation"} & set(kwargs))
+    variant_options = sorted(VARIANT_OPTIONS & set(kwargs))
     if compliance_model == "contextual":
         if variant_options:
             raise ValueError(f"{variant_options} are options of AdherenceDQNVariant, not of ContextualAdherenceDQN.")

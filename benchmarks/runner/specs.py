@@ -166,6 +166,9 @@ METHODS: dict[str, Method] = {
     "regular_dqn_batch_256": Method("Regular DQN (batches of 256)", "dqn", overrides=(("batch_size", 256),)),
     "adherence_dqn_batch_256": Method("AdherenceDQN (batches of 256)", "adherence_dqn",
                                       overrides=(("batch_size", 256),)),
+    # No recommended change toward a leader reached within 1 s (the best rule's check), in training and in tests.
+    "adherence_dqn_ttc_shield": Method("AdherenceDQN (1 s shield)", "adherence_dqn",
+                                       overrides=(("shield_time_to_collision", 1.0),)),
     # The missed-turn detour's potential-based shaping (situations): a change toward the destination pays at once.
     "regular_dqn_route_potential": Method("Regular DQN (route potential)", "dqn", route_potential=True),
     "adherence_dqn_route_potential": Method("AdherenceDQN (route potential)", "adherence_dqn", route_potential=True),

@@ -150,8 +150,16 @@ def change_too_close(snapshot: TrafficSnapshot, action: int) -> bool:
     if leader < 0:
         return False
     gap = snapshot.positions[leader] - snapshot.ego_position - VEHICLE_LENGTH
-    closing = snapshot.ego_speed - snapshot.speeds[leader]
-    return bool(closing > 0 and gap < MIN_TIME_TO_COLLISION * closing)
+    return bool(closing_within(gap, snapshot.ego_speed - snapshot.speeds[leader], MIN_TIME_TO_COLLISION))
+
+
+def closing_within(gap: Any, closing: Any, time_to_collision: float) -> Any:
+    """Whether a leader ``gap`` [m] ahead, approached at ``closing`` [m/s], is reached within ``time_to_collision``.
+
+    The gap is bumper to bumper, the time in seconds; arrays elementwise. The one definition of "too close" of the
+    rules and of AdherenceDQN's shield (``benchmarks.variants``).
+    """
+    return (closing > 0) & (gap < time_to_collision * closing)
 
 
 def destination_outer_lane_ttc(snapshot: TrafficSnapshot, layout: RoadLayout) -> int:
