@@ -118,24 +118,36 @@ class AdherenceDQNVariant(AdherenceDQN):
         if _init_setup_model:
             self._setup_model()
 
+    def shielded_actions(self, observations: np.ndarray) -> np.ndarray:
+        """Which recommendations the shield refuses at each observation: shape (n, 3), True for a change too close.
+
+        Too close: toward a leader the ego would reach within :attr:`shield_time_to_collision` (keep never is).
+
+        :param observations: LaneChange-v0 observations, shape (n, observation size)
+        """
+        refused = np.zeros((len(observations), 3), dtype=bool)
+        if self._shield_scales is None:
+            return refused
+        virtual_distance, speed_limit = self._shield_scales
+        ego_speed = observations[:, OBS_EGO_SPEED] * speed_limit
+        for action, leader in ((LEFT, 1), (RIGHT, 3)):  # the rows of KEY_VEHICLE_NAMES: left and right leaders
+            first = OBS_FIRST_KEY_VEHICLE + 3 * leader
+            gap = observations[:, first] * virtual_distance - VEHICLE_LENGTH
+            closing = ego_speed - observations[:, first + 1] * speed_limit
+            refused[:, action] = closing_within(gap, closing, self.shield_time_to_collision)
+        return refused
+
     def shielded(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """``actions`` with each change toward a leader within :attr:`shield_time_to_collision` replaced by keep.
+        """``actions`` with each change the shield refuses (:meth:`shielded_actions`) replaced by keep.
 
         :param observations: LaneChange-v0 observations, one row per action
         :param actions: recommendations (0 left, 1 keep, 2 right)
         """
         if self._shield_scales is None:
             return actions
-        virtual_distance, speed_limit = self._shield_scales
-        rows = np.asarray(observations).reshape(len(actions), -1)
-        ego_speed = rows[:, OBS_EGO_SPEED] * speed_limit
-        shown = np.array(actions)
-        for action, leader in ((LEFT, 1), (RIGHT, 3)):  # the rows of KEY_VEHICLE_NAMES: left and right leaders
-            first = OBS_FIRST_KEY_VEHICLE + 3 * leader
-            gap = rows[:, first] * virtual_distance - VEHICLE_LENGTH
-            closing = ego_speed - rows[:, first + 1] * speed_limit
-            shown[(shown == action) & closing_within(gap, closing, self.shield_time_to_collision)] = KEEP
-        return shown
+        actions = np.array(actions)
+        refused = self.shielded_actions(np.asarray(observations).reshape(len(actions), -1))
+        return np.where(refused[np.arange(len(actions)), actions], KEEP, actions)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = False) -> tuple[np.ndarray, Any]:  # fmt: skip
@@ -154,7 +166,12 @@ class AdherenceDQNVariant(AdherenceDQN):
     def _selecting_q_values(self, replay_data: AdherenceReplayBufferSamples, next_q_values: th.Tensor) -> th.Tensor:
         if self.next_recommendation == "reference":  # a one-hot row: its argmax is the rule's recommendation
             return F.one_hot(replay_data.next_reference_actions[:, 0], next_q_values.shape[1]).to(next_q_values)
-        return self.q_net(replay_data.next_observations) if self.double_q else next_q_values
+        selecting = self.q_net(replay_data.next_observations) if self.double_q else next_q_values
+        if self._shield_scales is None:
+            return selecting
+        # The next recommendation is never a change the shield refuses: the max is over the others.
+        refused = self.shielded_actions(replay_data.next_observations.cpu().numpy())
+        return selecting.masked_fill(th.as_tensor(refused, device=selecting.device), -th.inf)
 
     def _setup_learn(
         self,

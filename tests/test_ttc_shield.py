@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -40,12 +42,32 @@ def test_the_shield_reads_the_rules_check_from_the_observation():
     lanes = np.rint(observations[:, OBS_EGO_LANE] * 3)
     # Where the change leads to a freeway lane (the rule's check also looks into the on-ramp, lane -1, left of the
     # leftmost lane, where the env masks a change anyway).
-    for action, column, possible in ((LEFT, 1, lanes > 0), (RIGHT, 2, lanes < 3)):
+    for action, column, possible in ((LEFT, 1, lanes > 0), (RIGHT, 2, lanes >= 0)):
         expected = np.where([row[column] for row in rows], KEEP, action)[possible]
         shown = model.shielded(observations, np.full(len(rows), action))[possible]
         np.testing.assert_array_equal(shown, expected)
         assert 10 <= (expected == KEEP).sum() < len(expected) // 2  # both cases occur
     np.testing.assert_array_equal(model.shielded(observations, np.full(len(rows), KEEP)), KEEP)
+    # The time is the model's: 3 s refuses every change 1 s does, and more.
+    one, three = model.shielded_actions(observations), shielded_model(env, seconds=3.0).shielded_actions(observations)
+    assert (three >= one).all() and three.sum() > one.sum()
+
+
+def test_the_targets_next_recommendation_is_one_the_shield_allows():
+    import torch as th
+
+    env, rows = too_close_states()
+    model = shielded_model(env)
+    observations = np.array([row[0] for row in rows[:200]])
+    refused = model.shielded_actions(observations)
+    assert refused[:, LEFT].any() and not refused[:, KEEP].any()
+    next_q_values = th.zeros((len(observations), 3))
+    next_q_values[:, LEFT] = 10.0  # left would be the max everywhere
+    batch = SimpleNamespace(next_observations=th.as_tensor(observations))
+    chosen = model._selecting_q_values(batch, next_q_values).argmax(dim=1).numpy()
+    np.testing.assert_array_equal(chosen == LEFT, ~refused[:, LEFT])
+    plain = shielded_model(env, seconds=0.0)
+    assert plain._selecting_q_values(batch, next_q_values) is next_q_values
 
 
 def test_no_recommendation_of_a_shielded_model_is_a_change_too_close():
@@ -56,6 +78,7 @@ def test_no_recommendation_of_a_shielded_model_is_a_change_too_close():
     model.num_timesteps = 0  # the warm-up: random actions, which SB3 draws without predict
     sampled = {int(model._sample_action(model.learning_starts)[0][0]) for _ in range(60)}
     assert LEFT not in sampled and KEEP in sampled
+    model.exploration_rate = 1.0  # SB3 sets it from the schedule only in training
     explored = {int(model.predict(close, deterministic=False)[0]) for _ in range(60)}
     assert LEFT not in explored
     assert int(model.predict(close, deterministic=True)[0]) != LEFT
