@@ -30,7 +30,7 @@ from sb3_adherence.human.compliance import (
 )
 from sb3_adherence.human.driver import SimulatedDriver
 from sb3_adherence.human.wrapper import HumanComplianceWrapper
-from sb3_adherence.torch_layers import EgoAttentionExtractor
+from sb3_adherence.torch_layers import EgoAttentionExtractor, SituationFeaturesExtractor
 
 __version__ = "0.1.0"
 
@@ -65,6 +65,7 @@ __all__ = [
     "ContextualCompliance",
     "DriftingCompliance",
     "EgoAttentionExtractor",
+    "SituationFeaturesExtractor",
     "HumanCompliance",
     "HumanComplianceWrapper",
     "OfflineDataset",

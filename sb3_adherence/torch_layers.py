@@ -1,4 +1,4 @@
-"""Features extractors for the lane-change observation: ego-attention over the surrounding vehicles.
+"""Features extractors for the lane-change observation: ego-attention, and the situation relative to the ego.
 
 :class:`EgoAttentionExtractor` is the ego-attention network of Leurent & Mercat 2019 ("Social Attention for
 Autonomous Decision-Making in Dense Traffic"; highway-env's rl-agents ``EgoAttentionNetwork``) as an SB3 features
@@ -217,3 +217,50 @@ class EgoAttentionExtractor(BaseFeaturesExtractor):
         for attention in self.attention[:-1]:
             ego = ego + attention(ego, tokens, absent)
         return th.cat([self.attention[-1](ego, tokens, absent), context], dim=1)
+
+
+class SituationFeaturesExtractor(BaseFeaturesExtractor):
+    """A LaneChangeSituations-v0 observation with its situation also said relative to the ego's lane.
+
+    The observation gives the ego's lane, its destination and the stopped vehicle's lane as separate numbers; what
+    advice depends on is how they compare (is the ego in a lane of its destination, is the stopped vehicle ahead in
+    its own lane), which an MLP must learn as a non-linear function of them. Two features say it directly, after the
+    observation's own entries: the lane changes still to make to reach the destination's nearest lane (signed,
+    negative to the left) and the stopped vehicle's lane minus the ego's while it is ahead (2, off the range of any
+    lane difference, where there is none), both divided by ``n_lanes - 1`` as the observation's lanes are. Use it
+    through ``policy_kwargs`` (``features_extractor_class=SituationFeaturesExtractor``; ``net_arch`` is the MLP on
+    the features).
+
+    :param observation_space: LaneChangeSituations-v0's observation space (``situation_observation``)
+    :param n_lanes: the freeway's lanes (config ``lanes_count``)
+    :param right_turn_lanes: the right-turn lanes (config ``right_turn_lanes``)
+    :raises ValueError: the space is not a flat Box of the situations' observation size
+    """
+
+    def __init__(self, observation_space: spaces.Box, n_lanes: int = 4, right_turn_lanes: int = 2) -> None:
+        from sb3_adherence.envs.lane_change.logic import observation_fields
+
+        fields = observation_fields(True)
+        if not isinstance(observation_space, spaces.Box) or observation_space.shape != (len(fields),):
+            raise ValueError(
+                f"observation_space: SituationFeaturesExtractor reads LaneChangeSituations-v0's flat observation of "
+                f"{len(fields)} entries (situation_observation True), got {observation_space}."
+            )
+        if not 0 < right_turn_lanes < n_lanes:
+            raise ValueError(f"right_turn_lanes ({right_turn_lanes}) must be in 1..n_lanes - 1 ({n_lanes - 1}).")
+        super().__init__(observation_space, features_dim=len(fields) + 2)
+        self.lane_scale, self.first_right = float(n_lanes - 1), float(n_lanes - right_turn_lanes)
+        self.lane, self.destination, self.blocked = (fields.index(name) for name in (
+            EGO_LANE, "ego_destination", "blocked_lane"))  # fmt: skip
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        """The features: the observation, then the changes to the destination and the stopped vehicle's offset."""
+        lane = th.round(observations[:, self.lane] * self.lane_scale)
+        turns = observations[:, self.destination] > 0.5
+        to_turn = (self.first_right - lane).clamp(min=0.0)  # right, into the right-turn lanes
+        to_straight = -(lane - self.first_right + 1).clamp(min=0.0)  # left, into the straight lanes
+        changes = th.where(turns, to_turn, to_straight)
+        blocked = observations[:, self.blocked]
+        offset = th.where(blocked >= 0, blocked - lane / self.lane_scale, th.full_like(blocked, 2.0))
+        return th.cat([observations, (changes / self.lane_scale)[:, None], offset[:, None]], dim=1)
+

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 from torch import nn
 
 from sb3_adherence.adherence_dqn.adherence_dqn import AdherenceDQN
-from sb3_adherence.torch_layers import EgoAttentionExtractor
+from sb3_adherence.torch_layers import EgoAttentionExtractor, SituationFeaturesExtractor
 
 
 class ZooConfigError(ValueError):
@@ -52,6 +52,7 @@ CLASS_KEYS: dict[str, type] = {
 ZOO_EXPRESSION_NAMES: dict[str, Any] = {
     "dict": dict, "HerReplayBuffer": HerReplayBuffer, "RMSpropTFLike": RMSpropTFLike,
     "EgoAttentionExtractor": EgoAttentionExtractor,
+    "SituationFeaturesExtractor": SituationFeaturesExtractor,
 }  # fmt: skip
 
 

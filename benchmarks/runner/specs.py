@@ -169,6 +169,10 @@ METHODS: dict[str, Method] = {
     # No recommended change toward a leader reached within 1 s (the best rule's check), in training and in tests.
     "adherence_dqn_ttc_shield": Method("AdherenceDQN (1 s shield)", "adherence_dqn",
                                        overrides=(("shield_time_to_collision", 1.0),)),
+    # The 1 s shield, and the situation said relative to the ego's lane (zoo_configs/situations_relative/).
+    "adherence_dqn_shield_relative": Method("AdherenceDQN (1 s shield, relative situation)", "adherence_dqn",
+                                            zoo_set="situations_relative",
+                                            overrides=(("shield_time_to_collision", 1.0),)),
     # The missed-turn detour's potential-based shaping (situations): a change toward the destination pays at once.
     "regular_dqn_route_potential": Method("Regular DQN (route potential)", "dqn", route_potential=True),
     "adherence_dqn_route_potential": Method("AdherenceDQN (route potential)", "adherence_dqn", route_potential=True),
