@@ -21,7 +21,7 @@ from sb3_adherence.zoo_config import ZooConfigError, read_zoo_file, read_zoo_n_e
 CACHE_DIR = os.path.join(ROOT, "benchmarks", "results")
 FAST_SET = "situations_fast"
 #: The zoo sets on the fast path (8 envs): the fast set and the probes built on it.
-VECTOR_SETS = (FAST_SET, "situations_long", "situations_norm", "situations_attention")
+VECTOR_SETS = (FAST_SET, "situations_long", "situations_norm", "situations_attention", "situations_relative")
 ZOO_SETS = sorted(path.name for path in Path(ROOT, "zoo_configs").iterdir() if path.is_dir())
 
 
