@@ -24,6 +24,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from torch import nn
 
 from sb3_adherence.envs.lane_change.kinematics import KEY_VEHICLE_NAMES, OBSERVATION_FIELDS
+from sb3_adherence.envs.lane_change.logic import lane_changes_to_destination, observation_fields
 
 #: The ego's own fields: its entity features are taken relative to them.
 EGO_POSITION, EGO_SPEED, EGO_LANE = "ego_position", "ego_speed", "ego_lane"
@@ -238,8 +239,6 @@ class SituationFeaturesExtractor(BaseFeaturesExtractor):
     """
 
     def __init__(self, observation_space: spaces.Box, n_lanes: int = 4, right_turn_lanes: int = 2) -> None:
-        from sb3_adherence.envs.lane_change.logic import observation_fields
-
         fields = observation_fields(True)
         if not isinstance(observation_space, spaces.Box) or observation_space.shape != (len(fields),):
             raise ValueError(
@@ -249,17 +248,15 @@ class SituationFeaturesExtractor(BaseFeaturesExtractor):
         if not 0 < right_turn_lanes < n_lanes:
             raise ValueError(f"right_turn_lanes ({right_turn_lanes}) must be in 1..n_lanes - 1 ({n_lanes - 1}).")
         super().__init__(observation_space, features_dim=len(fields) + 2)
-        self.lane_scale, self.first_right = float(n_lanes - 1), float(n_lanes - right_turn_lanes)
+        self.n_lanes, self.right_turn_lanes, self.lane_scale = n_lanes, right_turn_lanes, float(n_lanes - 1)
         self.lane, self.destination, self.blocked = (fields.index(name) for name in (
             EGO_LANE, "ego_destination", "blocked_lane"))  # fmt: skip
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         """The features: the observation, then the changes to the destination and the stopped vehicle's offset."""
         lane = th.round(observations[:, self.lane] * self.lane_scale)
-        turns = observations[:, self.destination] > 0.5
-        to_turn = (self.first_right - lane).clamp(min=0.0)  # right, into the right-turn lanes
-        to_straight = -(lane - self.first_right + 1).clamp(min=0.0)  # left, into the straight lanes
-        changes = th.where(turns, to_turn, to_straight)
+        turns = (observations[:, self.destination] > 0.5).to(lane.dtype)
+        changes = lane_changes_to_destination(lane, turns, self.n_lanes, self.right_turn_lanes)
         blocked = observations[:, self.blocked]
         offset = th.where(blocked >= 0, blocked - lane / self.lane_scale, th.full_like(blocked, 2.0))
         return th.cat([observations, (changes / self.lane_scale)[:, None], offset[:, None]], dim=1)

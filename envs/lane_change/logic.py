@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -182,6 +183,24 @@ OBSERVATION_BOUND = 2.0
 #: Appended to the observation with config key ``situation_observation`` (LaneChangeSituations-v0): what the driver
 #: knows of the episode's situation (its destination, the stopped vehicle's lane and distance, a flooded on-ramp).
 SITUATION_OBSERVATION_FIELDS = ("ego_destination", "blocked_lane", "blocked_distance", "entrance_flooded")
+
+
+def lane_changes_to_destination(lanes: Any, destinations: Any, n_lanes: int, right_turn_lanes: int) -> Any:
+    """The lane changes from ``lanes`` to the nearest lane of ``destinations``, signed: positive to the right.
+
+    Elementwise on numpy arrays or torch tensors of floats (the learners' shaping and features read it from
+    observations): a right turn needs the right ``right_turn_lanes`` lanes, straight on the others (as
+    :meth:`RoadLayout.destination_lanes`).
+
+    :param lanes: the ego's lanes (0 the leftmost)
+    :param destinations: :data:`STRAIGHT` (0) or :data:`RIGHT_TURN` (1) each
+    :param n_lanes: the freeway's lanes
+    :param right_turn_lanes: its right-turn lanes
+    """
+    first_right = n_lanes - right_turn_lanes
+    to_turn = (first_right - lanes).clip(min=0)  # right, into the right-turn lanes
+    to_straight = (lanes - first_right + 1).clip(min=0)  # left, into the straight lanes
+    return destinations * to_turn - (1 - destinations) * to_straight
 
 
 def observation_fields(situation_observation: bool) -> tuple[str, ...]:

@@ -26,7 +26,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from sb3_adherence.envs.lane_change.kinematics import OBS_EGO_LANE
-from sb3_adherence.envs.lane_change.logic import RIGHT_TURN, STRAIGHT, observation_fields
+from sb3_adherence.envs.lane_change.logic import lane_changes_to_destination, observation_fields
 
 #: Where the ego's destination is in a LaneChangeSituations-v0 observation.
 OBS_EGO_DESTINATION = observation_fields(True).index("ego_destination")
@@ -53,11 +53,9 @@ class RoutePotentialShaping(VecEnvWrapper):
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma is {gamma}: pass the learner's discount factor, in [0, 1].")
         self.gamma = gamma
-        layout = config.layout()
-        self._last_lane = layout.n_lanes - 1
-        self._first_right = layout.n_lanes - layout.right_turn_lanes
+        self._layout = layout = config.layout()
         # From the leftmost lane to the nearest right-turn lane, or from the rightmost to the nearest straight one.
-        most_changes = max(self._first_right, layout.right_turn_lanes)
+        most_changes = max(layout.n_lanes - layout.right_turn_lanes, layout.right_turn_lanes)
         self.penalty_per_change = config.missed_route_penalty / most_changes
         self._potentials = np.zeros(self.num_envs)
 
@@ -67,12 +65,10 @@ class RoutePotentialShaping(VecEnvWrapper):
         :param observations: LaneChangeSituations-v0 observations, shape (n, observation size)
         :return: shape (n,)
         """
-        lanes = np.rint(observations[:, OBS_EGO_LANE] * self._last_lane)
+        lanes = np.rint(observations[:, OBS_EGO_LANE] * (self._layout.n_lanes - 1))
         destinations = np.rint(observations[:, OBS_EGO_DESTINATION])
-        to_turn = np.maximum(self._first_right - lanes, 0.0)  # changes right into the right-turn lanes
-        to_straight = np.maximum(lanes - (self._first_right - 1), 0.0)  # changes left into the straight lanes
-        changes = np.where(destinations == RIGHT_TURN, to_turn, np.where(destinations == STRAIGHT, to_straight, 0.0))
-        return -self.penalty_per_change * changes
+        changes = lane_changes_to_destination(lanes, destinations, self._layout.n_lanes, self._layout.right_turn_lanes)
+        return -self.penalty_per_change * np.abs(changes)
 
     def reset(self) -> np.ndarray:
         """Reset the env; the potentials start at the first observations'."""
