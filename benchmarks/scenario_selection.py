@@ -155,6 +155,8 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "situations_crash": {**_COMMON, "missed_route_penalty": 90.0, "entrance_flood_probability": 0.3,
                          "crash_penalty": 275.0},
 }  # fmt: skip
+# The room screen's largest point (benchmarks.situation_room), to the learners outside its rule (docs/situations.md).
+CANDIDATES["slow_vehicles"] = {**CANDIDATES["situations_crash"], "slow_vehicles_count": 2}
 #: What was tried before these candidates, and how they were found (all on validation episodes).
 HISTORY = (
     "Before these candidates: a first set with a 10-reward detour (the same three settings otherwise) ran its rules "
