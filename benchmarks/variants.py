@@ -1,8 +1,9 @@
 """The algorithm variants tried by ``benchmarks.algorithm_variants``, which its pre-registered selection did not choose.
 
 - :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``), informative exploration
-  (``exploration="informative"``), the value of following a reference rule (``next_recommendation="reference"``)
-  and a time-to-collision shield on its recommendations (``shield_time_to_collision``);
+  (``exploration="informative"``), the value of following a reference rule (``next_recommendation="reference"``),
+  a time-to-collision shield on its recommendations (``shield_time_to_collision``) and the squared TD error as its
+  loss (``td_loss="mse"``);
 - :class:`DoubleDQN`: SB3's DQN with the double-Q target, the regular-DQN counterpart of ``double_q``;
 - :func:`algorithm_class`: the class a benchmark method's overrides name.
 
@@ -23,6 +24,11 @@ not the greedy one but what a rule that needs no learning recommends at x' (the 
 so Q is the value of executing an action now and following the rule's advice from then on (policy evaluation,
 with no max to overestimate), and acting greedily on it is one step of policy improvement over the rule: what the
 rollout planner (``sb3_adherence.envs.lane_change.planner``) does with the true simulator, learnt from experience.
+
+The squared TD error (``td_loss="mse"``): DQN's Huber loss is a robust regression, whose minimizer over a state's
+sampled targets lies between their median and their mean; where a rare large cost follows an action (a crash or a
+missed turn's detour, 3 to 10 times the normalized rewards' scale against ordinary steps' 0.05), Huber's Q is
+above the expected return it is meant to estimate. The squared error's minimizer is the mean.
 """
 
 from __future__ import annotations
@@ -48,8 +54,12 @@ from sb3_adherence.envs.lane_change.recommenders import closing_within
 EXPLORATIONS = ("uniform", "informative")
 #: What the target's next recommendation is: the greedy one (DQN's) or the reference rule's.
 NEXT_RECOMMENDATIONS = ("greedy", "reference")
+#: The regression loss of the Q-values on their targets: DQN's Huber loss or the squared error.
+TD_LOSSES = {"huber": F.smooth_l1_loss, "mse": F.mse_loss}
 #: The keyword arguments of AdherenceDQNVariant that AdherenceDQN does not have.
-VARIANT_OPTIONS = frozenset({"double_q", "exploration", "next_recommendation", "shield_time_to_collision"})
+VARIANT_OPTIONS = frozenset(
+    {"double_q", "exploration", "next_recommendation", "shield_time_to_collision", "td_loss"}
+)
 
 
 class AdherenceDQNVariant(AdherenceDQN):
@@ -72,6 +82,8 @@ class AdherenceDQNVariant(AdherenceDQN):
         toward a leader the ego would reach within this many seconds: such a change becomes keep before the env
         sees it (the rule ``destination_outer_lane_ttc``'s check at 1 s, read from the observation's key vehicles:
         LaneChange-v0's observation, whose env config must be readable as ``env.get_attr("config")``)
+    :param td_loss: the loss of the Q-values on their targets, a key of :data:`TD_LOSSES`: ``"huber"`` (DQN's) or
+        ``"mse"``, the squared error (see the module docstring)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     :param kwargs: the keyword arguments of :class:`~sb3_adherence.AdherenceDQN`
     """
@@ -85,6 +97,7 @@ class AdherenceDQNVariant(AdherenceDQN):
         exploration: str = "uniform",
         next_recommendation: str = "greedy",
         shield_time_to_collision: float = 0.0,
+        td_loss: str = "huber",
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
@@ -92,6 +105,8 @@ class AdherenceDQNVariant(AdherenceDQN):
             raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {exploration!r}.")
         if next_recommendation not in NEXT_RECOMMENDATIONS:
             raise ValueError(f"next_recommendation must be one of {NEXT_RECOMMENDATIONS}, got {next_recommendation!r}.")
+        if td_loss not in TD_LOSSES:
+            raise ValueError(f"td_loss must be one of {sorted(TD_LOSSES)}, got {td_loss!r}.")
         double_q = check_bool(double_q, "double_q")
         if double_q and next_recommendation == "reference":
             raise ValueError(
@@ -102,6 +117,7 @@ class AdherenceDQNVariant(AdherenceDQN):
         self.double_q = double_q
         self.exploration = exploration
         self.next_recommendation = next_recommendation
+        self.td_loss = td_loss
         if next_recommendation == "reference":
             # A new dict: SB3 keeps the caller's, which may be reused for another model.
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_reference_actions": True}
@@ -158,6 +174,10 @@ class AdherenceDQNVariant(AdherenceDQN):
         single = np.ndim(actions) == 0
         shown = self.shielded(observation, np.atleast_1d(actions))
         return (shown[0] if single else shown), state
+
+    def _td_loss(self, q_values: th.Tensor, target_q_values: th.Tensor) -> th.Tensor:
+        """The loss named by ``td_loss``: DQN's Huber loss or the squared error."""
+        return TD_LOSSES[self.td_loss](q_values, target_q_values)
 
     def _excluded_save_params(self) -> list[str]:
         # Belongs to the env's current step, not to the model.

@@ -173,6 +173,8 @@ METHODS: dict[str, Method] = {
     "adherence_dqn_shield_relative": Method("AdherenceDQN (1 s shield, relative situation)", "adherence_dqn",
                                             zoo_set="situations_relative",
                                             overrides=(("shield_time_to_collision", 1.0),)),
+    # The squared TD error, not Huber's: its Q is the mean of the targets, rare large costs included (situations).
+    "adherence_dqn_mse": Method("AdherenceDQN (squared TD error)", "adherence_dqn", overrides=(("td_loss", "mse"),)),
     # The missed-turn detour's potential-based shaping (situations): a change toward the destination pays at once.
     "regular_dqn_route_potential": Method("Regular DQN (route potential)", "dqn", route_potential=True),
     "adherence_dqn_route_potential": Method("AdherenceDQN (route potential)", "adherence_dqn", route_potential=True),

@@ -413,6 +413,10 @@ class AdherenceDQN(DQN):
         with th.no_grad():
             return self.q_net_target(replay_data.next_observations)
 
+    def _td_loss(self, q_values: th.Tensor, target_q_values: th.Tensor) -> th.Tensor:
+        """The loss of a minibatch's ``Q(x, a_executed)`` on its targets: DQN's Huber loss (smooth L1, beta 1)."""
+        return F.smooth_l1_loss(q_values, target_q_values)
+
     def train(
         self, gradient_steps: int, batch_size: int = 100, theta: float | None = None, conservative_weight: float = 0.0
     ) -> None:
@@ -435,7 +439,7 @@ class AdherenceDQN(DQN):
             # The value of what the human actually did, not of what was recommended.
             q_values = self.q_net(replay_data.observations)
             current_q_values = th.gather(q_values, dim=1, index=replay_data.executed_actions)
-            loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            loss = self._td_loss(current_q_values, target_q_values)
             if conservative_weight > 0.0:
                 penalty = conservative_penalty(q_values, replay_data.executed_actions)
                 self.logger.record_mean("train/conservative_penalty", penalty.item())
