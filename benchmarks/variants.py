@@ -2,8 +2,8 @@
 
 - :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``), informative exploration
   (``exploration="informative"``), the value of following a reference rule (``next_recommendation="reference"``),
-  a time-to-collision shield on its recommendations (``shield_time_to_collision``) and the squared TD error as its
-  loss (``td_loss="mse"``);
+  a time-to-collision shield on its recommendations (``shield_time_to_collision``), one against changes away from
+  the destination's lanes (``keep_to_destination``) and the squared TD error as its loss (``td_loss="mse"``);
 - :class:`DoubleDQN`: SB3's DQN with the double-Q target, the regular-DQN counterpart of ``double_q``;
 - :func:`algorithm_class`: the class a benchmark method's overrides name.
 
@@ -47,9 +47,10 @@ from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
 from sb3_adherence.adherence_dqn.checks import check_bool
 from sb3_adherence.adherence_dqn.targets import gradient_step
 from sb3_adherence.contract import AdherenceSteps
-from sb3_adherence.envs.lane_change.kinematics import OBS_EGO_SPEED, OBS_FIRST_KEY_VEHICLE, VEHICLE_LENGTH
-from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT
+from sb3_adherence.envs.lane_change.kinematics import OBS_EGO_LANE, OBS_EGO_SPEED, OBS_FIRST_KEY_VEHICLE, VEHICLE_LENGTH
+from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, lane_changes_to_destination
 from sb3_adherence.envs.lane_change.recommenders import closing_within
+from sb3_adherence.envs.lane_change.shaping import OBS_EGO_DESTINATION
 
 EXPLORATIONS = ("uniform", "informative")
 #: What the target's next recommendation is: the greedy one (DQN's) or the reference rule's.
@@ -58,7 +59,7 @@ NEXT_RECOMMENDATIONS = ("greedy", "reference")
 TD_LOSSES = {"huber": F.smooth_l1_loss, "mse": F.mse_loss}
 #: The keyword arguments of AdherenceDQNVariant that AdherenceDQN does not have.
 VARIANT_OPTIONS = frozenset(
-    {"double_q", "exploration", "next_recommendation", "shield_time_to_collision", "td_loss"}
+    {"double_q", "exploration", "next_recommendation", "shield_time_to_collision", "keep_to_destination", "td_loss"}
 )
 
 
@@ -82,6 +83,9 @@ class AdherenceDQNVariant(AdherenceDQN):
         toward a leader the ego would reach within this many seconds: such a change becomes keep before the env
         sees it (the rule ``destination_outer_lane_ttc``'s check at 1 s, read from the observation's key vehicles:
         LaneChange-v0's observation, whose env config must be readable as ``env.get_attr("config")``)
+    :param keep_to_destination: no recommendation is a change that leaves the ego more lane changes from its
+        destination's lanes than before (out of them, or away from them): it becomes keep, as the shield's do
+        (LaneChangeSituations-v0's observation, with the destination: ``situation_observation``)
     :param td_loss: the loss of the Q-values on their targets, a key of :data:`TD_LOSSES`: ``"huber"`` (DQN's) or
         ``"mse"``, the squared error (see the module docstring)
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
@@ -97,6 +101,7 @@ class AdherenceDQNVariant(AdherenceDQN):
         exploration: str = "uniform",
         next_recommendation: str = "greedy",
         shield_time_to_collision: float = 0.0,
+        keep_to_destination: bool = False,
         td_loss: str = "huber",
         _init_setup_model: bool = True,
         **kwargs: Any,
@@ -128,20 +133,46 @@ class AdherenceDQNVariant(AdherenceDQN):
         self.shield_time_to_collision = float(shield_time_to_collision)
         # The observation's scales [m, m/s] (LaneChange-v0's config), read once: the shield needs them in metres.
         self._shield_scales: tuple[float, float] | None = None
-        if self.shield_time_to_collision > 0:
+        self.keep_to_destination = check_bool(keep_to_destination, "keep_to_destination")
+        if self.shield_time_to_collision > 0 or self.keep_to_destination:
             config = self.env.get_attr("config", [0])[0]
+        if self.shield_time_to_collision > 0:
             self._shield_scales = (config.virtual_distance, config.speed_limit)
+        # The freeway's lanes and right-turn lanes, read once (None: no such check).
+        self._destination_layout: tuple[int, int] | None = None
+        if self.keep_to_destination:
+            if not config.situation_observation:
+                raise ValueError(
+                    "keep_to_destination reads the destination from the observation, but this env has "
+                    "situation_observation False: use LaneChangeSituations-v0 (or set that config key)."
+                )
+            layout = config.layout()
+            self._destination_layout = (layout.n_lanes, layout.right_turn_lanes)
         if _init_setup_model:
             self._setup_model()
 
-    def shielded_actions(self, observations: np.ndarray) -> np.ndarray:
-        """Which recommendations the shield refuses at each observation: shape (n, 3), True for a change too close.
+    @property
+    def shielding(self) -> bool:
+        """Whether any recommendation can be refused (:attr:`shield_time_to_collision`, :attr:`keep_to_destination`)."""
+        return self._shield_scales is not None or self._destination_layout is not None
 
-        Too close: toward a leader the ego would reach within :attr:`shield_time_to_collision` (keep never is).
+    def shielded_actions(self, observations: np.ndarray) -> np.ndarray:
+        """Which recommendations the shields refuse at each observation: shape (n, 3), True for a refused change.
+
+        Refused: a change toward a leader the ego would reach within :attr:`shield_time_to_collision`, and with
+        :attr:`keep_to_destination` a change that leaves more lane changes to the destination's lanes (keep never is).
 
         :param observations: LaneChange-v0 observations, shape (n, observation size)
         """
         refused = np.zeros((len(observations), 3), dtype=bool)
+        if self._destination_layout is not None:
+            n_lanes, right_turn_lanes = self._destination_layout
+            lanes = np.rint(observations[:, OBS_EGO_LANE] * (n_lanes - 1))
+            destinations = np.rint(observations[:, OBS_EGO_DESTINATION])
+            changes = np.abs(lane_changes_to_destination(lanes, destinations, n_lanes, right_turn_lanes))
+            for action, step in ((LEFT, -1), (RIGHT, 1)):
+                after = np.abs(lane_changes_to_destination(lanes + step, destinations, n_lanes, right_turn_lanes))
+                refused[:, action] = after > changes
         if self._shield_scales is None:
             return refused
         virtual_distance, speed_limit = self._shield_scales
@@ -150,7 +181,7 @@ class AdherenceDQNVariant(AdherenceDQN):
             first = OBS_FIRST_KEY_VEHICLE + 3 * leader
             gap = observations[:, first] * virtual_distance - VEHICLE_LENGTH
             closing = ego_speed - observations[:, first + 1] * speed_limit
-            refused[:, action] = closing_within(gap, closing, self.shield_time_to_collision)
+            refused[:, action] |= closing_within(gap, closing, self.shield_time_to_collision)
         return refused
 
     def shielded(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -159,7 +190,7 @@ class AdherenceDQNVariant(AdherenceDQN):
         :param observations: LaneChange-v0 observations, one row per action
         :param actions: recommendations (0 left, 1 keep, 2 right)
         """
-        if self._shield_scales is None:
+        if not self.shielding:
             return actions
         actions = np.array(actions)
         refused = self.shielded_actions(np.asarray(observations).reshape(len(actions), -1))
@@ -169,7 +200,7 @@ class AdherenceDQNVariant(AdherenceDQN):
                 deterministic: bool = False) -> tuple[np.ndarray, Any]:  # fmt: skip
         """DQN's prediction (epsilon-greedy unless ``deterministic``), through :meth:`shielded`."""
         actions, state = super().predict(observation, state, episode_start, deterministic)
-        if self._shield_scales is None:
+        if not self.shielding:
             return actions, state
         single = np.ndim(actions) == 0
         shown = self.shielded(observation, np.atleast_1d(actions))
@@ -187,7 +218,7 @@ class AdherenceDQNVariant(AdherenceDQN):
         if self.next_recommendation == "reference":  # a one-hot row: its argmax is the rule's recommendation
             return F.one_hot(replay_data.next_reference_actions[:, 0], next_q_values.shape[1]).to(next_q_values)
         selecting = self.q_net(replay_data.next_observations) if self.double_q else next_q_values
-        if self._shield_scales is None:
+        if not self.shielding:
             return selecting
         # The next recommendation is never a change the shield refuses: the max is over the others.
         refused = self.shielded_actions(replay_data.next_observations.cpu().numpy())

@@ -96,3 +96,37 @@ def test_the_shield_option_chooses_the_variant_and_checks_its_value():
     for bad in (-1.0, float("nan")):
         with pytest.raises(ValueError, match="shield_time_to_collision"):
             shielded_model(env, seconds=bad)
+
+
+def test_keeping_to_the_destination_refuses_exactly_the_changes_away_from_its_lanes():
+    env, rows = too_close_states()
+    model = shielded_model(env, seconds=0.0, keep_to_destination=True)
+    assert model.shielding and model._shield_scales is None
+    observations = np.array([row[0] for row in rows])
+    refused = model.shielded_actions(observations)
+    # By hand: the destination's lanes are the right two to turn, the left two straight on; a change off the
+    # freeway (left of lane 0, right of lane 3) the env masks anyway.
+    destination_lanes = {0: {0, 1}, 1: {2, 3}}
+    for observation, refusal in zip(observations, refused, strict=True):
+        lane, destination = round(observation[OBS_EGO_LANE] * 3), round(observation[-4])
+        lanes = destination_lanes[destination]
+        distance = min(abs(lane - target) for target in lanes)
+        for action, step in ((LEFT, -1), (RIGHT, 1)):
+            if 0 <= lane + step <= 3:
+                after = min(abs(lane + step - target) for target in lanes)
+                assert refusal[action] == (after > distance)
+        assert not refusal[KEEP]
+    assert refused[:, LEFT].any() and refused[:, RIGHT].any() and not refused.all(axis=1).any()
+    layout = env.unwrapped.config.layout()
+    assert (layout.n_lanes, layout.right_turn_lanes) == (4, 2)
+    # With the 1 s shield too: the union of the two refusals.
+    both = shielded_model(env, keep_to_destination=True).shielded_actions(observations)
+    np.testing.assert_array_equal(both, refused | shielded_model(env).shielded_actions(observations))
+
+
+def test_keeping_to_the_destination_needs_it_in_the_observation():
+    env = gym.make("LaneChange-v0", theta=0.5)
+    with pytest.raises(ValueError, match="situation_observation False: use LaneChangeSituations-v0"):
+        shielded_model(env, seconds=0.0, keep_to_destination=True)
+    with pytest.raises(TypeError, match="keep_to_destination must be True or False"):
+        shielded_model(gym.make("LaneChangeSituations-v0", theta=0.5), keep_to_destination="yes")

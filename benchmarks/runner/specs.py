@@ -173,6 +173,10 @@ METHODS: dict[str, Method] = {
     "adherence_dqn_shield_relative": Method("AdherenceDQN (1 s shield, relative situation)", "adherence_dqn",
                                             zoo_set="situations_relative",
                                             overrides=(("shield_time_to_collision", 1.0),)),
+    # The 1 s shield, and no recommended change away from the destination's lanes (situations).
+    "adherence_dqn_shield_destination": Method("AdherenceDQN (1 s shield, keeps to the destination)", "adherence_dqn",
+                                               overrides=(("shield_time_to_collision", 1.0),
+                                                          ("keep_to_destination", True))),
     # The squared TD error, not Huber's: its Q is the mean of the targets, rare large costs included (situations).
     "adherence_dqn_mse": Method("AdherenceDQN (squared TD error)", "adherence_dqn", overrides=(("td_loss", "mse"),)),
     # The missed-turn detour's potential-based shaping (situations): a change toward the destination pays at once.
