@@ -66,7 +66,7 @@ SITUATIONS_ENV_ID = "LaneChangeSituations-v0"
 SEEDS = (700, 701)
 LEARNED_METHODS = ("adherence_dqn", "regular_dqn")
 #: The learners whose runs also score their model over the best rule (``Method.default_rule``): run on request only.
-RULE_DEFAULT_METHODS = ("adherence_dqn_ttc_default", "regular_dqn_ttc_default")
+RULE_DEFAULT_METHODS = ("adherence_dqn_ttc_default", "regular_dqn_ttc_default", "adherence_dqn_ttc_target_default")
 #: Learner variants (algorithm changes), shown with the learners: run on request only. Double Q, 3-step returns,
 #: batches of 256 and the route potential for both learners; for AdherenceDQN the value of following the best rule
 #: (its next recommendation is the rule's), the best rule's 1 s check on its own recommendations, and that check with

@@ -200,6 +200,13 @@ METHODS: dict[str, Method] = {
         overrides=(("next_recommendation", "reference"),),
         env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
     ),
+    # That value as the judge of leaving the rule: the rule unless another action's value is higher by a margin.
+    "adherence_dqn_ttc_target_default": Method(
+        "AdherenceDQN (estimated theta), valuing destination_outer_lane_ttc's advice, also over it", "adherence_dqn",
+        overrides=(("next_recommendation", "reference"),),
+        env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
+        default_rule="destination_outer_lane_ttc",
+    ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
     "rollout_destination_outer_lane": Method(
