@@ -70,12 +70,13 @@ RULE_DEFAULT_METHODS = ("adherence_dqn_ttc_default", "regular_dqn_ttc_default", 
 #: Learner variants (algorithm changes), shown with the learners: run on request only. Double Q, 3-step returns,
 #: batches of 256 and the route potential for both learners; for AdherenceDQN the value of following the best rule
 #: (its next recommendation is the rule's), the best rule's 1 s check on its own recommendations, and that check with
-#: the situation said relative to the ego's lane, the squared TD error, and that check keeping to the destination.
+#: the situation said relative to the ego's lane, the squared TD error, that check keeping to the destination, and
+#: the rule unless the value of following it says that another action the check allows is better.
 VARIANT_METHODS = ("adherence_dqn_double", "regular_dqn_double", "adherence_dqn_ttc_target", "adherence_dqn_n_step",
                    "regular_dqn_n_step", "adherence_dqn_batch_256", "regular_dqn_batch_256",
                    "adherence_dqn_route_potential", "regular_dqn_route_potential",
                    "adherence_dqn_ttc_shield", "adherence_dqn_shield_relative", "adherence_dqn_mse",
-                   "adherence_dqn_shield_destination")  # fmt: skip
+                   "adherence_dqn_shield_destination", "adherence_dqn_ttc_target_checked")  # fmt: skip
 #: The methods a preset runs only where named (``--methods``); their cached runs are always reported.
 ON_REQUEST_METHODS = RULE_DEFAULT_METHODS + VARIANT_METHODS
 ALL_RULES = RULE_METHODS + SITUATION_RULE_METHODS

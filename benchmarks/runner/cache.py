@@ -51,7 +51,8 @@ def inputs_fingerprint(spec: RunSpec) -> str:
               ("stages", spec.stage_inputs()), ("recommender", spec.definition.recommender),
               ("rollouts", spec.definition.rollouts),
               ("rollout_standard_errors", spec.definition.rollout_standard_errors),
-              ("default_rule", spec.definition.default_rule), ("keep_best", spec.budget.keep_best),
+              ("default_rule", spec.definition.default_rule), ("rule_margin", spec.definition.rule_margin),
+              ("keep_best", spec.budget.keep_best),
               ("method_env_config", spec.definition.env_config),
               ("route_potential", spec.definition.route_potential),
               ("env_id", spec.budget.env_id if spec.budget.env_id != ENV_ID else None)) if value}  # fmt: skip

@@ -158,18 +158,26 @@ def q_values(model: Any, observation: np.ndarray) -> np.ndarray:
         return model.q_net(model.policy.obs_to_tensor(observation)[0])[0].numpy()
 
 
-def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float) -> Callable[[Any], int]:
+def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float, checked: bool = False
+                        ) -> Callable[[Any], int]:  # fmt: skip
     """``rule``'s advice in ``env``, unless the model's Q-value of another action exceeds the rule's by ``margin``.
 
     Safe policy improvement in the spirit of baseline bootstrapping (Laroche et al. 2019): the rule where the learnt
     values do not clearly say otherwise, the model's best action where they do.
-    """
-    from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
 
-    advice = rule_policy(RULES[rule], env)
+    :param checked: leave the rule only for an action that the rules' time-to-collision check allows
+        (:func:`~sb3_adherence.envs.lane_change.recommenders.change_too_close`)
+    """
+    from sb3_adherence.envs.lane_change.recommenders import RULES, change_too_close, rule_policy
+
+    advice, lane_change = rule_policy(RULES[rule], env), env.unwrapped
 
     def policy(observation: Any) -> int:
         values, rule_action = q_values(model, observation), advice(observation)
+        if checked:
+            snapshot = lane_change.snapshot()
+            values = np.array([value if action == rule_action or not change_too_close(snapshot, action) else -np.inf
+                               for action, value in enumerate(values)])  # fmt: skip
         best = int(np.argmax(values))
         return best if values[best] - values[rule_action] > margin else rule_action
 
@@ -388,7 +396,11 @@ def run(spec: RunSpec) -> dict[str, Any]:
         train_cpu_seconds=train_cpu_seconds,
         model_zip=saved_model(model),
     )
-    if method.default_rule is not None:
+    if method.rule_margin is not None:  # the test is the rule with the model's checked deviations, nothing else
+        env = make_env(spec.theta, env_kwargs, budget.env_id)
+        policy = rule_default_policy(model, str(method.default_rule), env, method.rule_margin, checked=True)
+        record["test"] = run_episodes(policy, env, budget.test_seeds)
+    elif method.default_rule is not None:
         record["rule_default"] = rule_default_evaluations(model, spec, env_kwargs)
     if model.n_envs > 1:  # in the record only where set, so that the one-env records stay as they were
         record["n_envs"] = model.n_envs

@@ -89,6 +89,9 @@ class Method:
         exceeds the rule's by more than a margin (each of :data:`RULE_DEFAULT_MARGINS`), and the model's own advice
         with its changes that the rule's time-to-collision check refuses replaced by keep; their test stays the
         model's own advice; in the cache key only where set
+    :param rule_margin: with ``default_rule``, the runs' test is instead one use of the model: the rule's advice
+        unless another action that the rule's time-to-collision check allows has a Q-value higher by more than this
+        (no other use is scored); in the cache key only where set
     :param env_config: (key, value) pairs of the env's ``config`` that this method's runs add to the spec's (e.g. a
         key the algorithm reads from the step infos); in the cache key only where set
     :param route_potential: train on rewards with the missed-turn detour's potential-based shaping
@@ -106,8 +109,14 @@ class Method:
     rollouts: int = field(default=0, repr=False)
     rollout_standard_errors: float = field(default=0.0, repr=False)
     default_rule: str | None = field(default=None, repr=False)
+    rule_margin: float | None = field(default=None, repr=False)
     env_config: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
     route_potential: bool = field(default=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.rule_margin is not None and (self.default_rule is None or not self.rule_margin >= 0):
+            raise ValueError(f"Method {self.label!r}: rule_margin {self.rule_margin!r} needs a default_rule and a "
+                             "margin >= 0 (in the model's Q-value units).")  # fmt: skip
 
 
 #: The recommenders that need no learning (the keys of
@@ -206,6 +215,13 @@ METHODS: dict[str, Method] = {
         overrides=(("next_recommendation", "reference"),),
         env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
         default_rule="destination_outer_lane_ttc",
+    ),
+    # The same model, its test the rule unless another action the rule's 1 s check allows is worth 0.3 more.
+    "adherence_dqn_ttc_target_checked": Method(
+        "AdherenceDQN (estimated theta), following destination_outer_lane_ttc unless its value says otherwise",
+        "adherence_dqn", overrides=(("next_recommendation", "reference"),),
+        env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
+        default_rule="destination_outer_lane_ttc", rule_margin=0.3,
     ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
