@@ -1,0 +1,160 @@
+"""Confirming a learner setting of the scenario selection beyond its 100 selection episodes (issue 21, must-show 1).
+
+The selection (:mod:`benchmarks.scenario_selection`) judges each setting on 100 episodes, whose draw moves every
+difference from a rule by a standard error of about 2: too few to tell a gain of a fraction of a point. A setting is
+confirmed in two stages, each at theta 0.5 in the selection's env (``situations_crash``), against the driver alone
+and every constant and scripted rule on the same episodes, each with the rule of choice written down before its runs
+(docs/situations.md):
+
+- ``validation``: the selection's training seeds 700-704 (the same models: training does not depend on the test
+  episodes) on 1000 validation episodes that no other result uses (seeds 2,300,000+);
+- ``holdout``: only once ``validation`` is met: the training seeds 800-809 and the 2000 test episodes at seeds
+  16,000,000+ (learning-curve points at 17,000,000+) that every earlier result left unused.
+
+A stage is met only if the setting minus the best rule has a 95 % CI above 0 both across training seeds and with the
+episodes resampled too (:func:`~benchmarks.runner.stats.difference_over_episodes`): every run and the rule play the
+same episodes, whose draw moves every difference together.
+
+    python -m benchmarks.situations_confirmation --estimate-only          # the time it takes
+    python -m benchmarks.situations_confirmation --stage validation --output
+    python -m benchmarks.situations_confirmation --stage holdout --output   # refused until validation is met
+
+Outputs: ``situations_confirmation.md`` and the tidy per-run table ``situations_confirmation_runs.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from benchmarks import scenario_selection as selection
+from benchmarks.runner import stats
+from benchmarks.runner.cli import add_run_arguments, apply_run_arguments, run_and_report
+from benchmarks.runner.maps import timing_report
+from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
+from benchmarks.runner.rule_comparison import RULES_NOTE, best_rule, excludes_zero, minus_each_rule_table, minus_rule
+from benchmarks.runner.specs import METHODS, PAPER_THETA, Budget, RunSpec
+from benchmarks.runner.tables import tidy_table
+
+#: The setting confirmed: the closest to the rule on the selection episodes (docs/situations.md, session 44).
+CONFIRMED_METHOD = "adherence_dqn_ttc_target_checked"
+CANDIDATE = "situations_crash"
+PRESET = "situations_confirmation"
+_CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """One stage: its runs' budget (the selection's training, its own test episodes) and training seeds."""
+
+    budget: Budget
+    seeds: tuple[int, ...]
+
+
+STAGES = {
+    "validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=2_300_000, n_test_episodes=1000),
+                        tuple(range(700, 705))),
+    "holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=16_000_000, validation_seed_start=17_000_000,
+                                         n_test_episodes=2000), tuple(range(800, 810))),
+}  # fmt: skip
+
+
+def stage_specs(stage: str) -> list[RunSpec]:
+    """The driver alone and every rule (one run each), then the confirmed method on the stage's seeds."""
+    budget, config = STAGES[stage].budget, tuple(selection.CANDIDATES[CANDIDATE].items())
+    runs = [("baseline", 0), *((rule, 0) for rule in selection.ALL_RULES),
+            *((CONFIRMED_METHOD, seed) for seed in STAGES[stage].seeds)]  # fmt: skip
+    return [selection.CandidateRun(f"{PRESET}_{stage}", method, PAPER_THETA, seed, budget, METHODS[method], config,
+                                   CANDIDATE) for method, seed in runs]  # fmt: skip
+
+
+def stage_results(results: list[dict[str, Any]], stage: str) -> list[dict[str, Any]]:
+    """The results of ``stage``'s runs (the stages' test episodes differ, so their inputs do)."""
+    from benchmarks.runner.cache import inputs_fingerprint
+
+    own = {inputs_fingerprint(spec) for spec in stage_specs(stage)}
+    return [result for result in results if result["inputs"] in own]
+
+
+def verdict(results: list[dict[str, Any]], stage: str) -> tuple[bool, str]:
+    """Whether ``stage`` is met, and the markdown that says why: the two CIs of the method minus the best rule."""
+    runs = tidy_table(results, baseline_thetas=(PAPER_THETA,))
+    best = best_rule(runs, PAPER_THETA) if len(runs) else None
+    own = sorted((r for r in results if r["spec"]["method"] == CONFIRMED_METHOD), key=lambda r: r["spec"]["seed"])
+    if best is None or len(own) < 2:
+        return False, "Fewer than two runs of the confirmed method, or no rule run yet: no verdict."
+    rule_episodes = next(r["test"] for r in results if r["spec"]["method"] == best[0])
+    episodes = np.array([[episode["return"] for episode in r["test"]] for r in own])
+    across_seeds = minus_rule(episodes.mean(axis=1), best[1])
+    both = stats.difference_over_episodes(episodes, np.array([[episode["return"] for episode in rule_episodes]]))
+    met = across_seeds.low > 0 and both.low > 0 and len(own) == len(STAGES[stage].seeds)
+    text = (f"Minus the best rule ({best[0]}, {best[1]:.2f}), IQM over {len(own)} training seeds: "
+            f"{across_seeds.format()} across seeds (CI excludes 0: {excludes_zero(across_seeds)}), {both.format()} "
+            f"with the {episodes.shape[1]} episodes resampled too (excludes 0: {excludes_zero(both)}). "
+            + ("**Met**: both CIs are above 0 on all the stage's seeds." if met else
+               f"**Not met** ({len(own)} of {len(STAGES[stage].seeds)} seeds run; met needs both CIs above 0 on "
+               "all of them)."))  # fmt: skip
+    return met, text
+
+
+def stage_section(results: list[dict[str, Any]], stage: str) -> str:
+    """Markdown of one stage: its episodes, verdict, the method minus each rule, and the crashes."""
+    budget, seeds = STAGES[stage].budget, STAGES[stage].seeds
+    own = stage_results(results, stage)
+    head = (f"## Stage `{stage}`\n\nTraining seeds {seeds[0]}-{seeds[-1]}; {budget.n_test_episodes} episodes at "
+            f"seeds {budget.test_seed_start}+ (learning curves at {budget.validation_seed_start}+).")  # fmt: skip
+    if not own:
+        return f"{head}\n\nNo run yet."
+    runs = tidy_table(own, baseline_thetas=(PAPER_THETA,))
+    crashes = ", ".join(f"{r['spec']['method']} (seed {r['spec']['seed']}): "
+                        f"{sum(bool(episode.get('crashed')) for episode in r['test'])}" for r in own)  # fmt: skip
+    return "\n\n".join([head, verdict(own, stage)[1], minus_each_rule_table(runs, CONFIRMED_METHOD, PAPER_THETA),
+                        f"Crashes: {crashes}."])  # fmt: skip
+
+
+def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], timing: str) -> str:
+    """Write the tidy table and the markdown report of both stages; return the markdown."""
+    frames = [tidy_table(own, baseline_thetas=(PAPER_THETA,)).assign(stage=stage)
+              for stage in STAGES if (own := stage_results(results, stage))]  # fmt: skip
+    pd.concat(frames, ignore_index=True).to_csv(os.path.join(output_dir, f"{PRESET}_runs.csv"), index=False)
+    markdown = "\n\n".join([
+        "# Confirming the closest setting beyond the selection episodes: LaneChangeSituations-v0, theta 0.5",
+        provenance_markdown(run_provenance).rstrip(), run_commits_markdown(result["commit"] for result in results),
+        f"Confirmed: `{CONFIRMED_METHOD}` ({METHODS[CONFIRMED_METHOD].label}), {_CHOSEN.n_timesteps} training "
+        f"steps, zoo set `{_CHOSEN.zoo_set}`, in `{CANDIDATE}`. {RULES_NOTE}",
+        *(stage_section(results, stage) for stage in STAGES), "## Time", timing,
+    ])  # fmt: skip
+    with open(os.path.join(output_dir, f"{PRESET}.md"), "w") as file:
+        file.write(markdown + "\n")
+    return markdown
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run what is missing of a stage (cached, resumable) and report on every cached run of both."""
+    from benchmarks.runner.cache import load_all
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stage", choices=sorted(STAGES), default="validation", help="the stage to run")
+    parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    if args.stage == "holdout" and not args.estimate_only:
+        cached, _ = load_all(stage_specs("validation"), apply_run_arguments(args)[0])
+        met, text = verdict(cached, "validation")
+        if not met:
+            parser.error(f"the holdout runs only once the validation stage is met, and it is not: {text}")
+    whole = [spec for stage in STAGES for spec in stage_specs(stage)]
+    run_and_report(
+        args, stage_specs(args.stage), whole,
+        lambda results, missing: timing_report(results, whole, missing, 2, "confirmation"), report,
+        args.estimate_only,
+    )  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

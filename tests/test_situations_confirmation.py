@@ -1,0 +1,71 @@
+"""Confirming a setting beyond the selection episodes (``benchmarks.situations_confirmation``): episodes and seeds
+no other result uses, the selection's models in the validation stage, and a holdout refused until it is met."""
+
+import dataclasses
+
+import pytest
+from test_scenario_map import earlier_specs, episode_seeds
+
+from benchmarks import scenario_map
+from benchmarks import scenario_selection as selection
+from benchmarks import situations_confirmation as confirmation
+from benchmarks.runner.cache import inputs_fingerprint
+
+
+def other_specs():
+    """Every run of the other benchmarks of the situations and before them."""
+    maps = (spec for name in scenario_map.SCENARIOS for spec in scenario_map.scenario_specs(name))
+    chosen = selection.BUDGETS[selection.CHOSEN_PRESET]
+    return [*earlier_specs(), *maps, *selection.all_specs("p", chosen, tuple(range(700, 705)))]
+
+
+def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_trains_on_fresh_seeds():
+    others = other_specs()
+    used = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in others}))
+    validation, holdout = confirmation.STAGES["validation"], confirmation.STAGES["holdout"]
+    for stage in (validation, holdout):
+        assert not set(stage.budget.test_seeds) & used
+    assert not set(validation.budget.test_seeds) & episode_seeds(holdout.budget)
+    assert (validation.budget.n_test_episodes, holdout.budget.n_test_episodes) == (1000, 2000)
+    trained_before = {spec.seed for spec in others if spec.definition.algo is not None}
+    assert not set(holdout.seeds) & trained_before and not set(holdout.budget.validation_seeds) & used
+
+
+def test_the_validation_stage_trains_the_selection_models_and_every_rule_plays_its_episodes():
+    specs = confirmation.stage_specs("validation")
+    selected = {spec.seed: spec for spec in selection.all_specs(
+        "p", selection.BUDGETS[selection.CHOSEN_PRESET], tuple(range(700, 705)),
+        candidates=(confirmation.CANDIDATE,), learned=(confirmation.CONFIRMED_METHOD,))
+        if spec.method == confirmation.CONFIRMED_METHOD}  # fmt: skip
+    for spec in (spec for spec in specs if spec.method == confirmation.CONFIRMED_METHOD):
+        # The same training as the selection's run (env, seed, steps, curve episodes); only the test episodes differ.
+        same = selected[spec.seed]
+        assert (spec.env_config, spec.budget.validation_seeds) == (same.env_config, same.budget.validation_seeds)
+        assert dataclasses.replace(spec.budget, test_seed_start=same.budget.test_seed_start,
+                                   n_test_episodes=same.budget.n_test_episodes) == same.budget  # fmt: skip
+    assert {spec.method for spec in specs} == {"baseline", *selection.ALL_RULES, confirmation.CONFIRMED_METHOD}
+    assert len({spec.name for spec in specs}) == len(specs)
+    assert not {inputs_fingerprint(spec) for spec in specs} & {inputs_fingerprint(spec) for spec in selected.values()}
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_tiny_validation_stage_reports_both_cis_and_the_holdout_waits_for_it(tmp_path, monkeypatch, capsys):
+    def tiny(stage):
+        budget = dataclasses.replace(selection.BUDGETS["tiny"], n_test_episodes=4,
+                                     test_seed_start=stage.budget.test_seed_start)  # fmt: skip
+        return dataclasses.replace(stage, budget=budget, seeds=stage.seeds[:2])
+
+    monkeypatch.setattr(confirmation, "STAGES", {name: tiny(stage) for name, stage in confirmation.STAGES.items()})
+    arguments = ["--workers", "1", "--bootstrap-reps", "200", "--results-dir", str(tmp_path)]
+    with pytest.raises(SystemExit):  # no validation run yet
+        confirmation.main(["--stage", "holdout", *arguments])
+    assert "the holdout runs only once the validation stage is met" in capsys.readouterr().err
+    confirmation.main(["--stage", "validation", *arguments])
+    text = (tmp_path / "situations_confirmation.md").read_text()
+    assert "with the 4 episodes resampled too" in text and "## Stage `holdout`\n\nTraining seeds 800-801" in text
+    assert text.count("| destination_outer_lane") >= 2  # every rule's row, the TTC rule's too
+    # With the validation runs there, the holdout still waits for their verdict.
+    monkeypatch.setattr(confirmation, "verdict", lambda results, stage: (False, "not above the rule"))
+    with pytest.raises(SystemExit):
+        confirmation.main(["--stage", "holdout", *arguments])
+    assert "not above the rule" in capsys.readouterr().err
