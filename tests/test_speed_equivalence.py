@@ -5,16 +5,26 @@ optimizer's state, the compliance estimate and the replay buffer's contents. The
 made by the code before the speed work (main at 9492ff0), on this machine kind (x86-64, one torch thread, torch
 2.13.0+cpu), with::
 
-    git checkout 9492ff0 -- sb3_adherence envs && .venv/bin/python tests/test_speed_equivalence.py
+    git checkout 9492ff0 -- sb3_adherence envs
+    ATEN_CPU_CAPABILITY=avx2 .venv/bin/python tests/test_speed_equivalence.py
 
 (run from the repository root; it prints the ``REFERENCE`` dict); ``situations_fast``, the benchmarks' fast path, by
 main at e8a210c, which made its committed runs, in the same way. A change that alters numerics must be an
 opt-in option, not the default: this test fails if the default path does anything else than the old code did.
+
+torch picks its vectorized CPU kernels by the CPU's capability, and their last bits differ between them (on an AVX512
+machine the contextual case's digest is another one, on the code that made the references too). The references are
+those of the AVX2 kernels, so the cases run in one subprocess with ``ATEN_CPU_CAPABILITY=avx2`` (torch reads it at
+import), and are skipped, saying why, on a CPU without AVX2.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
+import os
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -182,10 +192,27 @@ REFERENCE: dict[str, str] = {
 }
 
 
-@pytest.mark.usefixtures("one_torch_thread")
+#: The CPU capability whose kernels made :data:`REFERENCE`.
+REFERENCE_CAPABILITY = "AVX2"
+
+
+@pytest.fixture(scope="module")
+def digests() -> dict[str, str]:
+    """Every case's digest, from one subprocess on torch's AVX2 kernels (see the module docstring)."""
+    environment = {**os.environ, "ATEN_CPU_CAPABILITY": REFERENCE_CAPABILITY.lower()}
+    command = [sys.executable, __file__, "--json"]
+    done = subprocess.run(command, capture_output=True, text=True, env=environment, cwd=ROOT, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.splitlines()[-1])
+    if result["capability"] != REFERENCE_CAPABILITY:
+        pytest.skip(f"torch runs {result['capability']} kernels here, not the {REFERENCE_CAPABILITY} ones of the "
+                    "references: their last bits differ, so this machine cannot check them.")  # fmt: skip
+    return result["digests"]
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_the_default_path_reproduces_the_old_code_to_the_bit(case):
-    assert CASES[case]() == REFERENCE[case]
+def test_the_default_path_reproduces_the_old_code_to_the_bit(case, digests):
+    assert digests[case] == REFERENCE[case]
 
 
 def test_the_one_human_draw_is_the_batched_draw():
@@ -199,7 +226,11 @@ def test_the_one_human_draw_is_the_batched_draw():
 
 if __name__ == "__main__":
     th.set_num_threads(1)
-    print("REFERENCE: dict[str, str] = {")
-    for name, case in CASES.items():
-        print(f"    {name!r}: {case()!r},")
-    print("}")
+    if sys.argv[1:] == ["--json"]:  # for the test: the capability of the kernels used, and every digest
+        print(json.dumps({"capability": th.backends.cpu.get_cpu_capability(),
+                          "digests": {name: case() for name, case in CASES.items()}}))  # fmt: skip
+    else:
+        print("REFERENCE: dict[str, str] = {")
+        for name, case in CASES.items():
+            print(f"    {name!r}: {case()!r},")
+        print("}")
