@@ -51,13 +51,12 @@ def test_checked_deviations_are_never_changes_the_rules_check_refuses():
     assert refused_deviations(checked=False)[1] > 0
 
 
-def test_a_rule_margin_needs_a_default_rule_and_a_margin_of_at_least_zero():
+def test_a_rule_margin_needs_a_default_rule_and_a_margin_above_zero():
     with pytest.raises(ValueError, match="needs a default_rule"):
         Method("x", "adherence_dqn", rule_margin=0.3)
-    with pytest.raises(ValueError, match="margin >= 0"):
-        Method("x", "adherence_dqn", default_rule=RULE, rule_margin=-0.1)
-    with pytest.raises(ValueError, match="margin >= 0"):
-        Method("x", "adherence_dqn", default_rule=RULE, rule_margin=float("nan"))
+    for margin in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="margin above 0"):
+            Method("x", "adherence_dqn", default_rule=RULE, rule_margin=margin)
 
 
 def test_the_checked_method_trains_as_its_learner_and_tests_that_use_alone():

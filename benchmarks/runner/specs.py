@@ -114,9 +114,11 @@ class Method:
     route_potential: bool = field(default=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.rule_margin is not None and (self.default_rule is None or not self.rule_margin >= 0):
+        # Above 0: at 0 the advice is the model's own under the check (the shield of benchmarks.variants), and the
+        # cache key, which leaves out unset (falsy) fields, could not tell it from no margin.
+        if self.rule_margin is not None and (self.default_rule is None or not self.rule_margin > 0):
             raise ValueError(f"Method {self.label!r}: rule_margin {self.rule_margin!r} needs a default_rule and a "
-                             "margin >= 0 (in the model's Q-value units).")  # fmt: skip
+                             "margin above 0 (in the model's Q-value units).")  # fmt: skip
 
 
 #: The recommenders that need no learning (the keys of
