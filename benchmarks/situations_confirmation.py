@@ -34,6 +34,7 @@ import pandas as pd
 
 from benchmarks import scenario_selection as selection
 from benchmarks.runner import stats
+from benchmarks.runner.cache import inputs_fingerprint, load_all
 from benchmarks.runner.cli import add_run_arguments, apply_run_arguments, run_and_report
 from benchmarks.runner.maps import timing_report
 from benchmarks.runner.provenance import provenance_markdown, run_commits_markdown
@@ -75,8 +76,6 @@ def stage_specs(stage: str) -> list[RunSpec]:
 
 def stage_results(results: list[dict[str, Any]], stage: str) -> list[dict[str, Any]]:
     """The results of ``stage``'s runs (the stages' test episodes differ, so their inputs do)."""
-    from benchmarks.runner.cache import inputs_fingerprint
-
     own = {inputs_fingerprint(spec) for spec in stage_specs(stage)}
     return [result for result in results if result["inputs"] in own]
 
@@ -136,8 +135,6 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
 
 def main(argv: list[str] | None = None) -> None:
     """Run what is missing of a stage (cached, resumable) and report on every cached run of both."""
-    from benchmarks.runner.cache import load_all
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", choices=sorted(STAGES), default="validation", help="the stage to run")
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
