@@ -1,4 +1,4 @@
-"""Confirming a learner setting of the scenario selection beyond its 100 selection episodes (issue 21, must-show 1).
+"""Confirming learner settings of the scenario selection beyond its 100 selection episodes (issue 21, must-show 1).
 
 The selection (:mod:`benchmarks.scenario_selection`) judges each setting on 100 episodes, whose draw moves every
 difference from a rule by a standard error of about 2: too few to tell a gain of a fraction of a point. A setting is
@@ -42,8 +42,10 @@ from benchmarks.runner.rule_comparison import RULES_NOTE, best_rule, excludes_ze
 from benchmarks.runner.specs import METHODS, PAPER_THETA, Budget, RunSpec
 from benchmarks.runner.tables import tidy_table
 
-#: The setting confirmed: the closest to the rule on the selection episodes (docs/situations.md, session 44).
-CONFIRMED_METHOD = "adherence_dqn_ttc_target_checked"
+#: The settings confirmed, each with its rule of choice written before its runs (docs/situations.md): the closest to
+#: the rule on the selection episodes (session 44), then the same use of the rule's value learnt from the rule's own
+#: drives (session 45, validation only).
+CONFIRMED_METHODS = ("adherence_dqn_ttc_target_checked", "adherence_dqn_ttc_reference_checked")
 CANDIDATE = "situations_crash"
 PRESET = "situations_confirmation"
 _CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
@@ -65,11 +67,11 @@ STAGES = {
 }  # fmt: skip
 
 
-def stage_specs(stage: str) -> list[RunSpec]:
-    """The driver alone and every rule (one run each), then the confirmed method on the stage's seeds."""
+def stage_specs(stage: str, methods: tuple[str, ...] = CONFIRMED_METHODS) -> list[RunSpec]:
+    """The driver alone and every rule (one run each), then each of ``methods`` on the stage's seeds."""
     budget, config = STAGES[stage].budget, tuple(selection.CANDIDATES[CANDIDATE].items())
     runs = [("baseline", 0), *((rule, 0) for rule in selection.ALL_RULES),
-            *((CONFIRMED_METHOD, seed) for seed in STAGES[stage].seeds)]  # fmt: skip
+            *((method, seed) for method in methods for seed in STAGES[stage].seeds)]  # fmt: skip
     return [selection.CandidateRun(f"{PRESET}_{stage}", method, PAPER_THETA, seed, budget, METHODS[method], config,
                                    CANDIDATE) for method, seed in runs]  # fmt: skip
 
@@ -80,11 +82,11 @@ def stage_results(results: list[dict[str, Any]], stage: str) -> list[dict[str, A
     return [result for result in results if result["inputs"] in own]
 
 
-def verdict(results: list[dict[str, Any]], stage: str) -> tuple[bool, str]:
-    """Whether ``stage`` is met, and the markdown that says why: the two CIs of the method minus the best rule."""
+def verdict(results: list[dict[str, Any]], stage: str, method: str) -> tuple[bool, str]:
+    """Whether ``method`` meets ``stage``, and the markdown that says why: its two CIs minus the best rule."""
     runs = tidy_table(results, baseline_thetas=(PAPER_THETA,))
     best = best_rule(runs, PAPER_THETA) if len(runs) else None
-    own = sorted((r for r in results if r["spec"]["method"] == CONFIRMED_METHOD), key=lambda r: r["spec"]["seed"])
+    own = sorted((r for r in results if r["spec"]["method"] == method), key=lambda r: r["spec"]["seed"])
     if best is None or len(own) < 2:
         return False, "Fewer than two runs of the confirmed method, or no rule run yet: no verdict."
     rule_episodes = next(r["test"] for r in results if r["spec"]["method"] == best[0])
@@ -92,7 +94,7 @@ def verdict(results: list[dict[str, Any]], stage: str) -> tuple[bool, str]:
     across_seeds = minus_rule(episodes.mean(axis=1), best[1])
     both = stats.difference_over_episodes(episodes, np.array([[episode["return"] for episode in rule_episodes]]))
     met = across_seeds.low > 0 and both.low > 0 and len(own) == len(STAGES[stage].seeds)
-    text = (f"Minus the best rule ({best[0]}, {best[1]:.2f}), IQM over {len(own)} training seeds: "
+    text = (f"`{method}` minus the best rule ({best[0]}, {best[1]:.2f}), IQM over {len(own)} training seeds: "
             f"{across_seeds.format()} across seeds (CI excludes 0: {excludes_zero(across_seeds)}), {both.format()} "
             f"with the {episodes.shape[1]} episodes resampled too (excludes 0: {excludes_zero(both)}). "
             + ("**Met**: both CIs are above 0 on all the stage's seeds." if met else
@@ -102,7 +104,7 @@ def verdict(results: list[dict[str, Any]], stage: str) -> tuple[bool, str]:
 
 
 def stage_section(results: list[dict[str, Any]], stage: str) -> str:
-    """Markdown of one stage: its episodes, verdict, the method minus each rule, and the crashes."""
+    """Markdown of one stage: its episodes, each run method's verdict and its minus-each-rule table, the crashes."""
     budget, seeds = STAGES[stage].budget, STAGES[stage].seeds
     own = stage_results(results, stage)
     head = (f"## Stage `{stage}`\n\nTraining seeds {seeds[0]}-{seeds[-1]}; {budget.n_test_episodes} episodes at "
@@ -112,8 +114,10 @@ def stage_section(results: list[dict[str, Any]], stage: str) -> str:
     runs = tidy_table(own, baseline_thetas=(PAPER_THETA,))
     crashes = ", ".join(f"{r['spec']['method']} (seed {r['spec']['seed']}): "
                         f"{sum(bool(episode.get('crashed')) for episode in r['test'])}" for r in own)  # fmt: skip
-    return "\n\n".join([head, verdict(own, stage)[1], minus_each_rule_table(runs, CONFIRMED_METHOD, PAPER_THETA),
-                        f"Crashes: {crashes}."])  # fmt: skip
+    methods = [method for method in CONFIRMED_METHODS if method in set(runs["method"])]
+    parts = [part for method in methods
+             for part in (verdict(own, stage, method)[1], minus_each_rule_table(runs, method, PAPER_THETA))]
+    return "\n\n".join([head, *parts, f"Crashes: {crashes}."])  # fmt: skip
 
 
 def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[str, str], timing: str) -> str:
@@ -122,10 +126,10 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
               for stage in STAGES if (own := stage_results(results, stage))]  # fmt: skip
     pd.concat(frames, ignore_index=True).to_csv(os.path.join(output_dir, f"{PRESET}_runs.csv"), index=False)
     markdown = "\n\n".join([
-        "# Confirming the closest setting beyond the selection episodes: LaneChangeSituations-v0, theta 0.5",
+        "# Confirming learner settings beyond the selection episodes: LaneChangeSituations-v0, theta 0.5",
         provenance_markdown(run_provenance).rstrip(), run_commits_markdown(result["commit"] for result in results),
-        f"Confirmed: `{CONFIRMED_METHOD}` ({METHODS[CONFIRMED_METHOD].label}), {_CHOSEN.n_timesteps} training "
-        f"steps, zoo set `{_CHOSEN.zoo_set}`, in `{CANDIDATE}`. {RULES_NOTE}",
+        "Confirmed: " + ", ".join(f"`{method}` ({METHODS[method].label})" for method in CONFIRMED_METHODS)
+        + f"; {_CHOSEN.n_timesteps} training steps, zoo set `{_CHOSEN.zoo_set}`, in `{CANDIDATE}`. {RULES_NOTE}",
         *(stage_section(results, stage) for stage in STAGES), "## Time", timing,
     ])  # fmt: skip
     with open(os.path.join(output_dir, f"{PRESET}.md"), "w") as file:
@@ -134,20 +138,26 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run what is missing of a stage (cached, resumable) and report on every cached run of both."""
+    """Run what is missing of a stage (cached, resumable) and report on every cached run of both.
+
+    The holdout runs only the settings that met the validation stage.
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", choices=sorted(STAGES), default="validation", help="the stage to run")
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
+    methods = CONFIRMED_METHODS
     if args.stage == "holdout" and not args.estimate_only:
         cached, _ = load_all(stage_specs("validation"), apply_run_arguments(args)[0])
-        met, text = verdict(cached, "validation")
-        if not met:
-            parser.error(f"the holdout runs only once the validation stage is met, and it is not: {text}")
+        verdicts = {method: verdict(cached, "validation", method) for method in CONFIRMED_METHODS}
+        methods = tuple(method for method, (met, _) in verdicts.items() if met)
+        if not methods:
+            parser.error("the holdout runs only a setting that met the validation stage, and none did: "
+                         + " ".join(text for _, text in verdicts.values()))  # fmt: skip
     whole = [spec for stage in STAGES for spec in stage_specs(stage)]
     run_and_report(
-        args, stage_specs(args.stage), whole,
+        args, stage_specs(args.stage, methods), whole,
         lambda results, missing: timing_report(results, whole, missing, 2, "confirmation"), report,
         args.estimate_only,
     )  # fmt: skip

@@ -1,9 +1,10 @@
 """The algorithm variants tried by ``benchmarks.algorithm_variants``, which its pre-registered selection did not choose.
 
 - :class:`AdherenceDQNVariant`: AdherenceDQN with double Q (``double_q``), informative exploration
-  (``exploration="informative"``), the value of following a reference rule (``next_recommendation="reference"``),
-  a time-to-collision shield on its recommendations (``shield_time_to_collision``), one against changes away from
-  the destination's lanes (``keep_to_destination``) and the squared TD error as its loss (``td_loss="mse"``);
+  (``exploration="informative"``), exploration around a reference rule (``exploration="reference"``), the value of
+  following a reference rule (``next_recommendation="reference"``), a time-to-collision shield on its
+  recommendations (``shield_time_to_collision``), one against changes away from the destination's lanes
+  (``keep_to_destination``) and the squared TD error as its loss (``td_loss="mse"``);
 - :class:`DoubleDQN`: SB3's DQN with the double-Q target, the regular-DQN counterpart of ``double_q``;
 - :func:`algorithm_class`: the class a benchmark method's overrides name.
 
@@ -38,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
@@ -46,13 +48,13 @@ from sb3_adherence import AdherenceDQN, ContextualAdherenceDQN
 from sb3_adherence.adherence_dqn.buffers import AdherenceReplayBufferSamples
 from sb3_adherence.adherence_dqn.checks import check_bool
 from sb3_adherence.adherence_dqn.targets import gradient_step
-from sb3_adherence.contract import AdherenceSteps
+from sb3_adherence.contract import AdherenceSteps, parse_reference_actions
 from sb3_adherence.envs.lane_change.kinematics import OBS_EGO_LANE, OBS_EGO_SPEED, OBS_FIRST_KEY_VEHICLE, VEHICLE_LENGTH
 from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, lane_changes_to_destination
 from sb3_adherence.envs.lane_change.recommenders import closing_within
 from sb3_adherence.envs.lane_change.shaping import OBS_EGO_DESTINATION
 
-EXPLORATIONS = ("uniform", "informative")
+EXPLORATIONS = ("uniform", "informative", "reference")
 #: What the target's next recommendation is: the greedy one (DQN's) or the reference rule's.
 NEXT_RECOMMENDATIONS = ("greedy", "reference")
 #: The regression loss of the Q-values on their targets: DQN's Huber loss or the squared error.
@@ -74,7 +76,11 @@ class AdherenceDQNVariant(AdherenceDQN):
         ``"uniform"`` (DQN's epsilon-greedy) or ``"informative"``: uniformly among the actions other than the
         human's own choice at that step (the last step's ``next_baseline_action``; uniform at an episode's first
         step, where it is not known yet). Recommending the human's own choice teaches nothing about the
-        compliance level, and the human executes it anyway.
+        compliance level, and the human executes it anyway. ``"reference"``: the recommendation that is not
+        random is the reference rule's (the last step's ``next_reference_action``, as for ``next_recommendation``)
+        instead of the greedy one, so that the experience is of the rule's drives with random deviations; with
+        ``next_recommendation="reference"`` Q is then the rule's value learnt where the rule drives (epsilon-greedy
+        at an episode's first step, where the rule's advice is not known yet)
     :param next_recommendation: the recommendation at the next state in the target: ``"greedy"`` (DQN's) or
         ``"reference"``, the advice of a reference rule there, which every step's info must then carry
         (``next_reference_action``; LaneChangeEnv's config key ``reference_recommender``): Q is then the value of
@@ -126,8 +132,10 @@ class AdherenceDQNVariant(AdherenceDQN):
         if next_recommendation == "reference":
             # A new dict: SB3 keeps the caller's, which may be reused for another model.
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "require_reference_actions": True}
-        # The human's own choice at each env's current observation, -1 where unknown (informative exploration).
+        # The human's own choice and the reference rule's advice at each env's current observation, -1 where unknown
+        # (informative and reference exploration).
         self._next_baseline_actions: np.ndarray | None = None
+        self._next_reference_actions: np.ndarray | None = None
         if not (np.isfinite(shield_time_to_collision) and shield_time_to_collision >= 0):
             raise ValueError(f"shield_time_to_collision is {shield_time_to_collision!r}: give seconds >= 0 (0: none).")
         self.shield_time_to_collision = float(shield_time_to_collision)
@@ -233,13 +241,26 @@ class AdherenceDQNVariant(AdherenceDQN):
         progress_bar: bool = False,
     ) -> tuple[int, Any]:
         if reset_num_timesteps:
-            self._next_baseline_actions = None  # the env is reset
+            self._next_baseline_actions = self._next_reference_actions = None  # the env is reset
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def _observe_steps(self, steps: AdherenceSteps, dones: np.ndarray) -> None:
         super()._observe_steps(steps, dones)
         # After an episode's end, next_baseline_action refers to the terminal observation, not to the reset one.
         self._next_baseline_actions = np.where(dones, -1, steps.next_baseline_actions)
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if self.exploration == "reference":  # as next_baseline_action, the advice at the terminal observation
+            self._next_reference_actions = np.where(dones, -1, parse_reference_actions(infos, self.action_space.n))
 
     def _sample_action(
         self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
@@ -251,17 +272,23 @@ class AdherenceDQNVariant(AdherenceDQN):
     def _explored_action(
         self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
-        if self.exploration == "uniform" or self._next_baseline_actions is None:
+        known = self._next_reference_actions if self.exploration == "reference" else self._next_baseline_actions
+        if self.exploration == "uniform" or known is None:
             return super()._sample_action(learning_starts, action_noise, n_envs)
-        # Epsilon-greedy as in DQN.predict (every action random before learning_starts, as in SB3), but a random
-        # recommendation is one of the n - 1 actions the human would not take anyway, where that choice is known.
+        # Epsilon-greedy as in DQN.predict (every action random before learning_starts, as in SB3), but either the
+        # action that is not random is the rule's where known (reference), or a random recommendation is one of the
+        # n - 1 actions the human would not take anyway, where that choice is known (informative).
         epsilon = 1.0 if self.num_timesteps < learning_starts else self.exploration_rate
         greedy_actions, _ = self.predict(self._last_obs, deterministic=True)
-        baseline_actions = self._next_baseline_actions
         n_actions = int(self.action_space.n)
-        other_actions = (baseline_actions + np.random.randint(1, n_actions, size=n_envs)) % n_actions
-        random_actions = np.where(baseline_actions >= 0, other_actions, np.random.randint(n_actions, size=n_envs))
-        actions = np.where(np.random.rand(n_envs) < epsilon, random_actions, greedy_actions)
+        if self.exploration == "reference":
+            random_actions = np.random.randint(n_actions, size=n_envs)
+            chosen_actions = np.where(known >= 0, known, greedy_actions)
+        else:  # the draws in this order, as the runs of informative exploration made them
+            other_actions = (known + np.random.randint(1, n_actions, size=n_envs)) % n_actions
+            random_actions = np.where(known >= 0, other_actions, np.random.randint(n_actions, size=n_envs))
+            chosen_actions = greedy_actions
+        actions = np.where(np.random.rand(n_envs) < epsilon, random_actions, chosen_actions)
         return actions, actions
 
 

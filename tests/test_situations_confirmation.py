@@ -32,18 +32,18 @@ def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_train
 
 
 def test_the_validation_stage_trains_the_selection_models_and_every_rule_plays_its_episodes():
-    specs = confirmation.stage_specs("validation")
-    selected = {spec.seed: spec for spec in selection.all_specs(
+    specs, methods = confirmation.stage_specs("validation"), confirmation.CONFIRMED_METHODS
+    selected = {(spec.method, spec.seed): spec for spec in selection.all_specs(
         "p", selection.BUDGETS[selection.CHOSEN_PRESET], tuple(range(700, 705)),
-        candidates=(confirmation.CANDIDATE,), learned=(confirmation.CONFIRMED_METHOD,))
-        if spec.method == confirmation.CONFIRMED_METHOD}  # fmt: skip
-    for spec in (spec for spec in specs if spec.method == confirmation.CONFIRMED_METHOD):
-        # The same training as the selection's run (env, seed, steps, curve episodes); only the test episodes differ.
-        same = selected[spec.seed]
+        candidates=(confirmation.CANDIDATE,), learned=methods) if spec.method in methods}  # fmt: skip
+    for spec in (spec for spec in specs if spec.method in methods):
+        # The training the selection's run would have (env, seed, steps, curve episodes); only the test episodes
+        # differ (the first setting's runs were the selection's).
+        same = selected[spec.method, spec.seed]
         assert (spec.env_config, spec.budget.validation_seeds) == (same.env_config, same.budget.validation_seeds)
         assert dataclasses.replace(spec.budget, test_seed_start=same.budget.test_seed_start,
                                    n_test_episodes=same.budget.n_test_episodes) == same.budget  # fmt: skip
-    assert {spec.method for spec in specs} == {"baseline", *selection.ALL_RULES, confirmation.CONFIRMED_METHOD}
+    assert {spec.method for spec in specs} == {"baseline", *selection.ALL_RULES, *methods}
     assert len({spec.name for spec in specs}) == len(specs)
     assert not {inputs_fingerprint(spec) for spec in specs} & {inputs_fingerprint(spec) for spec in selected.values()}
 
@@ -59,13 +59,13 @@ def test_a_tiny_validation_stage_reports_both_cis_and_the_holdout_waits_for_it(t
     arguments = ["--workers", "1", "--bootstrap-reps", "200", "--results-dir", str(tmp_path)]
     with pytest.raises(SystemExit):  # no validation run yet
         confirmation.main(["--stage", "holdout", *arguments])
-    assert "the holdout runs only once the validation stage is met" in capsys.readouterr().err
+    assert "the holdout runs only a setting that met the validation stage, and none did" in capsys.readouterr().err
     confirmation.main(["--stage", "validation", *arguments])
     text = (tmp_path / "situations_confirmation.md").read_text()
     assert "with the 4 episodes resampled too" in text and "## Stage `holdout`\n\nTraining seeds 800-801" in text
     assert text.count("| destination_outer_lane") >= 2  # every rule's row, the TTC rule's too
     # With the validation runs there, the holdout still waits for their verdict.
-    monkeypatch.setattr(confirmation, "verdict", lambda results, stage: (False, "not above the rule"))
+    monkeypatch.setattr(confirmation, "verdict", lambda results, stage, method: (False, "not above the rule"))
     with pytest.raises(SystemExit):
         confirmation.main(["--stage", "holdout", *arguments])
     assert "not above the rule" in capsys.readouterr().err

@@ -225,6 +225,14 @@ METHODS: dict[str, Method] = {
         env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
         default_rule="destination_outer_lane_ttc", rule_margin=0.3,
     ),
+    # The same use, the rule's value learnt from the rule's own drives with random deviations (exploration around it).
+    "adherence_dqn_ttc_reference_checked": Method(
+        "AdherenceDQN (estimated theta), exploring around destination_outer_lane_ttc and following it unless its "
+        "value says otherwise", "adherence_dqn",
+        overrides=(("next_recommendation", "reference"), ("exploration", "reference")),
+        env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
+        default_rule="destination_outer_lane_ttc", rule_margin=0.3,
+    ),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
     "rollout_destination_outer_lane": Method(
