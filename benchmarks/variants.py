@@ -220,7 +220,7 @@ class AdherenceDQNVariant(AdherenceDQN):
 
     def _excluded_save_params(self) -> list[str]:
         # Belongs to the env's current step, not to the model.
-        return [*super()._excluded_save_params(), "_next_baseline_actions"]
+        return [*super()._excluded_save_params(), "_next_baseline_actions", "_next_reference_actions"]
 
     def _selecting_q_values(self, replay_data: AdherenceReplayBufferSamples, next_q_values: th.Tensor) -> th.Tensor:
         if self.next_recommendation == "reference":  # a one-hot row: its argmax is the rule's recommendation

@@ -4,6 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 import sb3_adherence  # noqa: F401  (registers the envs)
 from benchmarks.runner.cache import inputs_fingerprint
@@ -105,3 +106,41 @@ def test_the_method_trains_in_the_env_with_the_rule_and_keys_its_cache_apart():
     assert model.replay_buffer.next_reference_actions is not None
     (plain,) = [s for s in specs if s.method == "adherence_dqn"]
     assert inputs_fingerprint(spec) != inputs_fingerprint(plain)
+
+
+class RecordAdvice(BaseCallback):
+    """At every training step: the recommendation and the rule's advice at its observation (None at an episode's
+    first step, where no step info has told it yet)."""
+
+    def _on_training_start(self) -> None:
+        self.steps: list[tuple[int, int | None]] = []
+        self.advice: int | None = None
+
+    def _on_step(self) -> bool:
+        info, done = self.locals["infos"][0], bool(self.locals["dones"][0])
+        self.steps.append((info["recommended_action"], self.advice))
+        self.advice = None if done else info[NEXT_REFERENCE_ACTION]
+        return True
+
+
+@pytest.mark.filterwarnings("ignore:learn\\(\\) ends")
+@pytest.mark.parametrize("epsilon", [0.0, 1.0])
+def test_exploration_around_the_rule_recommends_its_advice_unless_it_draws_a_random_one(epsilon):
+    venv = make_sb3_vec_env(1, seed=3, scenario="situations", config=CONFIG)
+    model = AdherenceDQNVariant("MlpPolicy", venv, exploration="reference", learning_starts=0, seed=0, theta=0.5,
+                                exploration_initial_eps=epsilon, exploration_final_eps=epsilon)  # fmt: skip
+    recorder = RecordAdvice()
+    model.learn(300, callback=recorder)
+    known = [(recommended, advice) for recommended, advice in recorder.steps if advice is not None]
+    agree = np.mean([recommended == advice for recommended, advice in known])
+    assert len(known) > 250 and len({advice for _, advice in known}) > 1  # the rule's advice varies
+    # Without random draws the recommendation is the rule's; with only random ones it matches a third of the time
+    # (binomial over ~290 steps: standard error 0.03).
+    assert (agree == 1.0) if epsilon == 0.0 else (abs(agree - 1 / 3) < 0.15)
+
+
+def test_exploration_around_the_rule_needs_its_advice_in_the_step_infos():
+    model = AdherenceDQNVariant("MlpPolicy", make_sb3_vec_env(1, scenario="situations"), exploration="reference",
+                                learning_starts=0, seed=0)  # fmt: skip
+    with pytest.raises(AdherenceInfoError, match="lacks 'next_reference_action'.*reference_recommender"):
+        model.learn(5)
