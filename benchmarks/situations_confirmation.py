@@ -2,13 +2,15 @@
 
 The selection (:mod:`benchmarks.scenario_selection`) judges each setting on 100 episodes, whose draw moves every
 difference from a rule by a standard error of about 2: too few to tell a gain of a fraction of a point. A setting is
-confirmed in two stages, each at theta 0.5 in the selection's env (``situations_crash``), against the driver alone
+confirmed in three stages, each at theta 0.5 in the selection's env (``situations_crash``), against the driver alone
 and every constant and scripted rule on the same episodes, each with the rule of choice written down before its runs
 (docs/situations.md):
 
 - ``validation``: the selection's training seeds 700-704 (the same models: training does not depend on the test
   episodes) on 1000 validation episodes that no other result uses (seeds 2,300,000+);
-- ``holdout``: only once ``validation`` is met: the training seeds 800-809 and the 2000 test episodes at seeds
+- ``more_validation``: only for a setting whose CI across seeds is above 0 in ``validation`` (where 1000 episodes
+  were too few for the other CI): the same models on 10,000 more validation episodes (seeds 2,400,000+);
+- ``holdout``: only once ``more_validation`` is met: the training seeds 800-809 and 10,000 test episodes at seeds
   16,000,000+ (learning-curve points at 17,000,000+) that every earlier result left unused.
 
 A stage is met only if the setting minus the best rule has a 95 % CI above 0 both across training seeds and with the
@@ -17,7 +19,8 @@ same episodes, whose draw moves every difference together.
 
     python -m benchmarks.situations_confirmation --estimate-only          # the time it takes
     python -m benchmarks.situations_confirmation --stage validation --output
-    python -m benchmarks.situations_confirmation --stage holdout --output   # refused until validation is met
+    python -m benchmarks.situations_confirmation --stage more_validation --output
+    python -m benchmarks.situations_confirmation --stage holdout --output   # refused until more_validation is met
 
 Outputs: ``situations_confirmation.md`` and the tidy per-run table ``situations_confirmation_runs.csv``.
 """
@@ -27,7 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -53,18 +56,35 @@ _CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
 
 @dataclasses.dataclass(frozen=True)
 class Stage:
-    """One stage: its runs' budget (the selection's training, its own test episodes) and training seeds."""
+    """One stage: its runs' budget (the selection's training, its own test episodes) and training seeds.
+
+    :param after: the stage whose verdicts decide which settings this one runs (None: every setting)
+    :param needs: what a setting needs there: ``"met"`` (both CIs above 0) or ``"seeds"`` (the CI across seeds above
+        0: the episodes were too few to tell)
+    """
 
     budget: Budget
     seeds: tuple[int, ...]
+    after: str | None = None
+    needs: str = "met"
 
 
 STAGES = {
     "validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=2_300_000, n_test_episodes=1000),
                         tuple(range(700, 705))),
+    "more_validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=2_400_000, n_test_episodes=10_000),
+                             tuple(range(700, 705)), after="validation", needs="seeds"),
     "holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=16_000_000, validation_seed_start=17_000_000,
-                                         n_test_episodes=2000), tuple(range(800, 810))),
+                                         n_test_episodes=10_000), tuple(range(800, 810)), after="more_validation"),
 }  # fmt: skip
+
+
+class Verdict(NamedTuple):
+    """A setting minus the best rule on one stage: whether both CIs, and the one across seeds, are above 0."""
+
+    met: bool
+    above_across_seeds: bool
+    text: str
 
 
 def stage_specs(stage: str, methods: tuple[str, ...] = CONFIRMED_METHODS) -> list[RunSpec]:
@@ -82,25 +102,26 @@ def stage_results(results: list[dict[str, Any]], stage: str) -> list[dict[str, A
     return [result for result in results if result["inputs"] in own]
 
 
-def verdict(results: list[dict[str, Any]], stage: str, method: str) -> tuple[bool, str]:
+def verdict(results: list[dict[str, Any]], stage: str, method: str) -> Verdict:
     """Whether ``method`` meets ``stage``, and the markdown that says why: its two CIs minus the best rule."""
     runs = tidy_table(results, baseline_thetas=(PAPER_THETA,))
     best = best_rule(runs, PAPER_THETA) if len(runs) else None
     own = sorted((r for r in results if r["spec"]["method"] == method), key=lambda r: r["spec"]["seed"])
     if best is None or len(own) < 2:
-        return False, "Fewer than two runs of the confirmed method, or no rule run yet: no verdict."
+        return Verdict(False, False, f"`{method}`: fewer than two runs, or no rule run yet: no verdict.")
     rule_episodes = next(r["test"] for r in results if r["spec"]["method"] == best[0])
     episodes = np.array([[episode["return"] for episode in r["test"]] for r in own])
     across_seeds = minus_rule(episodes.mean(axis=1), best[1])
     both = stats.difference_over_episodes(episodes, np.array([[episode["return"] for episode in rule_episodes]]))
-    met = across_seeds.low > 0 and both.low > 0 and len(own) == len(STAGES[stage].seeds)
+    complete = len(own) == len(STAGES[stage].seeds)
+    met = across_seeds.low > 0 and both.low > 0 and complete
     text = (f"`{method}` minus the best rule ({best[0]}, {best[1]:.2f}), IQM over {len(own)} training seeds: "
             f"{across_seeds.format()} across seeds (CI excludes 0: {excludes_zero(across_seeds)}), {both.format()} "
             f"with the {episodes.shape[1]} episodes resampled too (excludes 0: {excludes_zero(both)}). "
             + ("**Met**: both CIs are above 0 on all the stage's seeds." if met else
                f"**Not met** ({len(own)} of {len(STAGES[stage].seeds)} seeds run; met needs both CIs above 0 on "
                "all of them)."))  # fmt: skip
-    return met, text
+    return Verdict(met, across_seeds.low > 0 and complete, text)
 
 
 def stage_section(results: list[dict[str, Any]], stage: str) -> str:
@@ -116,7 +137,7 @@ def stage_section(results: list[dict[str, Any]], stage: str) -> str:
                         f"{sum(bool(episode.get('crashed')) for episode in r['test'])}" for r in own)  # fmt: skip
     methods = [method for method in CONFIRMED_METHODS if method in set(runs["method"])]
     parts = [part for method in methods
-             for part in (verdict(own, stage, method)[1], minus_each_rule_table(runs, method, PAPER_THETA))]
+             for part in (verdict(own, stage, method).text, minus_each_rule_table(runs, method, PAPER_THETA))]
     return "\n\n".join([head, *parts, f"Crashes: {crashes}."])  # fmt: skip
 
 
@@ -140,21 +161,23 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
 def main(argv: list[str] | None = None) -> None:
     """Run what is missing of a stage (cached, resumable) and report on every cached run of both.
 
-    The holdout runs only the settings that met the validation stage.
+    A stage with ``after`` runs only the settings that pass its ``needs`` on that stage.
     """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", choices=sorted(STAGES), default="validation", help="the stage to run")
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    methods = CONFIRMED_METHODS
-    if args.stage == "holdout" and not args.estimate_only:
-        cached, _ = load_all(stage_specs("validation"), apply_run_arguments(args)[0])
-        verdicts = {method: verdict(cached, "validation", method) for method in CONFIRMED_METHODS}
-        methods = tuple(method for method, (met, _) in verdicts.items() if met)
+    methods, stage = CONFIRMED_METHODS, STAGES[args.stage]
+    if stage.after is not None and not args.estimate_only:
+        cached, _ = load_all(stage_specs(stage.after), apply_run_arguments(args)[0])
+        verdicts = [verdict(cached, stage.after, method) for method in CONFIRMED_METHODS]
+        methods = tuple(method for method, result in zip(CONFIRMED_METHODS, verdicts, strict=True)
+                        if (result.met if stage.needs == "met" else result.above_across_seeds))  # fmt: skip
         if not methods:
-            parser.error("the holdout runs only a setting that met the validation stage, and none did: "
-                         + " ".join(text for _, text in verdicts.values()))  # fmt: skip
+            needs = "met" if stage.needs == "met" else "had its CI across seeds above 0 in"
+            parser.error(f"the {args.stage} stage runs only a setting that {needs} the {stage.after} stage, and none "
+                         "did: " + " ".join(result.text for result in verdicts))  # fmt: skip
     whole = [spec for stage in STAGES for spec in stage_specs(stage)]
     run_and_report(
         args, stage_specs(args.stage, methods), whole,

@@ -22,11 +22,15 @@ def other_specs():
 def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_trains_on_fresh_seeds():
     others = other_specs()
     used = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in others}))
-    validation, holdout = confirmation.STAGES["validation"], confirmation.STAGES["holdout"]
-    for stage in (validation, holdout):
+    stages = [confirmation.STAGES[name] for name in ("validation", "more_validation", "holdout")]
+    for index, stage in enumerate(stages):
         assert not set(stage.budget.test_seeds) & used
-    assert not set(validation.budget.test_seeds) & episode_seeds(holdout.budget)
-    assert (validation.budget.n_test_episodes, holdout.budget.n_test_episodes) == (1000, 2000)
+        for later in stages[index + 1:]:
+            assert not set(stage.budget.test_seeds) & episode_seeds(later.budget)
+    validation, more, holdout = stages
+    assert [stage.budget.n_test_episodes for stage in stages] == [1000, 10_000, 10_000]
+    assert more.seeds == validation.seeds and (more.after, more.needs, holdout.after) == (
+        "validation", "seeds", "more_validation")
     trained_before = {spec.seed for spec in others if spec.definition.algo is not None}
     assert not set(holdout.seeds) & trained_before and not set(holdout.budget.validation_seeds) & used
 
@@ -49,7 +53,7 @@ def test_the_validation_stage_trains_the_selection_models_and_every_rule_plays_i
 
 
 @pytest.mark.usefixtures("one_torch_thread")
-def test_a_tiny_validation_stage_reports_both_cis_and_the_holdout_waits_for_it(tmp_path, monkeypatch, capsys):
+def test_a_tiny_validation_reports_both_cis_and_the_later_stages_wait_for_its_verdicts(tmp_path, monkeypatch, capsys):
     def tiny(stage):
         budget = dataclasses.replace(selection.BUDGETS["tiny"], n_test_episodes=4,
                                      test_seed_start=stage.budget.test_seed_start)  # fmt: skip
@@ -59,13 +63,24 @@ def test_a_tiny_validation_stage_reports_both_cis_and_the_holdout_waits_for_it(t
     arguments = ["--workers", "1", "--bootstrap-reps", "200", "--results-dir", str(tmp_path)]
     with pytest.raises(SystemExit):  # no validation run yet
         confirmation.main(["--stage", "holdout", *arguments])
-    assert "the holdout runs only a setting that met the validation stage, and none did" in capsys.readouterr().err
+    assert "the holdout stage runs only a setting that met the more_validation stage" in capsys.readouterr().err
     confirmation.main(["--stage", "validation", *arguments])
     text = (tmp_path / "situations_confirmation.md").read_text()
     assert "with the 4 episodes resampled too" in text and "## Stage `holdout`\n\nTraining seeds 800-801" in text
     assert text.count("| destination_outer_lane") >= 2  # every rule's row, the TTC rule's too
     # With the validation runs there, the holdout still waits for their verdict.
-    monkeypatch.setattr(confirmation, "verdict", lambda results, stage, method: (False, "not above the rule"))
-    with pytest.raises(SystemExit):
+    monkeypatch.setattr(confirmation, "verdict",
+                        lambda results, stage, method: confirmation.Verdict(False, False, "not above the rule"))
+    for stage in ("more_validation", "holdout"):
+        with pytest.raises(SystemExit):
+            confirmation.main(["--stage", stage, *arguments])
+        assert "not above the rule" in capsys.readouterr().err
+    # A setting above the rule across seeds only (not met) goes on to more episodes, and only it.
+    first, second = confirmation.CONFIRMED_METHODS
+    monkeypatch.setattr(confirmation, "verdict", lambda results, stage, method: confirmation.Verdict(
+        False, method == second, "above across seeds only"))
+    confirmation.main(["--stage", "more_validation", *arguments])
+    more = {path.name for path in (tmp_path / "runs" / "situations_confirmation_more_validation").iterdir()}
+    assert any(name.startswith(second) for name in more) and not any(name.startswith(first) for name in more)
+    with pytest.raises(SystemExit):  # and is not met there
         confirmation.main(["--stage", "holdout", *arguments])
-    assert "not above the rule" in capsys.readouterr().err
