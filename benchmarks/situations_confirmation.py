@@ -2,16 +2,20 @@
 
 The selection (:mod:`benchmarks.scenario_selection`) judges each setting on 100 episodes, whose draw moves every
 difference from a rule by a standard error of about 2: too few to tell a gain of a fraction of a point. A setting is
-confirmed in three stages, each at theta 0.5 in the selection's env (``situations_crash``), against the driver alone
-and every constant and scripted rule on the same episodes, each with the rule of choice written down before its runs
-(docs/situations.md):
+confirmed in stages, each at theta 0.5 in one of the selection's envs (``situations_crash`` unless named), against
+the driver alone and every constant and scripted rule on the same episodes, each with the rule of choice written
+down before its runs (docs/situations.md):
 
 - ``validation``: the selection's training seeds 700-704 (the same models: training does not depend on the test
   episodes) on 1000 validation episodes that no other result uses (seeds 2,300,000+);
 - ``more_validation``: only for a setting whose CI across seeds is above 0 in ``validation`` (where 1000 episodes
   were too few for the other CI): the same models on 10,000 more validation episodes (seeds 2,400,000+);
 - ``holdout``: only once ``more_validation`` is met: the training seeds 800-809 and 10,000 test episodes at seeds
-  16,000,000+ (learning-curve points at 17,000,000+) that every earlier result left unused.
+  16,000,000+ (learning-curve points at 17,000,000+) that every earlier result left unused;
+- ``slow_validation`` and ``slow_holdout`` (session 46): the setting that explores around the rule, in the candidate
+  ``slow_vehicles`` (two slow vehicles among the random ones): seeds 700-704 on 10,000 validation episodes at
+  3,100,000+, then, only if met, the fresh seeds 1100-1109 on 10,000 test episodes at 20,000,000+ (curves at
+  21,000,000+).
 
 A stage is met only if the setting minus the best rule has a 95 % CI above 0 both across training seeds and with the
 episodes resampled too (:func:`~benchmarks.runner.stats.difference_over_episodes`): every run and the rule play the
@@ -21,6 +25,8 @@ same episodes, whose draw moves every difference together.
     python -m benchmarks.situations_confirmation --stage validation --output
     python -m benchmarks.situations_confirmation --stage more_validation --output
     python -m benchmarks.situations_confirmation --stage holdout --output   # refused until more_validation is met
+    python -m benchmarks.situations_confirmation --stage slow_validation --output
+    python -m benchmarks.situations_confirmation --stage slow_holdout --output   # refused until slow_validation is met
 
 Outputs: ``situations_confirmation.md`` and the tidy per-run table ``situations_confirmation_runs.csv``.
 """
@@ -49,7 +55,6 @@ from benchmarks.runner.tables import tidy_table
 #: the rule on the selection episodes (session 44), then the same use of the rule's value learnt from the rule's own
 #: drives (session 45, validation only).
 CONFIRMED_METHODS = ("adherence_dqn_ttc_target_checked", "adherence_dqn_ttc_reference_checked")
-CANDIDATE = "situations_crash"
 PRESET = "situations_confirmation"
 _CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
 
@@ -61,12 +66,16 @@ class Stage:
     :param after: the stage whose verdicts decide which settings this one runs (None: every setting)
     :param needs: what a setting needs there: ``"met"`` (both CIs above 0) or ``"seeds"`` (the CI across seeds above
         0: the episodes were too few to tell)
+    :param candidate: the scenario selection's candidate env the stage plays
+    :param methods: the settings the stage may run
     """
 
     budget: Budget
     seeds: tuple[int, ...]
     after: str | None = None
     needs: str = "met"
+    candidate: str = "situations_crash"
+    methods: tuple[str, ...] = CONFIRMED_METHODS
 
 
 STAGES = {
@@ -76,6 +85,13 @@ STAGES = {
                              tuple(range(700, 705)), after="validation", needs="seeds"),
     "holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=16_000_000, validation_seed_start=17_000_000,
                                          n_test_episodes=10_000), tuple(range(800, 810)), after="more_validation"),
+    # Session 46: the setting exploring around the rule, in the candidate with the most room for a planner (slow
+    # vehicles on the rule's outer lane), where passing them is a frequent gain, not a rare one.
+    "slow_validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=3_100_000, n_test_episodes=10_000),
+                             tuple(range(700, 705)), candidate="slow_vehicles", methods=CONFIRMED_METHODS[1:]),
+    "slow_holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=20_000_000, validation_seed_start=21_000_000,
+                                              n_test_episodes=10_000), tuple(range(1100, 1110)),
+                          after="slow_validation", candidate="slow_vehicles", methods=CONFIRMED_METHODS[1:]),
 }  # fmt: skip
 
 
@@ -87,13 +103,14 @@ class Verdict(NamedTuple):
     text: str
 
 
-def stage_specs(stage: str, methods: tuple[str, ...] = CONFIRMED_METHODS) -> list[RunSpec]:
-    """The driver alone and every rule (one run each), then each of ``methods`` on the stage's seeds."""
-    budget, config = STAGES[stage].budget, tuple(selection.CANDIDATES[CANDIDATE].items())
+def stage_specs(stage: str, methods: tuple[str, ...] | None = None) -> list[RunSpec]:
+    """The driver alone and every rule (one run each), then each of ``methods`` (the stage's) on its seeds."""
+    own = STAGES[stage]
+    config = tuple(selection.CANDIDATES[own.candidate].items())
     runs = [("baseline", 0), *((rule, 0) for rule in selection.ALL_RULES),
-            *((method, seed) for method in methods for seed in STAGES[stage].seeds)]  # fmt: skip
-    return [selection.CandidateRun(f"{PRESET}_{stage}", method, PAPER_THETA, seed, budget, METHODS[method], config,
-                                   CANDIDATE) for method, seed in runs]  # fmt: skip
+            *((method, seed) for method in (own.methods if methods is None else methods) for seed in own.seeds)]
+    return [selection.CandidateRun(f"{PRESET}_{stage}", method, PAPER_THETA, seed, own.budget, METHODS[method],
+                                   config, own.candidate) for method, seed in runs]  # fmt: skip
 
 
 def stage_results(results: list[dict[str, Any]], stage: str) -> list[dict[str, Any]]:
@@ -126,16 +143,16 @@ def verdict(results: list[dict[str, Any]], stage: str, method: str) -> Verdict:
 
 def stage_section(results: list[dict[str, Any]], stage: str) -> str:
     """Markdown of one stage: its episodes, each run method's verdict and its minus-each-rule table, the crashes."""
-    budget, seeds = STAGES[stage].budget, STAGES[stage].seeds
+    budget, seeds, candidate = STAGES[stage].budget, STAGES[stage].seeds, STAGES[stage].candidate
     own = stage_results(results, stage)
-    head = (f"## Stage `{stage}`\n\nTraining seeds {seeds[0]}-{seeds[-1]}; {budget.n_test_episodes} episodes at "
-            f"seeds {budget.test_seed_start}+ (learning curves at {budget.validation_seed_start}+).")  # fmt: skip
+    head = (f"## Stage `{stage}`\n\nIn `{candidate}`; training seeds {seeds[0]}-{seeds[-1]}; {budget.n_test_episodes} "
+            f"episodes at seeds {budget.test_seed_start}+ (learning curves at {budget.validation_seed_start}+).")
     if not own:
         return f"{head}\n\nNo run yet."
     runs = tidy_table(own, baseline_thetas=(PAPER_THETA,))
     crashes = ", ".join(f"{r['spec']['method']} (seed {r['spec']['seed']}): "
                         f"{sum(bool(episode.get('crashed')) for episode in r['test'])}" for r in own)  # fmt: skip
-    methods = [method for method in CONFIRMED_METHODS if method in set(runs["method"])]
+    methods = [method for method in STAGES[stage].methods if method in set(runs["method"])]
     parts = [part for method in methods
              for part in (verdict(own, stage, method).text, minus_each_rule_table(runs, method, PAPER_THETA))]
     return "\n\n".join([head, *parts, f"Crashes: {crashes}."])  # fmt: skip
@@ -150,7 +167,7 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
         "# Confirming learner settings beyond the selection episodes: LaneChangeSituations-v0, theta 0.5",
         provenance_markdown(run_provenance).rstrip(), run_commits_markdown(result["commit"] for result in results),
         "Confirmed: " + ", ".join(f"`{method}` ({METHODS[method].label})" for method in CONFIRMED_METHODS)
-        + f"; {_CHOSEN.n_timesteps} training steps, zoo set `{_CHOSEN.zoo_set}`, in `{CANDIDATE}`. {RULES_NOTE}",
+        + f"; {_CHOSEN.n_timesteps} training steps, zoo set `{_CHOSEN.zoo_set}`, in each stage's env. {RULES_NOTE}",
         *(stage_section(results, stage) for stage in STAGES), "## Time", timing,
     ])  # fmt: skip
     with open(os.path.join(output_dir, f"{PRESET}.md"), "w") as file:
@@ -168,11 +185,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--estimate-only", action="store_true", help="run nothing: report and estimate the time")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    methods, stage = CONFIRMED_METHODS, STAGES[args.stage]
+    stage = STAGES[args.stage]
+    methods = stage.methods
     if stage.after is not None and not args.estimate_only:
         cached, _ = load_all(stage_specs(stage.after), apply_run_arguments(args)[0])
-        verdicts = [verdict(cached, stage.after, method) for method in CONFIRMED_METHODS]
-        methods = tuple(method for method, result in zip(CONFIRMED_METHODS, verdicts, strict=True)
+        verdicts = [verdict(cached, stage.after, method) for method in stage.methods]
+        methods = tuple(method for method, result in zip(stage.methods, verdicts, strict=True)
                         if (result.met if stage.needs == "met" else result.above_across_seeds))  # fmt: skip
         if not methods:
             needs = "met" if stage.needs == "met" else "had its CI across seeds above 0 in"

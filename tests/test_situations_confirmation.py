@@ -35,11 +35,30 @@ def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_train
     assert not set(holdout.seeds) & trained_before and not set(holdout.budget.validation_seeds) & used
 
 
+def test_the_slow_vehicles_stages_play_episodes_and_train_seeds_no_earlier_stage_or_benchmark_used():
+    others = other_specs()
+    earlier = [confirmation.STAGES[name] for name in ("validation", "more_validation", "holdout")]
+    used = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in others}),
+                       *(episode_seeds(stage.budget) for stage in earlier))  # fmt: skip
+    validation, holdout = confirmation.STAGES["slow_validation"], confirmation.STAGES["slow_holdout"]
+    assert not set(validation.budget.test_seeds) & used and not episode_seeds(holdout.budget) & (
+        used | set(validation.budget.test_seeds))
+    trained_before = {spec.seed for spec in others if spec.definition.algo is not None} | {
+        seed for stage in earlier for seed in stage.seeds}
+    assert validation.seeds == tuple(range(700, 705)) and not set(holdout.seeds) & trained_before
+    assert (holdout.after, holdout.needs) == ("slow_validation", "met")
+    assert {stage.candidate for stage in (validation, holdout)} == {"slow_vehicles"}
+    specs = confirmation.stage_specs("slow_validation")
+    assert {spec.method for spec in specs} == {"baseline", *selection.ALL_RULES, *validation.methods}
+    assert all(dict(spec.env_config)["slow_vehicles_count"] == 2 for spec in specs)
+
+
 def test_the_validation_stage_trains_the_selection_models_and_every_rule_plays_its_episodes():
     specs, methods = confirmation.stage_specs("validation"), confirmation.CONFIRMED_METHODS
+    candidate = confirmation.STAGES["validation"].candidate
     selected = {(spec.method, spec.seed): spec for spec in selection.all_specs(
         "p", selection.BUDGETS[selection.CHOSEN_PRESET], tuple(range(700, 705)),
-        candidates=(confirmation.CANDIDATE,), learned=methods) if spec.method in methods}  # fmt: skip
+        candidates=(candidate,), learned=methods) if spec.method in methods}  # fmt: skip
     for spec in (spec for spec in specs if spec.method in methods):
         # The training the selection's run would have (env, seed, steps, curve episodes); only the test episodes
         # differ (the first setting's runs were the selection's).
@@ -66,7 +85,8 @@ def test_a_tiny_validation_reports_both_cis_and_the_later_stages_wait_for_its_ve
     assert "the holdout stage runs only a setting that met the more_validation stage" in capsys.readouterr().err
     confirmation.main(["--stage", "validation", *arguments])
     text = (tmp_path / "situations_confirmation.md").read_text()
-    assert "with the 4 episodes resampled too" in text and "## Stage `holdout`\n\nTraining seeds 800-801" in text
+    assert "with the 4 episodes resampled too" in text
+    assert "## Stage `holdout`\n\nIn `situations_crash`; training seeds 800-801" in text
     assert text.count("| destination_outer_lane") >= 2  # every rule's row, the TTC rule's too
     # With the validation runs there, the holdout still waits for their verdict.
     monkeypatch.setattr(confirmation, "verdict",
