@@ -53,7 +53,7 @@ from benchmarks.runner.tables import tidy_table
 
 #: The settings confirmed, each with its rule of choice written before its runs (docs/situations.md): the closest to
 #: the rule on the selection episodes (session 44), then the same use of the rule's value learnt from the rule's own
-#: drives (session 45, validation only).
+#: drives (session 45; in slow_vehicles too, session 46).
 CONFIRMED_METHODS = ("adherence_dqn_ttc_target_checked", "adherence_dqn_ttc_reference_checked")
 PRESET = "situations_confirmation"
 _CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
