@@ -19,9 +19,17 @@ def other_specs():
     return [*earlier_specs(), *maps, *selection.all_specs("p", chosen, tuple(range(700, 705)))]
 
 
-def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_trains_on_fresh_seeds():
+def used_before(stages=()):
+    """The episode seeds and training seeds of the other benchmarks and of ``stages``."""
     others = other_specs()
-    used = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in others}))
+    episodes = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in others}),
+                           *(episode_seeds(stage.budget) for stage in stages))  # fmt: skip
+    trained = {spec.seed for spec in others if spec.definition.algo is not None}
+    return episodes, trained | {seed for stage in stages for seed in stage.seeds}
+
+
+def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_trains_on_fresh_seeds():
+    used, trained_before = used_before()
     stages = [confirmation.STAGES[name] for name in ("validation", "more_validation", "holdout")]
     for index, stage in enumerate(stages):
         assert not set(stage.budget.test_seeds) & used
@@ -31,20 +39,15 @@ def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_train
     assert [stage.budget.n_test_episodes for stage in stages] == [1000, 10_000, 10_000]
     assert more.seeds == validation.seeds and (more.after, more.needs, holdout.after) == (
         "validation", "seeds", "more_validation")
-    trained_before = {spec.seed for spec in others if spec.definition.algo is not None}
     assert not set(holdout.seeds) & trained_before and not set(holdout.budget.validation_seeds) & used
 
 
 def test_the_slow_vehicles_stages_play_episodes_and_train_seeds_no_earlier_stage_or_benchmark_used():
-    others = other_specs()
-    earlier = [confirmation.STAGES[name] for name in ("validation", "more_validation", "holdout")]
-    used = set().union(*(episode_seeds(budget) for budget in {spec.budget for spec in others}),
-                       *(episode_seeds(stage.budget) for stage in earlier))  # fmt: skip
+    used, trained_before = used_before([confirmation.STAGES[name] for name in ("validation", "more_validation",
+                                                                               "holdout")])  # fmt: skip
     validation, holdout = confirmation.STAGES["slow_validation"], confirmation.STAGES["slow_holdout"]
     assert not set(validation.budget.test_seeds) & used and not episode_seeds(holdout.budget) & (
         used | set(validation.budget.test_seeds))
-    trained_before = {spec.seed for spec in others if spec.definition.algo is not None} | {
-        seed for stage in earlier for seed in stage.seeds}
     assert validation.seeds == tuple(range(700, 705)) and not set(holdout.seeds) & trained_before
     assert (holdout.after, holdout.needs) == ("slow_validation", "met")
     assert {stage.candidate for stage in (validation, holdout)} == {"slow_vehicles"}
