@@ -25,6 +25,7 @@ def test_the_potential_follows_the_envs_own_lane_and_destination():
 
     env = gym.make("LaneChangeSituations-v0", theta=0.5)
     shaped = RoutePotentialShaping(DummyVecEnv([lambda: env]), gamma=GAMMA)
+    shaped.seed(0)  # unseeded, a rare drive set never needs two changes (seen once in CI); 220 of 220 seeds do
     layout, rng, seen = env.unwrapped.layout, np.random.default_rng(3), set()
     observations = shaped.reset()
     for _ in range(300):
