@@ -12,9 +12,11 @@ down before its runs (docs/situations.md):
   were too few for the other CI): the same models on 10,000 more validation episodes (seeds 2,400,000+);
 - ``holdout``: only once ``more_validation`` is met: the training seeds 800-809 and 10,000 test episodes at seeds
   16,000,000+ (learning-curve points at 17,000,000+) that every earlier result left unused;
-- ``slow_validation`` and ``slow_holdout`` (session 46): the setting that explores around the rule, in the candidate
-  ``slow_vehicles`` (two slow vehicles among the random ones): seeds 700-704 on 10,000 validation episodes at
-  3,100,000+, then, only if met, the fresh seeds 1100-1109 on 10,000 test episodes at 20,000,000+ (curves at
+- ``slow_validation`` (session 46): the setting that explores around the rule, in the candidate ``slow_vehicles``
+  (two slow vehicles among the random ones): seeds 700-704 on 10,000 validation episodes at 3,100,000+ (not met);
+- ``slow_route_validation`` and ``slow_holdout`` (session 47): the same, its deviations also never adding a lane
+  change to those still to make to the destination's lanes: seeds 700-704 on 10,000 validation episodes at
+  3,500,000+, then, only if met, the fresh seeds 1100-1109 on 10,000 test episodes at 20,000,000+ (curves at
   21,000,000+).
 
 A stage is met only if the setting minus the best rule has a 95 % CI above 0 both across training seeds and with the
@@ -26,7 +28,8 @@ same episodes, whose draw moves every difference together.
     python -m benchmarks.situations_confirmation --stage more_validation --output
     python -m benchmarks.situations_confirmation --stage holdout --output   # refused until more_validation is met
     python -m benchmarks.situations_confirmation --stage slow_validation --output
-    python -m benchmarks.situations_confirmation --stage slow_holdout --output   # refused until slow_validation is met
+    python -m benchmarks.situations_confirmation --stage slow_route_validation --output
+    python -m benchmarks.situations_confirmation --stage slow_holdout --output   # until slow_route_validation is met
 
 Outputs: ``situations_confirmation.md`` and the tidy per-run table ``situations_confirmation_runs.csv``.
 """
@@ -53,8 +56,10 @@ from benchmarks.runner.tables import tidy_table
 
 #: The settings confirmed, each with its rule of choice written before its runs (docs/situations.md): the closest to
 #: the rule on the selection episodes (session 44), then the same use of the rule's value learnt from the rule's own
-#: drives (session 45; in slow_vehicles too, session 46).
+#: drives (session 45; in slow_vehicles too, session 46), and that use never away from the destination's lanes
+#: (slow_vehicles, session 47).
 CONFIRMED_METHODS = ("adherence_dqn_ttc_target_checked", "adherence_dqn_ttc_reference_checked")
+ROUTE_KEPT = "adherence_dqn_ttc_reference_route_kept"
 PRESET = "situations_confirmation"
 _CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
 
@@ -89,9 +94,13 @@ STAGES = {
     # vehicles on the rule's outer lane), where passing them is a frequent gain, not a rare one.
     "slow_validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=3_100_000, n_test_episodes=10_000),
                              tuple(range(700, 705)), candidate="slow_vehicles", methods=CONFIRMED_METHODS[1:]),
+    # Session 47: the same models (the test's use changes no training), their deviations never away from the route:
+    # most of the deviations there were changes away from the destination's lanes, and lost route.
+    "slow_route_validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=3_500_000, n_test_episodes=10_000),
+                                   tuple(range(700, 705)), candidate="slow_vehicles", methods=(ROUTE_KEPT,)),
     "slow_holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=20_000_000, validation_seed_start=21_000_000,
                                               n_test_episodes=10_000), tuple(range(1100, 1110)),
-                          after="slow_validation", candidate="slow_vehicles", methods=CONFIRMED_METHODS[1:]),
+                          after="slow_route_validation", candidate="slow_vehicles", methods=(ROUTE_KEPT,)),
 }  # fmt: skip
 
 
@@ -166,7 +175,8 @@ def report(output_dir: str, results: list[dict[str, Any]], run_provenance: dict[
     markdown = "\n\n".join([
         "# Confirming learner settings beyond the selection episodes: LaneChangeSituations-v0, theta 0.5",
         provenance_markdown(run_provenance).rstrip(), run_commits_markdown(result["commit"] for result in results),
-        "Confirmed: " + ", ".join(f"`{method}` ({METHODS[method].label})" for method in CONFIRMED_METHODS)
+        "Confirmed: " + ", ".join(f"`{method}` ({METHODS[method].label})" for method in
+                                  dict.fromkeys(method for stage in STAGES.values() for method in stage.methods))
         + f"; {_CHOSEN.n_timesteps} training steps, zoo set `{_CHOSEN.zoo_set}`, in each stage's env. {RULES_NOTE}",
         *(stage_section(results, stage) for stage in STAGES), "## Time", timing,
     ])  # fmt: skip

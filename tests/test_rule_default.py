@@ -5,6 +5,7 @@ time-to-collision check on the deviations (``checked``), and the method whose te
 from types import SimpleNamespace
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch as th
 
@@ -49,6 +50,40 @@ def test_checked_deviations_are_never_changes_the_rules_check_refuses():
     assert deviations > 0 and refused == 0
     # Unchecked, the same model leaves the rule for such changes too (so the check has something to refuse).
     assert refused_deviations(checked=False)[1] > 0
+
+
+def test_route_kept_deviations_never_add_a_change_to_the_destinations_lanes():
+    # A model preferring left everywhere: kept to the route, it leaves the rule for left only where left adds no
+    # change to those still to make (straight on, in the straight lanes but the leftmost); unkept it also does so
+    # toward the leftmost lane on a right turn, away from the route.
+    from sb3_adherence.envs.lane_change.logic import lane_changes_to_destination
+
+    def deviations(route_kept: bool) -> tuple[int, int]:
+        env = gym.make("LaneChangeSituations-v0", theta=0.5)
+        policy = rule_default_policy(model_preferring(LEFT), RULE, env, 0.3, checked=True, route_kept=route_kept)
+        rule, layout, counts = rule_policy(RULES[RULE], env), env.unwrapped.layout, [0, 0]
+        for seed in range(20):
+            observation, _ = env.reset(seed=seed)
+            done = False
+            while not done:
+                snapshot, action = env.unwrapped.snapshot(), policy(observation)
+                if action != rule(observation):
+                    changes = [abs(lane_changes_to_destination(np.array(lane), snapshot.ego_destination,
+                                                               layout.n_lanes, layout.right_turn_lanes))
+                               for lane in (snapshot.ego_lane, snapshot.ego_lane - 1)]  # fmt: skip
+                    counts[int(changes[1] > changes[0])] += 1
+                observation, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+        return counts[0], counts[1]
+
+    kept, away = deviations(route_kept=True)
+    assert kept > 0 and away == 0
+    assert deviations(route_kept=False)[1] > 0
+
+
+def test_route_kept_needs_a_rule_margin():
+    with pytest.raises(ValueError, match="route_kept .* needs a rule_margin"):
+        Method("x", "adherence_dqn", default_rule=RULE, route_kept=True)
 
 
 def test_a_rule_margin_needs_a_default_rule_and_a_margin_above_zero():

@@ -10,6 +10,7 @@ from benchmarks import scenario_map
 from benchmarks import scenario_selection as selection
 from benchmarks import situations_confirmation as confirmation
 from benchmarks.runner.cache import inputs_fingerprint
+from benchmarks.runner.specs import METHODS
 
 
 def other_specs():
@@ -45,15 +46,31 @@ def test_each_stage_plays_episodes_no_other_benchmark_uses_and_the_holdout_train
 def test_the_slow_vehicles_stages_play_episodes_and_train_seeds_no_earlier_stage_or_benchmark_used():
     used, trained_before = used_before([confirmation.STAGES[name] for name in ("validation", "more_validation",
                                                                                "holdout")])  # fmt: skip
-    validation, holdout = confirmation.STAGES["slow_validation"], confirmation.STAGES["slow_holdout"]
-    assert not set(validation.budget.test_seeds) & used and not episode_seeds(holdout.budget) & (
-        used | set(validation.budget.test_seeds))
-    assert validation.seeds == tuple(range(700, 705)) and not set(holdout.seeds) & trained_before
-    assert (holdout.after, holdout.needs) == ("slow_validation", "met")
-    assert {stage.candidate for stage in (validation, holdout)} == {"slow_vehicles"}
-    specs = confirmation.stage_specs("slow_validation")
-    assert {spec.method for spec in specs} == {"baseline", *selection.ALL_RULES, *validation.methods}
-    assert all(dict(spec.env_config)["slow_vehicles_count"] == 2 for spec in specs)
+    validation, route, holdout = (confirmation.STAGES[name] for name in ("slow_validation", "slow_route_validation",
+                                                                         "slow_holdout"))  # fmt: skip
+    assert not set(validation.budget.test_seeds) & used
+    # The route-kept stage was chosen from a trace of slow_validation's drives (and scratch probes at 3,200,000+):
+    # it plays none of them.
+    assert not set(route.budget.test_seeds) & (used | set(validation.budget.test_seeds) | set(range(3_200_000,
+                                                                                                 3_400_000)))
+    assert not episode_seeds(holdout.budget) & (used | set(validation.budget.test_seeds) | set(route.budget.test_seeds))
+    assert validation.seeds == route.seeds == tuple(range(700, 705)) and not set(holdout.seeds) & trained_before
+    assert (holdout.after, holdout.needs, holdout.methods) == ("slow_route_validation", "met", route.methods)
+    assert {stage.candidate for stage in (validation, route, holdout)} == {"slow_vehicles"}
+    for stage in ("slow_validation", "slow_route_validation"):
+        specs, methods = confirmation.stage_specs(stage), confirmation.STAGES[stage].methods
+        assert {spec.method for spec in specs} == {"baseline", *selection.ALL_RULES, *methods}
+        assert all(dict(spec.env_config)["slow_vehicles_count"] == 2 for spec in specs)
+
+
+def test_the_route_kept_setting_trains_as_the_checked_one_and_only_restricts_its_use():
+    checked, kept = (METHODS[name] for name in ("adherence_dqn_ttc_reference_checked", confirmation.ROUTE_KEPT))
+    assert dataclasses.replace(kept, label=checked.label, route_kept=False) == checked and kept.route_kept
+    first, second = (confirmation.stage_specs(stage, (method,))[-1] for stage, method in (
+        ("slow_validation", "adherence_dqn_ttc_reference_checked"), ("slow_route_validation", confirmation.ROUTE_KEPT)))
+    assert (first.seed, first.env_config, first.budget.validation_seeds) == (
+        second.seed, second.env_config, second.budget.validation_seeds)
+    assert inputs_fingerprint(first) != inputs_fingerprint(second)
 
 
 def test_the_validation_stage_trains_the_selection_models_and_every_rule_plays_its_episodes():

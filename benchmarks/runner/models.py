@@ -158,8 +158,8 @@ def q_values(model: Any, observation: np.ndarray) -> np.ndarray:
         return model.q_net(model.policy.obs_to_tensor(observation)[0])[0].numpy()
 
 
-def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float, checked: bool = False
-                        ) -> Callable[[Any], int]:  # fmt: skip
+def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float, checked: bool = False,
+                        route_kept: bool = False) -> Callable[[Any], int]:  # fmt: skip
     """``rule``'s advice in ``env``, unless the model's Q-value of another action exceeds the rule's by ``margin``.
 
     Safe policy improvement in the spirit of baseline bootstrapping (Laroche et al. 2019): the rule where the learnt
@@ -167,16 +167,32 @@ def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float, chec
 
     :param checked: leave the rule only for an action that the rules' time-to-collision check allows
         (:func:`~sb3_adherence.envs.lane_change.recommenders.change_too_close`)
+    :param route_kept: leave the rule only for an action that adds no lane change to those still to make to the
+        ego's destination lanes (:func:`~sb3_adherence.envs.lane_change.logic.lane_changes_to_destination`)
     """
+    from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, lane_changes_to_destination
     from sb3_adherence.envs.lane_change.recommenders import RULES, change_too_close, rule_policy
 
     advice, lane_change = rule_policy(RULES[rule], env), env.unwrapped
+    layout = lane_change.layout
+
+    def changes_after(snapshot: Any, action: int) -> int:
+        lane = snapshot.ego_lane + (action == RIGHT) - (action == LEFT)
+        return abs(lane_changes_to_destination(np.array(lane), snapshot.ego_destination, layout.n_lanes,
+                                               layout.right_turn_lanes))  # fmt: skip
+
+    def allowed(snapshot: Any, action: int, rule_action: int) -> bool:
+        if action == rule_action:
+            return True
+        if checked and change_too_close(snapshot, action):
+            return False
+        return not route_kept or changes_after(snapshot, action) <= changes_after(snapshot, KEEP)
 
     def policy(observation: Any) -> int:
         values, rule_action = q_values(model, observation), advice(observation)
-        if checked:
+        if checked or route_kept:
             snapshot = lane_change.snapshot()
-            values = np.array([value if action == rule_action or not change_too_close(snapshot, action) else -np.inf
+            values = np.array([value if allowed(snapshot, action, rule_action) else -np.inf
                                for action, value in enumerate(values)])  # fmt: skip
         best = int(np.argmax(values))
         return best if values[best] - values[rule_action] > margin else rule_action
@@ -398,7 +414,8 @@ def run(spec: RunSpec) -> dict[str, Any]:
     )
     if method.rule_margin is not None:  # the test is the rule with the model's checked deviations, nothing else
         env = make_env(spec.theta, env_kwargs, budget.env_id)
-        policy = rule_default_policy(model, str(method.default_rule), env, method.rule_margin, checked=True)
+        policy = rule_default_policy(model, str(method.default_rule), env, method.rule_margin, checked=True,
+                                     route_kept=method.route_kept)
         record["test"] = run_episodes(policy, env, budget.test_seeds)
     elif method.default_rule is not None:
         record["rule_default"] = rule_default_evaluations(model, spec, env_kwargs)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 ENV_ID = "LaneChange-v0"
@@ -92,6 +92,8 @@ class Method:
     :param rule_margin: with ``default_rule``, the runs' test is instead one use of the model: the rule's advice
         unless another action that the rule's time-to-collision check allows has a Q-value higher by more than this
         (no other use is scored); in the cache key only where set
+    :param route_kept: with ``rule_margin``, leave the rule also only for an action that adds no lane change to
+        those still to make to the destination's lanes; in the cache key only where set
     :param env_config: (key, value) pairs of the env's ``config`` that this method's runs add to the spec's (e.g. a
         key the algorithm reads from the step infos); in the cache key only where set
     :param route_potential: train on rewards with the missed-turn detour's potential-based shaping
@@ -112,6 +114,7 @@ class Method:
     rule_margin: float | None = field(default=None, repr=False)
     env_config: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
     route_potential: bool = field(default=False, repr=False)
+    route_kept: bool = field(default=False, repr=False)
 
     def __post_init__(self) -> None:
         # Above 0: at 0 the advice is the model's own under the check (the shield of benchmarks.variants), and the
@@ -119,6 +122,9 @@ class Method:
         if self.rule_margin is not None and (self.default_rule is None or not self.rule_margin > 0):
             raise ValueError(f"Method {self.label!r}: rule_margin {self.rule_margin!r} needs a default_rule and a "
                              "margin above 0 (in the model's Q-value units).")  # fmt: skip
+        if self.route_kept and self.rule_margin is None:
+            raise ValueError(f"Method {self.label!r}: route_kept restricts the deviations from a rule: it needs a "
+                             "rule_margin (and a default_rule).")  # fmt: skip
 
 
 #: The recommenders that need no learning (the keys of
@@ -156,6 +162,14 @@ PLANNER_METHODS = (
     "careful_rollout_destination_outer_lane_ttc",
 )
 
+#: AdherenceDQN valuing the best rule of the situations from its own drives with random deviations (exploration
+#: around it), tested as the rule unless another action its 1 s check allows is worth 0.3 more (docs/situations.md).
+_REFERENCE_CHECKED = Method(
+    "AdherenceDQN (estimated theta), exploring around destination_outer_lane_ttc and following it unless its value "
+    "says otherwise", "adherence_dqn", overrides=(("next_recommendation", "reference"), ("exploration", "reference")),
+    env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
+    default_rule="destination_outer_lane_ttc", rule_margin=0.3,
+)
 
 METHODS: dict[str, Method] = {
     "baseline": Method("Baseline", None),
@@ -226,13 +240,11 @@ METHODS: dict[str, Method] = {
         default_rule="destination_outer_lane_ttc", rule_margin=0.3,
     ),
     # The same use, the rule's value learnt from the rule's own drives with random deviations (exploration around it).
-    "adherence_dqn_ttc_reference_checked": Method(
-        "AdherenceDQN (estimated theta), exploring around destination_outer_lane_ttc and following it unless its "
-        "value says otherwise", "adherence_dqn",
-        overrides=(("next_recommendation", "reference"), ("exploration", "reference")),
-        env_config=(("reference_recommender", "destination_outer_lane_ttc"),),
-        default_rule="destination_outer_lane_ttc", rule_margin=0.3,
-    ),
+    "adherence_dqn_ttc_reference_checked": _REFERENCE_CHECKED,
+    # The same model, its deviations also never adding a change to those still to make to the destination's lanes.
+    "adherence_dqn_ttc_reference_route_kept": replace(
+        _REFERENCE_CHECKED, label=_REFERENCE_CHECKED.label + ", never away from the destination's lanes",
+        route_kept=True),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
     "rollout_destination_outer_lane": Method(
