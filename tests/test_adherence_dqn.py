@@ -266,6 +266,7 @@ def test_reset_compliance_estimate_for_another_driver():
     model.reset_compliance_estimate(initial_theta=0.3)
     assert model.theta_hat == 0.3
     model.set_env(shortcut_env(0.05))
+    model.get_env().seed(1)  # set_env does not seed the new env
     model.learn(400, reset_num_timesteps=False)
     assert model.theta_hat < 0.2  # the new driver's level alone, not a mix with the old one
     with pytest.raises(ValueError, match="initial_theta"):

@@ -10,6 +10,8 @@ from sb3_adherence import ComplianceEstimator
 actions = st.integers(min_value=0, max_value=2)
 steps = st.lists(st.tuples(actions, actions, actions), min_size=1, max_size=60)
 forgetting = st.floats(min_value=0.5, max_value=1.0)
+#: No per-example deadline: a loaded CI machine stalls now and then.
+untimed = settings(deadline=None)
 
 
 def feed(estimator, sequence):
@@ -17,6 +19,7 @@ def feed(estimator, sequence):
         estimator.update([recommended], [baseline], [executed])
 
 
+@untimed
 @given(steps, forgetting, st.sampled_from(["informative", "paper"]))
 def test_estimate_is_a_probability(sequence, factor, mode):
     estimator = ComplianceEstimator(mode, factor)
@@ -24,6 +27,7 @@ def test_estimate_is_a_probability(sequence, factor, mode):
     assert 0.0 <= estimator.theta_hat <= 1.0
 
 
+@untimed
 @given(steps)
 def test_informative_estimate_is_the_mean_over_informative_steps(sequence):
     estimator = ComplianceEstimator("informative")
@@ -33,6 +37,7 @@ def test_informative_estimate_is_the_mean_over_informative_steps(sequence):
     assert estimator.theta_hat == pytest.approx(expected)
 
 
+@untimed
 @given(steps)
 def test_paper_estimate_is_the_mean_over_all_steps(sequence):
     estimator = ComplianceEstimator("paper")
@@ -40,6 +45,7 @@ def test_paper_estimate_is_the_mean_over_all_steps(sequence):
     assert estimator.theta_hat == pytest.approx(np.mean([e == r for r, b, e in sequence]))
 
 
+@untimed
 @given(steps, actions, actions)
 def test_steps_where_recommendation_equals_baseline_do_not_move_the_estimate(sequence, action, executed):
     estimator = ComplianceEstimator("informative", 0.9)
@@ -49,6 +55,7 @@ def test_steps_where_recommendation_equals_baseline_do_not_move_the_estimate(seq
     assert estimator.theta_hat == before
 
 
+@untimed
 @given(steps, forgetting)
 def test_forgetting_weights_counted_steps_geometrically(sequence, factor):
     estimator = ComplianceEstimator("informative", factor)
@@ -59,6 +66,7 @@ def test_forgetting_weights_counted_steps_geometrically(sequence, factor):
         assert estimator.theta_hat == pytest.approx(np.dot(weights, followed) / weights.sum())
 
 
+@untimed
 @given(steps)
 def test_a_batch_update_equals_sequential_updates(sequence):
     batched, sequential = ComplianceEstimator("informative", 0.95), ComplianceEstimator("informative", 0.95)
@@ -67,7 +75,7 @@ def test_a_batch_update_equals_sequential_updates(sequence):
     assert batched.__dict__ == pytest.approx(sequential.__dict__)
 
 
-@settings(deadline=None, max_examples=20)
+@settings(deadline=None, max_examples=20, derandomize=True)  # statistical: the same draws every run
 @given(st.floats(0.05, 0.95), st.floats(0.0, 0.9), st.integers(0, 2**32 - 1))
 def test_informative_estimate_is_within_binomial_error(theta, p_agree, seed):
     """Simulate the human; the unbiased estimate stays within 5 standard errors whatever the agreement rate."""

@@ -300,7 +300,7 @@ def lane_change_available() -> None:
 def test_paper_config_trains_and_records_a_video_on_lane_change(tmp_path: Path) -> None:
     config_path = CONFIGS_DIR / "paper" / "adherence_dqn.yml"
     common = ["--algo", "adherence_dqn", "--env", LANE_CHANGE_ID, "-f", str(tmp_path)]
-    training = ["-conf", str(config_path), "-n", "300", "--eval-freq", "-1", "--log-interval", "1"]
+    training = ["-conf", str(config_path), "-n", "300", "--eval-freq", "-1", "--log-interval", "1", "--seed", "0"]
     run_zoo("train", *common, *training, "--num-threads", "1", "-tb", str(tmp_path / "tb"))
     assert AdherenceDQN.load(latest_saved_model(tmp_path, LANE_CHANGE_ID)).exploration_decay == 0.995
     tags = tensorboard_scalar_tags(tmp_path / "tb")
