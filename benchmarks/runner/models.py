@@ -158,6 +158,15 @@ def q_values(model: Any, observation: np.ndarray) -> np.ndarray:
         return model.q_net(model.policy.obs_to_tensor(observation)[0])[0].numpy()
 
 
+def lane_changes_after(snapshot: Any, action: int, layout: Any) -> int:
+    """How many lane changes to the ego's destination lanes would remain after ``action`` in ``snapshot``'s state."""
+    from sb3_adherence.envs.lane_change.logic import LEFT, RIGHT, lane_changes_to_destination
+
+    lane = snapshot.ego_lane + (action == RIGHT) - (action == LEFT)
+    return abs(lane_changes_to_destination(np.array(lane), snapshot.ego_destination, layout.n_lanes,
+                                           layout.right_turn_lanes))  # fmt: skip
+
+
 def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float, checked: bool = False,
                         route_kept: bool = False) -> Callable[[Any], int]:  # fmt: skip
     """``rule``'s advice in ``env``, unless the model's Q-value of another action exceeds the rule's by ``margin``.
@@ -170,23 +179,19 @@ def rule_default_policy(model: Any, rule: str, env: gym.Env, margin: float, chec
     :param route_kept: leave the rule only for an action that adds no lane change to those still to make to the
         ego's destination lanes (:func:`~sb3_adherence.envs.lane_change.logic.lane_changes_to_destination`)
     """
-    from sb3_adherence.envs.lane_change.logic import KEEP, LEFT, RIGHT, lane_changes_to_destination
+    from sb3_adherence.envs.lane_change.logic import KEEP
     from sb3_adherence.envs.lane_change.recommenders import RULES, change_too_close, rule_policy
 
     advice, lane_change = rule_policy(RULES[rule], env), env.unwrapped
     layout = lane_change.layout
-
-    def changes_after(snapshot: Any, action: int) -> int:
-        lane = snapshot.ego_lane + (action == RIGHT) - (action == LEFT)
-        return abs(lane_changes_to_destination(np.array(lane), snapshot.ego_destination, layout.n_lanes,
-                                               layout.right_turn_lanes))  # fmt: skip
 
     def allowed(snapshot: Any, action: int, rule_action: int) -> bool:
         if action == rule_action:
             return True
         if checked and change_too_close(snapshot, action):
             return False
-        return not route_kept or changes_after(snapshot, action) <= changes_after(snapshot, KEEP)
+        return not route_kept or (lane_changes_after(snapshot, action, layout)
+                                  <= lane_changes_after(snapshot, KEEP, layout))
 
     def policy(observation: Any) -> int:
         values, rule_action = q_values(model, observation), advice(observation)
