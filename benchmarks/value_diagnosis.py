@@ -15,6 +15,11 @@ each saved model's Q gap (its Q-value of that recommendation minus that of the r
   recommendations the rule's 1 s time-to-collision check forbids (the checked uses never take those);
 - where the planner is sure of a gain (more than 2 of its standard errors): how often the model's gap is above 0.
 
+Against what the observation holds: a gradient-boosted regressor (scikit-learn's) from the observation, the two
+recommendations and the check, fit to the planner's gains on four fifths of the episodes and scored on the rest
+(:func:`observable_correlation`), disattenuated alike: a lower bound of how well a function of what the models see
+can rank the gains.
+
 The models are the ones the confirmation stages saved (:data:`MODELS`), trained on other episodes. The episodes
 (seeds :data:`SEED_START`+) are played by no other benchmark, and nothing is chosen from them.
 
@@ -29,6 +34,7 @@ import functools
 import json
 import os
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -210,6 +216,7 @@ def scenario_section(scenario: str, episodes: list[dict[str, Any]]) -> str:
     sure = first[first["gain"] > SURE_STANDARD_ERRORS * first["gain_se"]]
     table = seed_table(pairs, seeds, margin)
     correlation = stats.aggregate(table["correlation (disattenuated)"].to_numpy(), "mean")
+    observable, observable_low, observable_high = observable_correlation(scenario, episodes, first)
     shown = table.copy()
     for column in shown.columns[1:]:
         if not column.endswith(": pairs"):
@@ -224,10 +231,88 @@ def scenario_section(scenario: str, episodes: list[dict[str, Any]]) -> str:
         f"(mean gain there {sure['gain'].mean():+.2f}).",
         f"Correlation of the models' Q gaps with the true gains (disattenuated), mean across the {correlation.n} "
         f"training seeds: **{correlation.point:.2f} [{correlation.low:.2f}, {correlation.high:.2f}]** (95 % CI "
-        "across seeds).",
+        "across seeds). A regressor from the observation, fit to the planner's gains on other episodes of these "
+        f"(5 folds by episode): **{observable:.2f}** (the folds {observable_low:.2f}-{observable_high:.2f}), a "
+        f"share of {observable**2:.2f} of the true gains' variance against the models' {correlation.point**2:.2f}.",
         stats.markdown_table(shown),
     ])  # fmt: skip
 
+
+def decision_observations(scenario: str, episode: dict[str, Any]) -> np.ndarray:
+    """The observation at each of ``episode``'s decisions (the rule's drive replayed: it draws as it did).
+
+    :raises SystemExit: the replayed drive is not the kept one (the env changed since)
+    """
+    from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
+
+    spec = model_specs(scenario)[0]
+    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", spec.budget.env_id)
+    env = make_env(PAPER_THETA, with_env_config(env_kwargs, spec.env_config), spec.budget.env_id)
+    advice, (observation, _) = rule_policy(RULES[RULE], env), env.reset(seed=episode["seed"])
+    observations = []
+    for decision in episode["decisions"]:
+        if advice(observation) != decision["rule"]:
+            raise SystemExit(f"error: episode {episode['seed']} of {scenario} no longer replays as it was kept: "
+                             f"delete runs/value_diagnosis/{scenario}/ and run again.")  # fmt: skip
+        observations.append(observation)
+        observation, *_ = env.step(decision["rule"])
+    return np.array(observations)
+
+
+def _recommendations(scenario: str, episode: dict[str, Any]) -> Iterator[tuple[np.ndarray, dict[str, Any], int]]:
+    """(observation, decision, recommendation) of each recommendation other than the rule's, in pair_table's order."""
+    for observation, decision in zip(decision_observations(scenario, episode), episode["decisions"], strict=True):
+        yield from ((observation, decision, action) for action in range(len(decision["returns"]))
+                    if action != decision["rule"])  # fmt: skip
+
+
+def decision_features(scenario: str, episode: dict[str, Any]) -> np.ndarray:
+    """The features of each recommendation other than the rule's, in :func:`pair_table`'s order.
+
+    The observation, the recommendation, the rule's, and whether the check forbids it and it adds a change.
+    """
+    return np.array([[*observation, action, decision["rule"], decision["too_close"][action],
+                      decision["adds_change"][action]]
+                     for observation, decision, action in _recommendations(scenario, episode)], dtype=float)
+
+
+def model_correlation(model: Any, scenario: str, episodes: list[dict[str, Any]]) -> float:
+    """The disattenuated correlation of any model's Q gaps with the kept episodes' planner gains (no rollout).
+
+    :param model: a DQN or AdherenceDQN for ``scenario``'s observations (e.g. of a setting not yet run on
+        validation episodes)
+    """
+    q_gap = []
+    for episode in episodes:
+        for observation, decision, action in _recommendations(scenario, episode):
+            values = q_values(model, observation)
+            q_gap.append(values[action] - values[decision["rule"]])
+    first = pair_table(episodes).query("model == 0")
+    return float(np.corrcoef(q_gap, first["gain"])[0, 1]
+                 / np.sqrt(reliability(first["gain"].to_numpy(), first["gain_se"].to_numpy())))
+
+def observable_correlation(scenario: str, episodes: list[dict[str, Any]], first: pd.DataFrame) -> tuple[float, ...]:
+    """How well a regressor from :func:`decision_features` ranks the planner's gains, out of fold (by episode).
+
+    :param first: :func:`pair_table`'s rows of one model (each recommendation once)
+    :return: the disattenuated correlation of its out-of-fold predictions with the gains over 5 folds of episodes,
+        then the lowest and the highest of the 5 folds' own
+    """
+    from sklearn.ensemble import HistGradientBoostingRegressor
+    from sklearn.model_selection import GroupKFold, cross_val_predict
+
+    features = np.concatenate([decision_features(scenario, episode) for episode in episodes])
+    regressor = HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, min_samples_leaf=50,
+                                              l2_regularization=1.0, random_state=0)  # fmt: skip
+    gain, gain_se, groups = first["gain"].to_numpy(), first["gain_se"].to_numpy(), first["episode"].to_numpy()
+    folds = GroupKFold(5)
+    predicted = cross_val_predict(regressor, features, gain, groups=groups, cv=folds)
+
+    def correlation(part: Any) -> float:
+        return float(np.corrcoef(predicted[part], gain[part])[0, 1] / np.sqrt(reliability(gain[part], gain_se[part])))
+
+    per_fold = [correlation(test) for _, test in folds.split(features, gain, groups)]
+    return correlation(slice(None)), min(per_fold), max(per_fold)
 
 def report(output_dir: str, episodes: dict[str, list[dict[str, Any]]], run_provenance: dict[str, str],
            n_episodes: int) -> str:  # fmt: skip

@@ -69,3 +69,34 @@ def test_one_episode_records_every_decision_of_the_rules_drive_and_refuses_other
         json.dump(episode, file)
     with pytest.raises(SystemExit, match="other models"):
         diagnosis.load_episodes(str(tmp_path), "slow_vehicles", range(seed, seed + 1))
+
+
+def test_the_observable_ranking_finds_a_gain_that_is_a_function_of_the_features_and_none_in_noise(monkeypatch):
+    rng = np.random.default_rng(1)
+    n_episodes, per_episode = 50, 100
+    features = rng.normal(size=(n_episodes * per_episode, 3))
+    truth = 2.0 * np.sign(features[:, 0])  # a step the regressor can learn
+    first = pd.DataFrame({"episode": np.repeat(np.arange(n_episodes), per_episode),
+                          "gain": truth + rng.normal(0.0, 1.0, len(truth)), "gain_se": 1.0})  # fmt: skip
+    episodes = [{"seed": seed} for seed in range(n_episodes)]
+    monkeypatch.setattr(diagnosis, "decision_features", lambda scenario, episode: features[
+        episode["seed"] * per_episode:(episode["seed"] + 1) * per_episode])  # fmt: skip
+    found, low, high = diagnosis.observable_correlation("slow_vehicles", episodes, first)
+    # The truth is all the signal: the disattenuated correlation is about 1 (5000 rows: a standard error ~0.01).
+    assert found == pytest.approx(1.0, abs=0.08) and low <= found <= high
+    unrelated = first.assign(gain=rng.normal(0.0, 3.0, len(truth)))
+    found, _, _ = diagnosis.observable_correlation("slow_vehicles", episodes, unrelated)
+    assert abs(found) < 0.1
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_models_gaps_scored_on_the_kept_episodes_replay_the_decisions_they_were_kept_at():
+    from benchmarks.runner.paths import RESULTS
+
+    seeds = range(diagnosis.SEED_START, diagnosis.SEED_START + 5)
+    episodes = diagnosis.load_episodes(RESULTS, "slow_vehicles", seeds)
+    assert [episode["seed"] for episode in episodes] == list(seeds)  # committed with the report
+    table = diagnosis.seed_table(diagnosis.pair_table(episodes), (700, 701, 702, 703, 704), margin=0.3)
+    model = diagnosis._models("slow_vehicles")[0][0]
+    assert diagnosis.model_correlation(model, "slow_vehicles", episodes) == pytest.approx(
+        table.loc[0, "correlation (disattenuated)"], abs=1e-4)
