@@ -18,7 +18,8 @@ each saved model's Q gap (its Q-value of that recommendation minus that of the r
 Against what the observation holds: a gradient-boosted regressor (scikit-learn's) from the observation, the two
 recommendations and the check, fit to the planner's gains on four fifths of the episodes and scored on the rest
 (:func:`observable_correlation`), disattenuated alike: a lower bound of how well a function of what the models see
-can rank the gains.
+can rank the gains. And the same correlation for every saved model of the scenario, by setting
+(:func:`setting_table`): :func:`model_correlation` scores any model on the kept episodes in seconds, with no rollout.
 
 The models are the ones the confirmation stages saved (:data:`MODELS`), trained on other episodes. The episodes
 (seeds :data:`SEED_START`+) are played by no other benchmark, and nothing is chosen from them.
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import json
 import os
 import time
@@ -43,7 +45,7 @@ from tqdm.contrib.concurrent import process_map
 
 from benchmarks import situations_confirmation as confirmation
 from benchmarks.runner import stats
-from benchmarks.runner.cache import load_cached
+from benchmarks.runner.cache import load_cached, model_path
 from benchmarks.runner.cli import apply_run_arguments, count
 from benchmarks.runner.envs import make_env
 from benchmarks.runner.models import lane_changes_after, q_values, with_env_config, zoo_hyperparameters
@@ -65,6 +67,8 @@ N_EPISODES = 200
 SEED_START = 3_700_000
 #: "The planner is sure of a gain": its mean gain above this many standard errors (as the careful planner's).
 SURE_STANDARD_ERRORS = 2.0
+#: The selection's run cache whose saved models of a scenario :func:`setting_table` also scores.
+SELECTION_SAVED = {"situations_crash": "scenario_selection_long_norm_horizon"}
 
 
 def model_specs(scenario: str) -> list[RunSpec]:
@@ -235,6 +239,9 @@ def scenario_section(scenario: str, episodes: list[dict[str, Any]]) -> str:
         f"(5 folds by episode): **{observable:.2f}** (the folds {observable_low:.2f}-{observable_high:.2f}), a "
         f"share of {observable**2:.2f} of the true gains' variance against the models' {correlation.point**2:.2f}.",
         stats.markdown_table(shown),
+        "Every saved model of this scenario, by setting (the selection's and the confirmation's runs; a model that "
+        "several runs share counts once):",
+        stats.markdown_table(setting_table(scenario, episodes)),
     ])  # fmt: skip
 
 
@@ -276,20 +283,84 @@ def decision_features(scenario: str, episode: dict[str, Any]) -> np.ndarray:
                      for observation, decision, action in _recommendations(scenario, episode)], dtype=float)
 
 
-def model_correlation(model: Any, scenario: str, episodes: list[dict[str, Any]]) -> float:
+def q_gaps(model: Any, observations: np.ndarray, episodes: list[dict[str, Any]]) -> np.ndarray:
+    """A model's Q gap of each recommendation other than the rule's, in :func:`pair_table`'s order.
+
+    :param observations: the episodes' decision observations, concatenated (:func:`decision_observations`)
+    """
+    import torch
+
+    with torch.no_grad():
+        values = model.q_net(model.policy.obs_to_tensor(observations)[0]).numpy()
+    rules = np.array([decision["rule"] for episode in episodes for decision in episode["decisions"]])
+    others = np.array([[action for action in range(values.shape[1]) if action != rule] for rule in rules])
+    rows = np.arange(len(rules))[:, None]
+    return (values[rows, others] - values[rows, rules[:, None]]).ravel()
+
+
+def model_correlation(model: Any, scenario: str, episodes: list[dict[str, Any]],
+                      observations: np.ndarray | None = None) -> float:  # fmt: skip
     """The disattenuated correlation of any model's Q gaps with the kept episodes' planner gains (no rollout).
 
     :param model: a DQN or AdherenceDQN for ``scenario``'s observations (e.g. of a setting not yet run on
         validation episodes)
+    :param observations: the episodes' decision observations, if already replayed
     """
-    q_gap = []
-    for episode in episodes:
-        for observation, decision, action in _recommendations(scenario, episode):
-            values = q_values(model, observation)
-            q_gap.append(values[action] - values[decision["rule"]])
+    if observations is None:
+        observations = np.concatenate([decision_observations(scenario, episode) for episode in episodes])
     first = pair_table(episodes).query("model == 0")
-    return float(np.corrcoef(q_gap, first["gain"])[0, 1]
+    return float(np.corrcoef(q_gaps(model, observations, episodes), first["gain"])[0, 1]
                  / np.sqrt(reliability(first["gain"].to_numpy(), first["gain_se"].to_numpy())))
+
+
+def saved_specs(scenario: str) -> list[RunSpec]:
+    """Every committed run of ``scenario`` that kept its model: the selection's settings and the confirmation's."""
+    from benchmarks import scenario_selection as selection
+
+    specs = [spec for stage, own in confirmation.STAGES.items() if own.candidate == scenario
+             for spec in confirmation.stage_specs(stage) if spec.definition.algo]  # fmt: skip
+    if scenario in SELECTION_SAVED:
+        preset = SELECTION_SAVED[scenario]
+        specs += [spec for spec in selection.all_specs(preset, selection.BUDGETS[selection.CHOSEN_PRESET],
+                                                       tuple(range(700, 705)), (scenario,),
+                                                       (*selection.LEARNED_METHODS, *selection.ON_REQUEST_METHODS))
+                  if spec.definition.algo]  # fmt: skip
+    return [spec for spec in specs if os.path.exists(model_path(spec, RESULTS))]
+
+
+def _parameters_sha256(model: Any) -> str:
+    """The sha256 of a model's Q-network parameters (two runs' zips differ in metadata, not in these)."""
+    return hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in model.q_net.parameters())).hexdigest()
+
+
+def setting_table(scenario: str, episodes: list[dict[str, Any]]) -> pd.DataFrame:
+    """Per setting with saved models of ``scenario``: its training seeds and their mean correlation, with a CI.
+
+    A model that several runs share (the same training, another use or another stage's test episodes; the
+    parameters checked) counts once, under the first run's method; the others are named with it.
+    """
+    observations = np.concatenate([decision_observations(scenario, episode) for episode in episodes])
+    scores: dict[str, dict[str, tuple[int, float]]] = {}
+    also: dict[str, set[str]] = {}
+    owner: dict[str, str] = {}
+    for spec in saved_specs(scenario):
+        model = load_trained_model(spec, RESULTS)
+        parameters = _parameters_sha256(model)
+        if parameters in owner:
+            if owner[parameters] != spec.method:
+                also.setdefault(owner[parameters], set()).add(spec.method)
+            continue
+        owner[parameters] = spec.method
+        scores.setdefault(spec.method, {})[parameters] = (
+            spec.seed, model_correlation(model, scenario, episodes, observations))
+    rows = []
+    for method, own in scores.items():
+        seeds, values = zip(*sorted(own.values()), strict=True)
+        same = f" (the same models as {', '.join(sorted(also[method]))})" if method in also else ""
+        rows.append({"setting": f"`{method}`{same}", "training seeds": ", ".join(map(str, seeds)),
+                     "correlation (disattenuated), mean across seeds": stats.aggregate(np.array(values),
+                                                                                       "mean").format()})  # fmt: skip
+    return pd.DataFrame(rows)
 
 def observable_correlation(scenario: str, episodes: list[dict[str, Any]], first: pd.DataFrame) -> tuple[float, ...]:
     """How well a regressor from :func:`decision_features` ranks the planner's gains, out of fold (by episode).
