@@ -85,6 +85,13 @@ def _models(scenario: str) -> tuple[list[Any], list[str]]:
             [load_cached(spec, RESULTS)["model_sha256"] for spec in specs])  # fmt: skip
 
 
+def scenario_env(scenario: str) -> Any:
+    """The env the models of ``scenario`` were tested in (their zoo file's env kwargs and config), at theta 0.5."""
+    spec = model_specs(scenario)[0]
+    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", spec.budget.env_id)
+    return make_env(PAPER_THETA, with_env_config(env_kwargs, spec.env_config), spec.budget.env_id)
+
+
 def episode_path(cache_dir: str, scenario: str, seed: int) -> str:
     """Where one episode's decisions are kept."""
     return os.path.join(cache_dir, "runs", "value_diagnosis", scenario, f"episode{seed}.json")
@@ -101,9 +108,7 @@ def episode_decisions(scenario: str, seed: int) -> dict[str, Any]:
     from sb3_adherence.envs.lane_change.planner import RolloutPlanner
     from sb3_adherence.envs.lane_change.recommenders import RULES, change_too_close, rule_policy
 
-    spec = model_specs(scenario)[0]
-    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", spec.budget.env_id)
-    env = make_env(PAPER_THETA, with_env_config(env_kwargs, spec.env_config), spec.budget.env_id)
+    env = scenario_env(scenario)
     lane_change, models, model_sha256 = env.unwrapped, *_models(scenario)
     advice, planner = rule_policy(RULES[RULE], env), RolloutPlanner(RULES[RULE], env, N_ROLLOUTS, seed)
     observation, _ = env.reset(seed=seed)
@@ -252,9 +257,7 @@ def decision_observations(scenario: str, episode: dict[str, Any]) -> np.ndarray:
     """
     from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
 
-    spec = model_specs(scenario)[0]
-    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", spec.budget.env_id)
-    env = make_env(PAPER_THETA, with_env_config(env_kwargs, spec.env_config), spec.budget.env_id)
+    env = scenario_env(scenario)
     advice, (observation, _) = rule_policy(RULES[RULE], env), env.reset(seed=episode["seed"])
     observations = []
     for decision in episode["decisions"]:

@@ -42,8 +42,6 @@ def test_the_correlation_is_disattenuated_by_the_planners_own_noise():
 def test_one_episode_records_every_decision_of_the_rules_drive_and_refuses_other_models(tmp_path, monkeypatch):
     import json
 
-    from benchmarks.runner.envs import make_env
-    from benchmarks.runner.models import with_env_config, zoo_hyperparameters
     from sb3_adherence.envs.lane_change.recommenders import RULES, rule_policy
 
     monkeypatch.setattr(diagnosis, "N_ROLLOUTS", 2)
@@ -51,9 +49,7 @@ def test_one_episode_records_every_decision_of_the_rules_drive_and_refuses_other
     path = diagnosis.run_episode(("slow_vehicles", seed, str(tmp_path), "abc"))
     episode = diagnosis.load_episodes(str(tmp_path), "slow_vehicles", range(seed, seed + 1))[0]
     # The rule's drive without the planner: the forks leave the episode's own draws alone, so it is the same drive.
-    spec = diagnosis.model_specs("slow_vehicles")[0]
-    _, env_kwargs, _ = zoo_hyperparameters(spec.zoo_set, "adherence_dqn", spec.budget.env_id)
-    env = make_env(0.5, with_env_config(env_kwargs, spec.env_config), spec.budget.env_id)
+    env = diagnosis.scenario_env("slow_vehicles")
     advice, (observation, _), done, actions = rule_policy(RULES[diagnosis.RULE], env), env.reset(seed=seed), False, []
     while not done:
         actions.append(advice(observation))
