@@ -189,6 +189,15 @@ def reliability(gain: np.ndarray, gain_se: np.ndarray) -> float:
     return float(1.0 - np.mean(gain_se**2) / np.var(gain))
 
 
+def disattenuated_correlation(values: Any, first: pd.DataFrame) -> float:
+    """The correlation of ``values`` with the planner's gains, divided by the square root of their reliability.
+
+    :param first: :func:`pair_table`'s rows of one model (each recommendation once), in ``values``' order
+    """
+    gain = first["gain"].to_numpy()
+    return float(np.corrcoef(values, gain)[0, 1] / np.sqrt(reliability(gain, first["gain_se"].to_numpy())))
+
+
 def seed_table(pairs: pd.DataFrame, seeds: tuple[int, ...], margin: float) -> pd.DataFrame:
     """Per model (training seed): how well its Q gaps rank the planner's gains (see the module's docstring).
 
@@ -196,11 +205,9 @@ def seed_table(pairs: pd.DataFrame, seeds: tuple[int, ...], margin: float) -> pd
     :param seeds: the models' training seeds, in the models' order
     :param margin: the gap the model's use needs to leave the rule
     """
-    first = pairs[pairs["model"] == 0]
-    root_reliability = np.sqrt(reliability(first["gain"].to_numpy(), first["gain_se"].to_numpy()))
     rows = []
     for model, own in pairs.groupby("model"):
-        correlation = np.corrcoef(own["q_gap"], own["gain"])[0, 1] / root_reliability
+        correlation = disattenuated_correlation(own["q_gap"], own)
         above = own[own["q_gap"] > margin]
         sure = own[own["gain"] > SURE_STANDARD_ERRORS * own["gain_se"]]
         row = {"training seed": seeds[model], "correlation (disattenuated)": correlation,
@@ -301,19 +308,20 @@ def q_gaps(model: Any, observations: np.ndarray, episodes: list[dict[str, Any]])
     return (values[rows, others] - values[rows, rules[:, None]]).ravel()
 
 
-def model_correlation(model: Any, scenario: str, episodes: list[dict[str, Any]],
-                      observations: np.ndarray | None = None) -> float:  # fmt: skip
+def model_correlation(model: Any, scenario: str, episodes: list[dict[str, Any]], observations: np.ndarray | None = None,
+                      first: pd.DataFrame | None = None) -> float:  # fmt: skip
     """The disattenuated correlation of any model's Q gaps with the kept episodes' planner gains (no rollout).
 
     :param model: a DQN or AdherenceDQN for ``scenario``'s observations (e.g. of a setting not yet run on
         validation episodes)
     :param observations: the episodes' decision observations, if already replayed
+    :param first: :func:`pair_table`'s rows of one model, if already built
     """
     if observations is None:
         observations = np.concatenate([decision_observations(scenario, episode) for episode in episodes])
-    first = pair_table(episodes).query("model == 0")
-    return float(np.corrcoef(q_gaps(model, observations, episodes), first["gain"])[0, 1]
-                 / np.sqrt(reliability(first["gain"].to_numpy(), first["gain_se"].to_numpy())))
+    if first is None:
+        first = pair_table(episodes).query("model == 0")
+    return disattenuated_correlation(q_gaps(model, observations, episodes), first)
 
 
 def saved_specs(scenario: str) -> list[RunSpec]:
@@ -343,6 +351,7 @@ def setting_table(scenario: str, episodes: list[dict[str, Any]]) -> pd.DataFrame
     parameters checked) counts once, under the first run's method; the others are named with it.
     """
     observations = np.concatenate([decision_observations(scenario, episode) for episode in episodes])
+    first = pair_table(episodes).query("model == 0")
     scores: dict[str, dict[str, tuple[int, float]]] = {}
     also: dict[str, set[str]] = {}
     owner: dict[str, str] = {}
@@ -355,7 +364,7 @@ def setting_table(scenario: str, episodes: list[dict[str, Any]]) -> pd.DataFrame
             continue
         owner[parameters] = spec.method
         scores.setdefault(spec.method, {})[parameters] = (
-            spec.seed, model_correlation(model, scenario, episodes, observations))
+            spec.seed, model_correlation(model, scenario, episodes, observations, first))
     rows = []
     for method, own in scores.items():
         seeds, values = zip(*sorted(own.values()), strict=True)
@@ -364,6 +373,7 @@ def setting_table(scenario: str, episodes: list[dict[str, Any]]) -> pd.DataFrame
                      "correlation (disattenuated), mean across seeds": stats.aggregate(np.array(values),
                                                                                        "mean").format()})  # fmt: skip
     return pd.DataFrame(rows)
+
 
 def observable_correlation(scenario: str, episodes: list[dict[str, Any]], first: pd.DataFrame) -> tuple[float, ...]:
     """How well a regressor from :func:`decision_features` ranks the planner's gains, out of fold (by episode).
@@ -378,15 +388,11 @@ def observable_correlation(scenario: str, episodes: list[dict[str, Any]], first:
     features = np.concatenate([decision_features(scenario, episode) for episode in episodes])
     regressor = HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, min_samples_leaf=50,
                                               l2_regularization=1.0, random_state=0)  # fmt: skip
-    gain, gain_se, groups = first["gain"].to_numpy(), first["gain_se"].to_numpy(), first["episode"].to_numpy()
-    folds = GroupKFold(5)
+    gain, groups, folds = first["gain"].to_numpy(), first["episode"].to_numpy(), GroupKFold(5)
     predicted = cross_val_predict(regressor, features, gain, groups=groups, cv=folds)
-
-    def correlation(part: Any) -> float:
-        return float(np.corrcoef(predicted[part], gain[part])[0, 1] / np.sqrt(reliability(gain[part], gain_se[part])))
-
-    per_fold = [correlation(test) for _, test in folds.split(features, gain, groups)]
-    return correlation(slice(None)), min(per_fold), max(per_fold)
+    per_fold = [disattenuated_correlation(predicted[test], first.iloc[test])
+                for _, test in folds.split(features, gain, groups)]  # fmt: skip
+    return disattenuated_correlation(predicted, first), min(per_fold), max(per_fold)
 
 def report(output_dir: str, episodes: dict[str, list[dict[str, Any]]], run_provenance: dict[str, str],
            n_episodes: int) -> str:  # fmt: skip
