@@ -62,7 +62,7 @@ MODELS = {
 #: The rule the models' uses keep to (their methods' ``default_rule``) and along whose drives the decisions are read.
 RULE = "destination_outer_lane_ttc"
 N_ROLLOUTS = 12
-N_EPISODES = 200
+N_EPISODES = 500
 #: Episodes no other benchmark plays (tests/test_value_diagnosis.py checks), the same seeds in each scenario.
 SEED_START = 3_700_000
 #: "The planner is sure of a gain": its mean gain above this many standard errors (as the careful planner's).
