@@ -69,6 +69,8 @@ SEED_START = 3_700_000
 SURE_STANDARD_ERRORS = 2.0
 #: The selection's run cache whose saved models of a scenario :func:`setting_table` also scores.
 SELECTION_SAVED = {"situations_crash": "scenario_selection_long_norm_horizon"}
+#: The observation regressor's folds, by episode.
+OBSERVABLE_FOLDS = 5
 
 
 def model_specs(scenario: str) -> list[RunSpec]:
@@ -257,8 +259,8 @@ def scenario_section(scenario: str, episodes: list[dict[str, Any]]) -> str:
     ])  # fmt: skip
 
 
-def decision_observations(scenario: str, episode: dict[str, Any]) -> np.ndarray:
-    """The observation at each of ``episode``'s decisions (the rule's drive replayed: it draws as it did).
+def replay(scenario: str, episode: dict[str, Any]) -> Iterator[tuple[np.ndarray, Any]]:
+    """The rule's drive of ``episode`` replayed (it draws as it did): (observation, env) at each of its decisions.
 
     :raises SystemExit: the replayed drive is not the kept one (the env changed since)
     """
@@ -266,14 +268,17 @@ def decision_observations(scenario: str, episode: dict[str, Any]) -> np.ndarray:
 
     env = scenario_env(scenario)
     advice, (observation, _) = rule_policy(RULES[RULE], env), env.reset(seed=episode["seed"])
-    observations = []
     for decision in episode["decisions"]:
         if advice(observation) != decision["rule"]:
             raise SystemExit(f"error: episode {episode['seed']} of {scenario} no longer replays as it was kept: "
                              f"delete runs/value_diagnosis/{scenario}/ and run again.")  # fmt: skip
-        observations.append(observation)
+        yield observation, env
         observation, *_ = env.step(decision["rule"])
-    return np.array(observations)
+
+
+def decision_observations(scenario: str, episode: dict[str, Any]) -> np.ndarray:
+    """The observation at each of ``episode``'s decisions (:func:`replay`)."""
+    return np.array([observation for observation, _ in replay(scenario, episode)])
 
 
 def _recommendations(scenario: str, episode: dict[str, Any]) -> Iterator[tuple[np.ndarray, dict[str, Any], int]]:
@@ -375,24 +380,47 @@ def setting_table(scenario: str, episodes: list[dict[str, Any]]) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
-def observable_correlation(scenario: str, episodes: list[dict[str, Any]], first: pd.DataFrame) -> tuple[float, ...]:
-    """How well a regressor from :func:`decision_features` ranks the planner's gains, out of fold (by episode).
+def observable_predictions(features: np.ndarray, first: pd.DataFrame, train_share: float = 1.0,
+                           seed: int = 0) -> np.ndarray:  # fmt: skip
+    """Out-of-fold predictions of the planner's gains by a regressor from :func:`decision_features`.
 
+    A gradient-boosted regressor (scikit-learn's) is fit on four fifths of the episodes and predicts the rest,
+    :data:`OBSERVABLE_FOLDS` times (folds by episode, so no episode is both fit and predicted).
+
+    :param features: :func:`decision_features` of the episodes, in ``first``'s order
     :param first: :func:`pair_table`'s rows of one model (each recommendation once)
-    :return: the disattenuated correlation of its out-of-fold predictions with the gains over 5 folds of episodes,
-        then the lowest and the highest of the 5 folds' own
+    :param train_share: the share of each fold's training episodes that it is fit on (drawn with ``seed``): a
+        learning curve
     """
     from sklearn.ensemble import HistGradientBoostingRegressor
-    from sklearn.model_selection import GroupKFold, cross_val_predict
+    from sklearn.model_selection import GroupKFold
+
+    gain, groups = first["gain"].to_numpy(), first["episode"].to_numpy()
+    rng, predicted = np.random.default_rng(seed), np.zeros(len(gain))
+    for train, test in GroupKFold(OBSERVABLE_FOLDS).split(features, gain, groups):
+        episodes = np.unique(groups[train])
+        kept = np.isin(groups, rng.choice(episodes, max(1, round(train_share * len(episodes))), replace=False))
+        regressor = HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, min_samples_leaf=50,
+                                                  l2_regularization=1.0, random_state=0)  # fmt: skip
+        predicted[test] = regressor.fit(features[kept], gain[kept]).predict(features[test])
+    return predicted
+
+
+def observable_correlation(scenario: str, episodes: list[dict[str, Any]], first: pd.DataFrame) -> tuple[float, ...]:
+    """How well :func:`observable_predictions` rank the planner's gains: a lower bound of what the observation holds.
+
+    :param first: :func:`pair_table`'s rows of one model (each recommendation once)
+    :return: the disattenuated correlation of the out-of-fold predictions with the gains, then the lowest and the
+        highest of the 5 folds' own
+    """
+    from sklearn.model_selection import GroupKFold
 
     features = np.concatenate([decision_features(scenario, episode) for episode in episodes])
-    regressor = HistGradientBoostingRegressor(max_iter=200, learning_rate=0.05, min_samples_leaf=50,
-                                              l2_regularization=1.0, random_state=0)  # fmt: skip
-    gain, groups, folds = first["gain"].to_numpy(), first["episode"].to_numpy(), GroupKFold(5)
-    predicted = cross_val_predict(regressor, features, gain, groups=groups, cv=folds)
-    per_fold = [disattenuated_correlation(predicted[test], first.iloc[test])
-                for _, test in folds.split(features, gain, groups)]  # fmt: skip
+    predicted = observable_predictions(features, first)
+    folds = GroupKFold(OBSERVABLE_FOLDS).split(features, predicted, first["episode"].to_numpy())
+    per_fold = [disattenuated_correlation(predicted[test], first.iloc[test]) for _, test in folds]
     return disattenuated_correlation(predicted, first), min(per_fold), max(per_fold)
+
 
 def report(output_dir: str, episodes: dict[str, list[dict[str, Any]]], run_provenance: dict[str, str],
            n_episodes: int) -> str:  # fmt: skip
