@@ -18,6 +18,10 @@ down before its runs (docs/situations.md):
   change to those still to make to the destination's lanes: seeds 700-704 on 10,000 validation episodes at
   3,500,000+, then, only if met, the fresh seeds 1100-1109 on 10,000 test episodes at 20,000,000+ (curves at
   21,000,000+).
+- ``unchecked_validation`` and ``unchecked_holdout`` (session 49, situations_crash): the use of ``more_validation``'s
+  setting that also deviates where the rule's 1 s check forbids: seeds 700-704 on 10,000 validation episodes at
+  3,800,000+, then, only if met, the fresh seeds 1200-1209 on 10,000 test episodes at 22,000,000+ (curves at
+  23,000,000+).
 
 A stage is met only if the setting minus the best rule has a 95 % CI above 0 both across training seeds and with the
 episodes resampled too (:func:`~benchmarks.runner.stats.difference_over_episodes`): every run and the rule play the
@@ -30,6 +34,8 @@ same episodes, whose draw moves every difference together.
     python -m benchmarks.situations_confirmation --stage slow_validation --output
     python -m benchmarks.situations_confirmation --stage slow_route_validation --output
     python -m benchmarks.situations_confirmation --stage slow_holdout --output   # until slow_route_validation is met
+    python -m benchmarks.situations_confirmation --stage unchecked_validation --output
+    python -m benchmarks.situations_confirmation --stage unchecked_holdout --output  # once unchecked_validation is met
 
 Outputs: ``situations_confirmation.md`` and the tidy per-run table ``situations_confirmation_runs.csv``.
 """
@@ -57,9 +63,11 @@ from benchmarks.runner.tables import tidy_table
 #: The settings confirmed, each with its rule of choice written before its runs (docs/situations.md): the closest to
 #: the rule on the selection episodes (session 44), then the same use of the rule's value learnt from the rule's own
 #: drives (session 45; in slow_vehicles too, session 46), and that use never away from the destination's lanes
-#: (slow_vehicles, session 47).
+#: (slow_vehicles, session 47) or also against the 1 s check (session 49).
 CONFIRMED_METHODS = ("adherence_dqn_ttc_target_checked", "adherence_dqn_ttc_reference_checked")
 ROUTE_KEPT = "adherence_dqn_ttc_reference_route_kept"
+#: Session 49: the same models' deviations also where the rule's 1 s check forbids them (situations_crash).
+UNCHECKED = "adherence_dqn_ttc_reference_unchecked"
 PRESET = "situations_confirmation"
 _CHOSEN = selection.BUDGETS[selection.CHOSEN_PRESET]
 
@@ -101,6 +109,13 @@ STAGES = {
     "slow_holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=20_000_000, validation_seed_start=21_000_000,
                                               n_test_episodes=10_000), tuple(range(1100, 1110)),
                           after="slow_route_validation", candidate="slow_vehicles", methods=(ROUTE_KEPT,)),
+    # Session 49: the models of ``more_validation`` (the test's use changes no training), deviating also where the
+    # 1 s check forbids: there the values' gaps agreed with the planner's gains most (benchmarks.value_ceiling).
+    "unchecked_validation": Stage(dataclasses.replace(_CHOSEN, test_seed_start=3_800_000, n_test_episodes=10_000),
+                                  tuple(range(700, 705)), methods=(UNCHECKED,)),
+    "unchecked_holdout": Stage(dataclasses.replace(_CHOSEN, test_seed_start=22_000_000,
+                                                   validation_seed_start=23_000_000, n_test_episodes=10_000),
+                               tuple(range(1200, 1210)), after="unchecked_validation", methods=(UNCHECKED,)),
 }  # fmt: skip
 
 

@@ -81,9 +81,10 @@ def test_route_kept_deviations_never_add_a_change_to_the_destinations_lanes():
     assert deviations(route_kept=False)[1] > 0
 
 
-def test_route_kept_needs_a_rule_margin():
-    with pytest.raises(ValueError, match="route_kept .* needs a rule_margin"):
-        Method("x", "adherence_dqn", default_rule=RULE, route_kept=True)
+@pytest.mark.parametrize("restriction", [{"route_kept": True}, {"ttc_checked": False}])
+def test_a_restriction_of_the_deviations_needs_a_rule_margin(restriction):
+    with pytest.raises(ValueError, match=f"{next(iter(restriction))} .* needs a rule_margin"):
+        Method("x", "adherence_dqn", default_rule=RULE, **restriction)
 
 
 def test_a_rule_margin_needs_a_default_rule_and_a_margin_above_zero():

@@ -124,3 +124,32 @@ def test_a_tiny_validation_reports_both_cis_and_the_later_stages_wait_for_its_ve
     assert any(name.startswith(second) for name in more) and not any(name.startswith(first) for name in more)
     with pytest.raises(SystemExit):  # and is not met there
         confirmation.main(["--stage", "holdout", *arguments])
+
+
+def test_the_unchecked_stages_play_episodes_and_train_seeds_no_earlier_stage_benchmark_or_diagnosis_used():
+    from benchmarks import value_diagnosis as diagnosis
+
+    earlier = [stage for name, stage in confirmation.STAGES.items() if not name.startswith("unchecked")]
+    used, trained_before = used_before(earlier)
+    # Chosen from the value diagnosis's episodes (and scratch probes): the stages play none of them.
+    chosen_on = set(range(diagnosis.SEED_START, diagnosis.SEED_START + diagnosis.N_EPISODES)) | set(
+        range(2_900_000, 3_000_000)) | set(range(3_200_000, 3_400_000))
+    validation, holdout = (confirmation.STAGES[name] for name in ("unchecked_validation", "unchecked_holdout"))
+    assert not set(validation.budget.test_seeds) & (used | chosen_on)
+    assert not episode_seeds(holdout.budget) & (used | chosen_on | set(validation.budget.test_seeds))
+    assert validation.seeds == confirmation.STAGES["more_validation"].seeds and not set(holdout.seeds) & trained_before
+    assert (holdout.after, holdout.needs, holdout.methods) == ("unchecked_validation", "met", validation.methods)
+    assert {validation.candidate, holdout.candidate} == {"situations_crash"}
+    assert {spec.method for spec in confirmation.stage_specs("unchecked_validation")} == {
+        "baseline", *selection.ALL_RULES, confirmation.UNCHECKED}
+
+
+def test_the_unchecked_setting_trains_as_the_checked_one_and_only_widens_its_use():
+    checked, unchecked = (METHODS[name] for name in ("adherence_dqn_ttc_reference_checked", confirmation.UNCHECKED))
+    assert not unchecked.ttc_checked
+    assert dataclasses.replace(unchecked, label=checked.label, ttc_checked=True) == checked
+    first, second = (confirmation.stage_specs(stage, (method,))[-1] for stage, method in (
+        ("more_validation", "adherence_dqn_ttc_reference_checked"), ("unchecked_validation", confirmation.UNCHECKED)))
+    assert (first.seed, first.env_config, first.budget.validation_seeds) == (
+        second.seed, second.env_config, second.budget.validation_seeds)
+    assert inputs_fingerprint(first) != inputs_fingerprint(second)

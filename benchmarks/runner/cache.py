@@ -56,6 +56,7 @@ def inputs_fingerprint(spec: RunSpec) -> str:
               ("method_env_config", spec.definition.env_config),
               ("route_potential", spec.definition.route_potential),
               ("route_kept", spec.definition.route_kept),
+              ("ttc_unchecked", not spec.definition.ttc_checked),
               ("env_id", spec.budget.env_id if spec.budget.env_id != ENV_ID else None)) if value}  # fmt: skip
     digest = hashlib.sha256(repr((*key, added) if added else key).encode())
     if spec.definition.algo is not None:

@@ -407,22 +407,24 @@ def run(spec: RunSpec) -> dict[str, Any]:
     )
     train_seconds = time.perf_counter() - started - evaluation_wall
     train_cpu_seconds = time.process_time() - cpu_started - evaluation_cpu
-    test_episodes_env = InformativeSteps(final_evaluation_env(model, spec.theta, env_kwargs, spec.budget.env_id))
+    if method.rule_margin is not None:  # the test is the rule with the model's deviations, nothing else
+        env = make_env(spec.theta, env_kwargs, budget.env_id)
+        policy = rule_default_policy(model, str(method.default_rule), env, method.rule_margin,
+                                     checked=method.ttc_checked, route_kept=method.route_kept)  # fmt: skip
+        test = run_episodes(policy, env, budget.test_seeds)
+    else:
+        test_episodes_env = InformativeSteps(final_evaluation_env(model, spec.theta, env_kwargs, spec.budget.env_id))
+        test = greedy_episodes(model, test_episodes_env, budget.test_seeds)
     record.update(
         n_timesteps=n_timesteps,
         curve=curve,
-        test=greedy_episodes(model, test_episodes_env, budget.test_seeds),
+        test=test,
         n_updates=int(model._n_updates),
         train_seconds=train_seconds,
         train_cpu_seconds=train_cpu_seconds,
         model_zip=saved_model(model),
     )
-    if method.rule_margin is not None:  # the test is the rule with the model's checked deviations, nothing else
-        env = make_env(spec.theta, env_kwargs, budget.env_id)
-        policy = rule_default_policy(model, str(method.default_rule), env, method.rule_margin, checked=True,
-                                     route_kept=method.route_kept)
-        record["test"] = run_episodes(policy, env, budget.test_seeds)
-    elif method.default_rule is not None:
+    if method.default_rule is not None and method.rule_margin is None:
         record["rule_default"] = rule_default_evaluations(model, spec, env_kwargs)
     if model.n_envs > 1:  # in the record only where set, so that the one-env records stay as they were
         record["n_envs"] = model.n_envs

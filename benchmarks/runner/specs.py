@@ -90,10 +90,12 @@ class Method:
         with its changes that the rule's time-to-collision check refuses replaced by keep; their test stays the
         model's own advice; in the cache key only where set
     :param rule_margin: with ``default_rule``, the runs' test is instead one use of the model: the rule's advice
-        unless another action that the rule's time-to-collision check allows has a Q-value higher by more than this
-        (no other use is scored); in the cache key only where set
+        unless another action (that the rule's time-to-collision check allows, see ``ttc_checked``) has a Q-value
+        higher by more than this (no other use is scored); in the cache key only where set
     :param route_kept: with ``rule_margin``, leave the rule also only for an action that adds no lane change to
         those still to make to the destination's lanes; in the cache key only where set
+    :param ttc_checked: with ``rule_margin``, leave the rule only for an action the rule's time-to-collision check
+        allows (False: for any action whose Q-value is higher by the margin); in the cache key only where False
     :param env_config: (key, value) pairs of the env's ``config`` that this method's runs add to the spec's (e.g. a
         key the algorithm reads from the step infos); in the cache key only where set
     :param route_potential: train on rewards with the missed-turn detour's potential-based shaping
@@ -115,6 +117,7 @@ class Method:
     env_config: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
     route_potential: bool = field(default=False, repr=False)
     route_kept: bool = field(default=False, repr=False)
+    ttc_checked: bool = field(default=True, repr=False)
 
     def __post_init__(self) -> None:
         # Above 0: at 0 the advice is the model's own under the check (the shield of benchmarks.variants), and the
@@ -122,9 +125,10 @@ class Method:
         if self.rule_margin is not None and (self.default_rule is None or not self.rule_margin > 0):
             raise ValueError(f"Method {self.label!r}: rule_margin {self.rule_margin!r} needs a default_rule and a "
                              "margin above 0 (in the model's Q-value units).")  # fmt: skip
-        if self.route_kept and self.rule_margin is None:
-            raise ValueError(f"Method {self.label!r}: route_kept restricts the deviations from a rule: it needs a "
-                             "rule_margin (and a default_rule).")  # fmt: skip
+        for restriction in ("route_kept", "ttc_checked"):
+            if getattr(self, restriction) != getattr(Method, restriction) and self.rule_margin is None:
+                raise ValueError(f"Method {self.label!r}: {restriction} decides the deviations from a rule: it needs "
+                                 "a rule_margin (and a default_rule).")  # fmt: skip
 
 
 #: The recommenders that need no learning (the keys of
@@ -245,6 +249,11 @@ METHODS: dict[str, Method] = {
     "adherence_dqn_ttc_reference_route_kept": replace(
         _REFERENCE_CHECKED, label=_REFERENCE_CHECKED.label + ", never away from the destination's lanes",
         route_kept=True),
+    # The same model, its deviations also those the rule's 1 s check forbids (session 49: where the values' gaps
+    # agree with the planner most, benchmarks.value_diagnosis).
+    "adherence_dqn_ttc_reference_unchecked": replace(
+        _REFERENCE_CHECKED, label=_REFERENCE_CHECKED.label + ", also where its 1 s check forbids",
+        ttc_checked=False),
     # No training: evaluated like the driver alone, but at each theta (the driver follows them with probability theta).
     **{name: Method(f"Rule: {name}", None, recommender=name) for name in RULE_METHODS + SITUATION_RULE_METHODS},
     "rollout_destination_outer_lane": Method(
