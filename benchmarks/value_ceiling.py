@@ -128,11 +128,11 @@ def model_rows(pairs: pd.DataFrame, scenario: str, seeds: np.ndarray) -> list[di
     """The saved models' uses: with their own checks and margin, then without the check, each across seeds."""
     method = METHODS[diagnosis.MODELS[scenario][1]]
     route = ~pairs["adds_change"].to_numpy() if method.route_kept else np.ones(len(pairs), dtype=bool)
-    uses = [(f"the holdout's use (margin {method.rule_margin:g}, 1 s check"
-             f"{', route kept' if method.route_kept else ''})", method.rule_margin,
+    kept = ", route kept" if method.route_kept else ""
+    uses = [(f"the holdout's use (margin {method.rule_margin:g}, 1 s check{kept})", method.rule_margin,
              route & ~pairs["too_close"].to_numpy()),
-            (f"margin {method.rule_margin:g}, no check", method.rule_margin, route),
-            ("margin 1, no check", 1.0, route)]  # fmt: skip
+            (f"margin {method.rule_margin:g}, no check{kept}", method.rule_margin, route),
+            (f"margin 1, no check{kept}", 1.0, route)]  # fmt: skip
     rows = []
     for name, margin, allowed in uses:
         gains, deviations = [], []
